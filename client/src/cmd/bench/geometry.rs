@@ -1,0 +1,237 @@
+//! `viservo bench geometry [--json]`: per-call median and p99 of each homography estimator and
+//! of the decomposition, for N = 8, 12, 28, 100 points.
+//!
+//! Scenes (seeded, noise-free, in normalised coordinates): the non-planar target is N points in
+//! a 20 cm cube 0.8 m in front of the desired camera, seen after a generic displacement
+//! (rotation up to ~30 deg, translation 5-30 cm); DLT is timed on a planar target of N points.
+//! Each call is timed alone with `Instant` after a warm-up, over a few scenes in turn (so one
+//! lucky branch pattern does not dominate), into an HDR histogram at 1 ns resolution.
+//! Timing is measured and printed here, never asserted anywhere.
+
+use std::hint::black_box;
+use std::time::Instant;
+
+use anyhow::Context;
+use hdrhistogram::Histogram;
+use nalgebra::{Matrix3, Vector2, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use viservo_geometry::decompose::decompose;
+use viservo_geometry::homography::{self, HomographyEstimate, HomographyOptions, Method};
+use viservo_geometry::{so3, GeometryError};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Print a JSON list of {"estimator", "n", "median_us", "p99_us"} instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Timed calls per estimator and point count (after the warm-up).
+    #[arg(long, default_value_t = 20_000)]
+    pub samples: usize,
+    /// Time only this estimator (dlt, hl, vp, el, decompose, hl+decompose), e.g. for a profiler.
+    #[arg(long)]
+    pub only: Option<String>,
+}
+
+const POINT_COUNTS: [usize; 4] = [8, 12, 28, 100];
+const SCENES: usize = 8;
+
+#[derive(serde::Serialize)]
+struct Row {
+    estimator: &'static str,
+    n: usize,
+    median_us: f64,
+    p99_us: f64,
+}
+
+struct Scene {
+    desired: Vec<Vector2<f64>>,
+    current: Vec<Vector2<f64>>,
+}
+
+fn random_unit(rng: &mut ChaCha8Rng) -> Vector3<f64> {
+    loop {
+        let v = Vector3::new(
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+        );
+        let n = v.norm();
+        if n > 0.1 && n <= 1.0 {
+            return v / n;
+        }
+    }
+}
+
+/// Projects object points `x` (desired frame) in both cameras; `None` if one is behind.
+fn project(x: &[Vector3<f64>], r: &Matrix3<f64>, t: &Vector3<f64>) -> Option<Scene> {
+    let mut desired = Vec::with_capacity(x.len());
+    let mut current = Vec::with_capacity(x.len());
+    for p in x {
+        let q = r * p + t;
+        if p.z < 0.1 || q.z < 0.1 {
+            return None;
+        }
+        desired.push(Vector2::new(p.x / p.z, p.y / p.z));
+        current.push(Vector2::new(q.x / q.z, q.y / q.z));
+    }
+    Some(Scene { desired, current })
+}
+
+fn scene(rng: &mut ChaCha8Rng, n: usize, planar: bool) -> Scene {
+    loop {
+        let r = so3::exp(&(random_unit(rng) * rng.gen_range(0.1..0.5)));
+        let t = random_unit(rng) * rng.gen_range(0.05..0.3);
+        let x: Vec<Vector3<f64>> = (0..n)
+            .map(|_| {
+                let (a, b) = (rng.gen_range(-0.1..0.1), rng.gen_range(-0.1..0.1));
+                // The planar target is the cube's tilted mid-plane z = 0.8 + 0.3 a.
+                let c = if planar {
+                    0.3 * a
+                } else {
+                    rng.gen_range(-0.1..0.1)
+                };
+                Vector3::new(a, b, 0.8 + c)
+            })
+            .collect();
+        if let Some(s) = project(&x, &r, &t) {
+            return s;
+        }
+    }
+}
+
+/// Times `f` on every scene in turn; `Ok(None)` if the estimator is not built.
+fn time<S, T>(
+    scenes: &[S],
+    samples: usize,
+    mut f: impl FnMut(&S) -> Result<T, GeometryError>,
+) -> anyhow::Result<Option<(f64, f64)>> {
+    for s in scenes {
+        match f(s) {
+            Err(GeometryError::ModelMismatch { reason }) if reason.contains("not built") => {
+                return Ok(None)
+            }
+            Err(e) => anyhow::bail!("solver failed on a benchmark scene: {e}"),
+            Ok(_) => {}
+        }
+    }
+    let warmup = (samples / 10).max(100);
+    for i in 0..warmup {
+        let _ = black_box(f(black_box(&scenes[i % scenes.len()])));
+    }
+    let mut hist = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).context("histogram")?;
+    for i in 0..samples {
+        let s = black_box(&scenes[i % scenes.len()]);
+        let start = Instant::now();
+        let out = f(s);
+        let ns = start.elapsed().as_nanos() as u64;
+        let _ = black_box(out);
+        hist.record(ns.max(1)).context("recording a sample")?;
+    }
+    Ok(Some((
+        hist.value_at_quantile(0.5) as f64 / 1e3,
+        hist.value_at_quantile(0.99) as f64 / 1e3,
+    )))
+}
+
+/// The (desired, current) reference points of an estimate; points 0, 1, 2 when it has none
+/// (HL falling back to the DLT on data without parallax).
+type RefPoints = ([Vector2<f64>; 3], [Vector2<f64>; 3]);
+
+fn reference_points(s: &Scene, e: &HomographyEstimate) -> RefPoints {
+    let r = e.reference_points.unwrap_or([0, 1, 2]);
+    (r.map(|i| s.desired[i]), r.map(|i| s.current[i]))
+}
+
+fn estimate(s: &Scene, method: Method) -> Result<HomographyEstimate, GeometryError> {
+    homography::estimate(
+        &s.desired,
+        &s.current,
+        &HomographyOptions {
+            method,
+            ..Default::default()
+        },
+    )
+}
+
+pub fn run(args: Args) -> anyhow::Result<i32> {
+    anyhow::ensure!(args.samples > 0, "--samples must be positive");
+    let mut rng = ChaCha8Rng::seed_from_u64(2026);
+    let mut rows = Vec::new();
+    let mut skipped = Vec::new();
+    for &n in &POINT_COUNTS {
+        let cube: Vec<Scene> = (0..SCENES).map(|_| scene(&mut rng, n, false)).collect();
+        let plane: Vec<Scene> = (0..SCENES).map(|_| scene(&mut rng, n, true)).collect();
+        let wanted = |name: &str| args.only.as_deref().is_none_or(|o| o == name);
+        let mut push = |name: &'static str, r: Option<(f64, f64)>| match r {
+            Some((median_us, p99_us)) => rows.push(Row {
+                estimator: name,
+                n,
+                median_us,
+                p99_us,
+            }),
+            None => skipped.push(format!("{name} (N = {n}): not built, skipped")),
+        };
+        if wanted("dlt") {
+            push(
+                "dlt",
+                time(&plane, args.samples, |s| estimate(s, Method::Dlt))?,
+            );
+        }
+        for (name, method) in [("hl", Method::Hl), ("vp", Method::Vp), ("el", Method::El)] {
+            if wanted(name) {
+                push(name, time(&cube, args.samples, |s| estimate(s, method))?);
+            }
+        }
+        // The decomposition alone, of each cube scene's HL homography, tested on the points
+        // of its reference plane (the three reference points; see `decompose`).
+        if wanted("decompose") {
+            let with_h: Vec<(Matrix3<f64>, RefPoints)> = cube
+                .iter()
+                .map(|s| estimate(s, Method::Hl).map(|e| (e.h, reference_points(s, &e))))
+                .collect::<Result<_, _>>()
+                .context("HL homography of a benchmark scene")?;
+            push(
+                "decompose",
+                time(&with_h, args.samples, |(h, (d, c))| {
+                    decompose(h, d, c, None)
+                })?,
+            );
+        }
+        if wanted("hl+decompose") {
+            push(
+                "hl+decompose",
+                time(&cube, args.samples, |s| {
+                    let e = estimate(s, Method::Hl)?;
+                    let (d, c) = reference_points(s, &e);
+                    decompose(&e.h, &d, &c, None)
+                })?,
+            );
+        }
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&rows)?);
+        for s in &skipped {
+            eprintln!("{s}");
+        }
+    } else {
+        println!(
+            "per-call time ({} samples each, after warm-up; {} scenes per N)",
+            args.samples, SCENES
+        );
+        println!(
+            "{:<14} {:>4} {:>12} {:>12}",
+            "estimator", "N", "median_us", "p99_us"
+        );
+        for r in &rows {
+            println!(
+                "{:<14} {:>4} {:>12.3} {:>12.3}",
+                r.estimator, r.n, r.median_us, r.p99_us
+            );
+        }
+        for s in &skipped {
+            println!("{s}");
+        }
+    }
+    Ok(0)
+}

@@ -1,0 +1,582 @@
+//! `viservo bench [--rate HZ] [--seconds S] [--points N] [--law ..] [--modes ..] [--json]
+//! [--out DIR]`: the real daemon end to end, against the raw transport and the bare machine.
+//!
+//! For each scheduling mode (frame busy-poll, frame event, clock) it starts `viservo-daemon`
+//! and a frame source (`viservo bench-source`) as separate processes under a fresh service
+//! prefix, submits a goal for the source's synthetic target, and measures here, on the
+//! receiving side, from the CLOCK_MONOTONIC stamps the payloads carry: frame publish -> screw
+//! receive (end to end), the daemon's stage breakdown, the cycle period, the lateness, the
+//! deadline misses and skipped frames (from the daemon's status), and allocations per cycle.
+//! Then the same payloads ping-pong with an echo process doing no work (raw iceoryx2 round
+//! trip, busy-poll and event), and the daemon's rate limiter runs alone
+//! (`viservo-daemon --bare-loop`), so the daemon's figures are ratios to the transport and
+//! to the machine. Speed is measured and reported here, never asserted in a test.
+
+mod measure;
+mod procs;
+mod report;
+mod results;
+mod stats;
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context};
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use serde_json::Value;
+use viservo_protocol::services::{self, ServiceNames};
+use viservo_protocol::{
+    monotonic_ns, DaemonStatus, FeatureFrame, GoalOptions, GoalRequest, GoalSpec, ImagePoints,
+    LawKind,
+};
+
+use super::source::{self, Scene};
+use measure::PingPong;
+use procs::Child;
+use report::Progress;
+use results::{build_json, print_tables, write_out, BareLoop, ModeResult, StatusDelta};
+use stats::{Latency, Summary};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Law {
+    #[value(name = "2.5d")]
+    Law25d,
+    Ibvs,
+    Pbvs,
+}
+
+/// A scheduling and wake-up mode of the daemon.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Mode {
+    /// A cycle per frame, the daemon spins on the subscriber.
+    FrameBusyPoll,
+    /// A cycle per frame, the daemon sleeps on the frame event.
+    FrameEvent,
+    /// Fixed-rate cycles from absolute deadlines.
+    Clock,
+}
+
+impl Mode {
+    fn slug(self) -> &'static str {
+        match self {
+            Mode::FrameBusyPoll => "frame-busy-poll",
+            Mode::FrameEvent => "frame-event",
+            Mode::Clock => "clock",
+        }
+    }
+    fn config(self) -> (&'static str, &'static str) {
+        match self {
+            Mode::FrameBusyPoll => ("frame", "busy-poll"),
+            Mode::FrameEvent => ("frame", "event"),
+            Mode::Clock => ("clock", "busy-poll"),
+        }
+    }
+}
+
+#[derive(clap::Args, Debug)]
+// `bench`'s own Args flattens this one: a distinct group id avoids clap's duplicate "Args".
+#[group(id = "bench-runtime")]
+pub struct Args {
+    /// Frame rate of the source and cycle rate of the daemon (Hz).
+    #[arg(long, default_value_t = 1000.0)]
+    pub rate: f64,
+    /// Measured seconds per phase (each mode, each ping-pong, the bare loop).
+    #[arg(long, default_value_t = 10.0)]
+    pub seconds: f64,
+    /// Points per frame.
+    #[arg(long, default_value_t = 12)]
+    pub points: usize,
+    /// Control law of the goal.
+    #[arg(long, value_enum, default_value = "2.5d")]
+    pub law: Law,
+    /// Modes to run, comma separated.
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_value = "frame-busy-poll,frame-event,clock"
+    )]
+    pub modes: Vec<Mode>,
+    /// Print one JSON object on stdout instead of the tables.
+    #[arg(long)]
+    pub json: bool,
+    /// Write HDR histograms, a latency plot, logs and telemetry here.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// The daemon binary (default: viservo-daemon next to this executable).
+    #[arg(long)]
+    pub daemon: Option<PathBuf>,
+    /// Seconds of each phase discarded before measuring.
+    #[arg(long, default_value_t = 1.0)]
+    pub warmup: f64,
+    /// Seed of the synthetic target.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+}
+
+pub fn run(args: Args) -> anyhow::Result<i32> {
+    check_args(&args)?;
+    iceoryx2::prelude::set_log_level_from_env_or(LogLevel::Error);
+    let daemon_bin = match &args.daemon {
+        Some(p) => p.clone(),
+        None => procs::sibling_binary("viservo-daemon")?,
+    };
+    let me = std::env::current_exe().context("locating viservo")?;
+    let work = match &args.out {
+        Some(d) => d.clone(),
+        None => std::env::temp_dir().join(format!("viservo-bench-{}", std::process::id())),
+    };
+    std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
+    let progress = Progress::new();
+    let scene = Scene::new(args.points, args.seed);
+
+    let mut modes = Vec::new();
+    for &mode in &args.modes {
+        modes.push(run_mode(
+            &args,
+            mode,
+            &daemon_bin,
+            &me,
+            &work,
+            &scene,
+            &progress,
+        )?);
+    }
+    let raw_busy = run_ping_pong(&args, false, &me, &work, &scene, &progress)?;
+    let raw_event = run_ping_pong(&args, true, &me, &work, &scene, &progress)?;
+    let bare = run_bare_loop(&args, &daemon_bin, &work, &progress)?;
+
+    let summary = build_json(&args, &modes, &raw_busy, &raw_event, &bare);
+    if let Some(out) = &args.out {
+        write_out(out, &modes, &raw_busy, &raw_event)?;
+        std::fs::write(out.join("bench.json"), serde_json::to_vec_pretty(&summary)?)?;
+    } else {
+        let _ = std::fs::remove_dir_all(&work);
+    }
+    let stdout = std::io::stdout();
+    let mut o = stdout.lock();
+    if args.json {
+        writeln!(o, "{}", serde_json::to_string(&summary)?)?;
+    } else {
+        print_tables(
+            &mut o, &args, &modes, &raw_busy, &raw_event, &bare, &summary,
+        )?;
+    }
+    Ok(0)
+}
+
+fn check_args(args: &Args) -> anyhow::Result<()> {
+    if !(args.rate.is_finite() && args.rate >= 1.0 && args.rate <= 20_000.0) {
+        bail!("--rate must be in [1, 20000] Hz, got {}", args.rate);
+    }
+    if !(args.seconds.is_finite() && args.seconds > 0.0 && args.seconds <= 3600.0) {
+        bail!("--seconds must be in (0, 3600], got {}", args.seconds);
+    }
+    if !(args.warmup.is_finite() && (0.0..=60.0).contains(&args.warmup)) {
+        bail!("--warmup must be in [0, 60] s, got {}", args.warmup);
+    }
+    if args.points < 4 || args.points > viservo_protocol::MAX_FRAME_POINTS {
+        bail!(
+            "--points must be in 4..={} (the homography needs 4), got {}",
+            viservo_protocol::MAX_FRAME_POINTS,
+            args.points
+        );
+    }
+    if args.modes.is_empty() {
+        bail!("--modes names no mode");
+    }
+    Ok(())
+}
+
+fn period_ns(args: &Args) -> u64 {
+    (1e9 / args.rate).round() as u64
+}
+
+/// The daemon configuration of one mode (written into the run's directory).
+fn daemon_config(args: &Args, mode: Mode, prefix: &str, dir: &Path) -> String {
+    let (sched, wake) = mode.config();
+    let period_us = 1e6 / args.rate;
+    // A spinning thread under SCHED_FIFO is throttled by the kernel (iceoryx2.md): the
+    // busy-poll mode runs without FIFO, the sleeping modes ask for it.
+    let fifo = if mode == Mode::FrameBusyPoll {
+        "off"
+    } else {
+        "preferred"
+    };
+    format!(
+        r#"# written by viservo bench
+[service]
+prefix = "{prefix}"
+
+[schedule]
+mode = "{sched}"
+wake = "{wake}"
+rate_hz = {rate}
+budget_us = {budget}
+spin_us = {spin}
+
+[realtime]
+fifo = "{fifo}"
+
+[camera]
+fx = {fx}
+fy = {fy}
+cx = {cx}
+cy = {cy}
+
+[control]
+depth_estimate = {depth}
+
+[safety]
+frame_timeout_ms = {timeout}
+
+[telemetry]
+enabled = true
+dir = "{telemetry}"
+
+[library]
+path = "{library}"
+"#,
+        rate = args.rate,
+        budget = (period_us * 0.5).min(500.0),
+        spin = (period_us * 0.1).min(100.0),
+        fx = source::FX,
+        fy = source::FY,
+        cx = source::CX,
+        cy = source::CY,
+        depth = source::GOAL_DEPTH,
+        timeout = (5.0 * period_us / 1e3).max(100.0),
+        telemetry = dir.join("telemetry").display(),
+        library = dir.join("goals.sqlite").display(),
+    )
+}
+
+fn goal_spec(args: &Args, scene: &Scene) -> anyhow::Result<GoalSpec> {
+    let mut spec = GoalSpec::EMPTY;
+    spec.goal = ImagePoints::from_points(&scene.goal_points())?;
+    let mut options = GoalOptions::DEFAULT;
+    options.law = match args.law {
+        Law::Law25d => LawKind::Law25d,
+        Law::Ibvs => LawKind::Ibvs,
+        Law::Pbvs => LawKind::Pbvs,
+    } as u32;
+    spec.options = options;
+    Ok(spec)
+}
+
+/// Submits the goal, retrying while the daemon is still creating its services.
+fn submit_goal(prefix: &str, spec: GoalSpec, daemon: &mut Child) -> anyhow::Result<()> {
+    let ipc = crate::ipc::Ipc::new(prefix)?;
+    let until = Instant::now() + Duration::from_secs(15);
+    loop {
+        daemon.ensure_running()?;
+        match ipc.goal_request(GoalRequest::set_goal(spec)) {
+            Ok(r) if r.is_accepted() => return Ok(()),
+            Ok(r) => bail!("the daemon rejected the bench goal: {}", r.reason()),
+            Err(e) if Instant::now() < until => {
+                let _ = e;
+                std::thread::sleep(Duration::from_millis(100));
+            }
+            Err(e) => return Err(e.context("the daemon did not accept a goal within 15 s")),
+        }
+    }
+}
+
+/// The newest status, waiting up to `timeout` for one published at or after `after_ns`.
+fn latest_status(
+    sub: &Subscriber<ipc::Service, DaemonStatus, ()>,
+    after_ns: u64,
+    timeout: Duration,
+    latest: &mut Option<DaemonStatus>,
+) -> anyhow::Result<Option<DaemonStatus>> {
+    let until = Instant::now() + timeout;
+    loop {
+        while let Some(s) = sub.receive().context("receiving the status")? {
+            *latest = Some(*s);
+        }
+        match latest {
+            Some(s) if s.publish_ns >= after_ns => return Ok(Some(*s)),
+            _ if Instant::now() >= until => return Ok(*latest),
+            _ => std::thread::sleep(Duration::from_millis(5)),
+        }
+    }
+}
+
+fn run_mode(
+    args: &Args,
+    mode: Mode,
+    daemon_bin: &Path,
+    me: &Path,
+    work: &Path,
+    scene: &Scene,
+    progress: &Progress,
+) -> anyhow::Result<ModeResult> {
+    let prefix = format!("bench{}-{}", std::process::id(), mode.slug());
+    let dir = work.join(mode.slug());
+    std::fs::create_dir_all(&dir)?;
+    let cfg_path = dir.join("daemon.toml");
+    std::fs::write(&cfg_path, daemon_config(args, mode, &prefix, &dir))?;
+    progress.announce(mode.slug());
+
+    let names = ServiceNames::new(&prefix)?;
+    let node = services::create_node_with_signals::<ipc::Service>(
+        &names,
+        "bench",
+        SignalHandlingMode::Disabled,
+    )?;
+    let screw_sub = services::screws(&node, &names)?
+        .subscriber_builder()
+        .create()
+        .context("creating the screw subscriber")?;
+    let status_sub = services::status(&node, &names)?
+        .subscriber_builder()
+        .create()
+        .context("creating the status subscriber")?;
+
+    let mut cmd = Command::new(daemon_bin);
+    cmd.arg("--config").arg(&cfg_path);
+    let mut daemon = Child::spawn("daemon", cmd, &dir)?;
+    let mut src_cmd = Command::new(me);
+    src_cmd
+        .arg("bench-source")
+        .args(["--prefix", &prefix])
+        .args(["--rate", &args.rate.to_string()])
+        .args(["--points", &args.points.to_string()])
+        .args(["--seed", &args.seed.to_string()])
+        .args([
+            "--max-seconds",
+            &(args.seconds + args.warmup + 60.0).to_string(),
+        ]);
+    let mut src = Child::spawn("source", src_cmd, &dir)?;
+    submit_goal(&prefix, goal_spec(args, scene)?, &mut daemon)?;
+
+    // Warm-up: caches, page faults, the first plans; then the measured window.
+    std::thread::sleep(Duration::from_secs_f64(args.warmup));
+    daemon.ensure_running()?;
+    src.ensure_running()?;
+    let mut latest = None;
+    let before = latest_status(&status_sub, 0, Duration::from_millis(500), &mut latest)?;
+    let window_start = monotonic_ns();
+    let label = format!("daemon {}", mode.slug());
+    let next = if mode == Mode::Clock {
+        measure::NextScrew::AfterNextCycle
+    } else {
+        measure::NextScrew::AfterNextFrame
+    };
+    let samples =
+        measure::collect_screws(&screw_sub, period_ns(args), next, args.seconds, &mut |f| {
+            progress.draw(&label, f)
+        })?;
+    let window_end = monotonic_ns();
+    let after = latest_status(&status_sub, window_end, Duration::from_secs(2), &mut latest)?;
+    daemon.ensure_running()?;
+    src.stop(Duration::from_secs(3))?;
+    let exit = daemon.stop(Duration::from_secs(5))?;
+    // Counters are only known when a status newer than the first one arrived.
+    let status_delta = match (before, after) {
+        (Some(a), Some(b)) if b.publish_ns > a.publish_ns => StatusDelta::between(&a, &b),
+        _ => StatusDelta::default(),
+    };
+    let (lateness, lateness_source) = if mode == Mode::Clock {
+        clock_lateness(
+            &dir.join("telemetry"),
+            window_start,
+            window_end,
+            &status_delta,
+        )
+    } else {
+        (
+            samples.wake.summary(),
+            "frame publish -> cycle start (screw stamps)",
+        )
+    };
+    if samples.end_to_end.len() == 0 {
+        eprintln!(
+            "viservo bench: {}: no timed screw (statuses {:?}); see {}",
+            mode.slug(),
+            samples.by_status,
+            daemon.log_path().display()
+        );
+    }
+    Ok(ModeResult {
+        mode,
+        samples,
+        lateness,
+        lateness_source,
+        status_delta,
+        daemon_exit: exit.to_string(),
+    })
+}
+
+/// Clock-mode lateness: cycle start - deadline of every cycle in the window, from the daemon's
+/// MCAP telemetry; the status' p50/p99/max when no telemetry was written.
+fn clock_lateness(
+    dir: &Path,
+    start_ns: u64,
+    end_ns: u64,
+    status: &StatusDelta,
+) -> (Summary, &'static str) {
+    let from_status = || {
+        let mut s = Summary::UNMEASURED;
+        if status.seen {
+            s.p50 = status.lateness_p50_us;
+            s.p99 = status.lateness_p99_us;
+            s.max = status.lateness_max_us;
+            s.count = status.cycles;
+        }
+        (s, "daemon status (since start; p90/p99.9 not published)")
+    };
+    let Ok(rec) = viservo_telemetry::read_path(dir) else {
+        return from_status();
+    };
+    let Ok(mut lat) = Latency::new() else {
+        return from_status();
+    };
+    for r in &rec.records {
+        let t = &r.times;
+        if t.deadline_ns >= start_ns && t.deadline_ns < end_ns {
+            if let Some(ns) = t.lateness_ns() {
+                lat.record_ns(ns);
+            }
+        }
+    }
+    if lat.len() == 0 {
+        return from_status();
+    }
+    (lat.summary(), "cycle start - deadline (daemon telemetry)")
+}
+
+fn run_ping_pong(
+    args: &Args,
+    event: bool,
+    me: &Path,
+    work: &Path,
+    scene: &Scene,
+    progress: &Progress,
+) -> anyhow::Result<PingPong> {
+    let slug = if event { "raw-event" } else { "raw-busy-poll" };
+    let prefix = format!("bench{}-{slug}", std::process::id());
+    let dir = work.join(slug);
+    std::fs::create_dir_all(&dir)?;
+    progress.announce(slug);
+    let names = ServiceNames::new(&prefix)?;
+    let node = services::create_node_with_signals::<ipc::Service>(
+        &names,
+        "bench",
+        SignalHandlingMode::Disabled,
+    )?;
+    let publisher = services::frames(&node, &names)?
+        .publisher_builder()
+        .create()
+        .context("creating the ping publisher")?;
+    let frame_notifier = services::wake_event(&node, &names.frames())?
+        .notifier_builder()
+        .create()
+        .context("creating the ping notifier")?;
+    let subscriber = services::screws(&node, &names)?
+        .subscriber_builder()
+        .create()
+        .context("creating the pong subscriber")?;
+    let listener = services::wake_event(&node, &names.screw())?
+        .listener_builder()
+        .create()
+        .context("creating the pong listener")?;
+    let mut cmd = Command::new(me);
+    cmd.arg("bench-source")
+        .arg("--echo")
+        .args(["--prefix", &prefix])
+        .args([
+            "--max-seconds",
+            &(args.seconds + args.warmup + 60.0).to_string(),
+        ]);
+    if event {
+        cmd.arg("--event");
+    }
+    let mut echo = Child::spawn("echo", cmd, &dir)?;
+    // Wait until the echo's subscriber is connected, then warm up.
+    let until = Instant::now() + Duration::from_secs(10);
+    while frames_subscribers(&node, &names)? == 0 {
+        echo.ensure_running()?;
+        if Instant::now() >= until {
+            bail!(
+                "the echo process did not subscribe within 10 s; see {}",
+                echo.log_path().display()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let mut template = FeatureFrame::EMPTY;
+    let (r, t) = Scene::pose_at(0.0);
+    scene.project(&r, &t, &mut template);
+    let ports = measure::PingPorts {
+        publisher: &publisher,
+        frame_notifier: &frame_notifier,
+        subscriber: &subscriber,
+        listener: event.then_some(&listener),
+    };
+    measure::ping_pong(&ports, &template, args.rate, args.warmup, &mut |_| {})?;
+    let result = measure::ping_pong(&ports, &template, args.rate, args.seconds, &mut |f| {
+        progress.draw(slug, f)
+    })?;
+    echo.ensure_running()?;
+    echo.stop(Duration::from_secs(3))?;
+    Ok(result)
+}
+
+fn frames_subscribers(node: &Node<ipc::Service>, names: &ServiceNames) -> anyhow::Result<usize> {
+    let svc = services::frames(node, names)?;
+    Ok(svc.dynamic_config().number_of_subscribers())
+}
+
+fn run_bare_loop(
+    args: &Args,
+    daemon_bin: &Path,
+    work: &Path,
+    progress: &Progress,
+) -> anyhow::Result<BareLoop> {
+    let dir = work.join("bare-loop");
+    std::fs::create_dir_all(&dir)?;
+    let prefix = format!("bench{}-bare", std::process::id());
+    let cfg_path = dir.join("daemon.toml");
+    std::fs::write(&cfg_path, daemon_config(args, Mode::Clock, &prefix, &dir))?;
+    progress.announce("bare loop");
+    progress.draw("bare loop (viservo-daemon)", 0.0);
+    let output = Command::new(daemon_bin)
+        .arg("--config")
+        .arg(&cfg_path)
+        .args(["--bare-loop", &args.seconds.to_string(), "--json"])
+        .env("IOX2_LOG_LEVEL", "error")
+        .output()
+        .with_context(|| format!("running {} --bare-loop", daemon_bin.display()))?;
+    progress.draw("bare loop (viservo-daemon)", 1.0);
+    if !output.status.success() {
+        bail!(
+            "viservo-daemon --bare-loop failed ({}): {}",
+            output.status,
+            String::from_utf8_lossy(&output.stderr)
+        );
+    }
+    let text = String::from_utf8_lossy(&output.stdout);
+    let v: Value = text
+        .lines()
+        .rev()
+        .find_map(|l| serde_json::from_str(l.trim()).ok())
+        .with_context(|| format!("no JSON object in the bare loop's output: {text}"))?;
+    let l = &v["lateness_us"];
+    let f = |k: &str| l[k].as_f64().unwrap_or(f64::NAN);
+    Ok(BareLoop {
+        lateness: Summary {
+            p50: f("p50"),
+            p90: f("p90"),
+            p99: f("p99"),
+            p999: f("p999"),
+            max: f("max"),
+            count: l["count"].as_u64().unwrap_or(0),
+        },
+        deadline_misses: v["deadline_misses"].as_u64().unwrap_or(0),
+        cycles: v["cycles"].as_u64().unwrap_or(0),
+    })
+}

@@ -1,0 +1,371 @@
+//! The results of a bench run: per-mode figures, the JSON object, the tables and the `--out`
+//! directory.
+
+use std::io::Write;
+use std::path::Path;
+
+use serde_json::{json, Value};
+use viservo_protocol::DaemonStatus;
+
+use super::measure::{PingPong, ScrewSamples};
+use super::report::{self, Row};
+use super::stats::{Latency, Summary};
+use super::{Args, Mode};
+
+/// Everything measured in one daemon mode.
+pub struct ModeResult {
+    pub mode: Mode,
+    pub samples: ScrewSamples,
+    /// Lateness of the cycle start after its deadline (clock, from telemetry) or after its
+    /// frame's publication (frame modes, from the screws).
+    pub lateness: Summary,
+    pub lateness_source: &'static str,
+    pub status_delta: StatusDelta,
+    pub daemon_exit: String,
+}
+
+/// Counter increments of the daemon's status over the measured window.
+#[derive(Default, Clone, Copy)]
+pub struct StatusDelta {
+    pub seen: bool,
+    pub cycles: u64,
+    pub deadline_misses: u64,
+    pub over_budget: u64,
+    pub frames_received: u64,
+    pub frames_skipped: u64,
+    pub invalid_frames: u64,
+    pub stale_cycles: u64,
+    pub telemetry_dropped: u64,
+    pub allocations: u64,
+    /// The daemon's own lateness figures at the end (since start; p50/p99/max only).
+    pub lateness_p50_us: f64,
+    pub lateness_p99_us: f64,
+    pub lateness_max_us: f64,
+}
+
+impl StatusDelta {
+    pub fn between(a: &DaemonStatus, b: &DaemonStatus) -> Self {
+        let (x, y) = (&a.stats, &b.stats);
+        StatusDelta {
+            seen: true,
+            cycles: y.cycles.saturating_sub(x.cycles),
+            deadline_misses: y.deadline_misses.saturating_sub(x.deadline_misses),
+            over_budget: y.over_budget.saturating_sub(x.over_budget),
+            frames_received: y.frames_received.saturating_sub(x.frames_received),
+            frames_skipped: y.frames_skipped.saturating_sub(x.frames_skipped),
+            invalid_frames: y.invalid_frames.saturating_sub(x.invalid_frames),
+            stale_cycles: y.stale_cycles.saturating_sub(x.stale_cycles),
+            telemetry_dropped: y.telemetry_dropped.saturating_sub(x.telemetry_dropped),
+            allocations: y
+                .allocations_in_cycles
+                .saturating_sub(x.allocations_in_cycles),
+            lateness_p50_us: y.lateness_p50_ns as f64 / 1e3,
+            lateness_p99_us: y.lateness_p99_ns as f64 / 1e3,
+            lateness_max_us: y.lateness_max_ns as f64 / 1e3,
+        }
+    }
+
+    pub fn allocations_per_cycle(&self) -> f64 {
+        if self.seen && self.cycles > 0 {
+            self.allocations as f64 / self.cycles as f64
+        } else {
+            f64::NAN
+        }
+    }
+}
+
+/// The machine's own loop: `viservo-daemon --bare-loop`.
+pub struct BareLoop {
+    pub lateness: Summary,
+    pub deadline_misses: u64,
+    pub cycles: u64,
+}
+
+fn ratio(a: f64, b: f64) -> f64 {
+    if b > 0.0 && a.is_finite() && b.is_finite() {
+        a / b
+    } else {
+        f64::NAN
+    }
+}
+
+fn mode_json(m: &ModeResult, raw_for_mode: &PingPong) -> Value {
+    let s = &m.samples;
+    let d = &m.status_delta;
+    let e2e = s.end_to_end.summary();
+    let compute = s.compute.summary();
+    let raw = raw_for_mode.rtt.summary();
+    let bound = 2.0 * raw.p99 + compute.p99;
+    // The daemon's counters are unknown (null), not zero, when no fresh status arrived.
+    let counter = |v: u64| if d.seen { json!(v) } else { Value::Null };
+    json!({
+        "end_to_end_us": e2e,
+        "frame_to_screw_publish_us": s.frame_to_screw_publish.summary(),
+        "compute_us": compute,
+        "receive_us": s.receive.summary(),
+        "estimation_us": s.estimation.summary(),
+        "control_us": s.control.summary(),
+        "publish_us": s.publish.summary(),
+        "daemon_lateness_us": m.lateness,
+        "daemon_lateness_source": m.lateness_source,
+        "frame_age_us": s.frame_age.summary(),
+        "cycle_period_us": s.cycle_period.summary(),
+        "screws": s.screws,
+        "screws_by_status": s.by_status,
+        "screws_missed_by_receiver": s.screws_missed,
+        "screws_observed_late": s.observed_late,
+        "frames_unanswered": s.frames_unanswered,
+        "status_seen": d.seen,
+        "cycles": counter(d.cycles),
+        "deadline_misses": counter(d.deadline_misses),
+        "over_budget": counter(d.over_budget),
+        "frames_received": counter(d.frames_received),
+        "frames_skipped": counter(d.frames_skipped),
+        "invalid_frames": counter(d.invalid_frames),
+        "stale_cycles": counter(d.stale_cycles),
+        "telemetry_dropped": counter(d.telemetry_dropped),
+        "allocations_in_cycles": counter(d.allocations),
+        "allocations_per_cycle": d.allocations_per_cycle(),
+        "end_to_end_p99_over_raw_rtt_p99": ratio(e2e.p99, raw.p99),
+        "end_to_end_p99_bound_us": bound,
+        "end_to_end_p99_within_bound": e2e.p99 <= bound,
+        "daemon_exit": m.daemon_exit,
+    })
+}
+
+/// The transport baseline a mode compares to: the event round trip for the event mode, the
+/// busy-poll one otherwise.
+fn raw_for<'a>(mode: Mode, busy: &'a PingPong, event: &'a PingPong) -> &'a PingPong {
+    match mode {
+        Mode::FrameEvent => event,
+        _ => busy,
+    }
+}
+
+pub fn build_json(
+    args: &Args,
+    modes: &[ModeResult],
+    raw_busy: &PingPong,
+    raw_event: &PingPong,
+    bare: &BareLoop,
+) -> Value {
+    let mut per_mode = serde_json::Map::new();
+    for m in modes {
+        let raw = raw_for(m.mode, raw_busy, raw_event);
+        per_mode.insert(m.mode.slug().into(), mode_json(m, raw));
+    }
+    // The headline figures are those of the default mode (frame busy-poll) when it ran.
+    let main = modes
+        .iter()
+        .find(|m| m.mode == Mode::FrameBusyPoll)
+        .or(modes.first());
+    let main_json = main
+        .map(|m| per_mode[m.mode.slug()].clone())
+        .unwrap_or(Value::Null);
+    let lat = main.map(|m| m.lateness).unwrap_or(Summary::UNMEASURED);
+    let (cpus, load) = machine();
+    json!({
+        "config": {
+            "rate_hz": args.rate, "seconds": args.seconds, "points": args.points,
+            "law": format!("{:?}", args.law), "warmup_s": args.warmup,
+            "modes": args.modes.iter().map(|m| m.slug()).collect::<Vec<_>>(),
+        },
+        "machine": { "cpus": cpus, "loadavg_1min": load },
+        "headline_mode": main.map(|m| m.mode.slug()),
+        "end_to_end_us": main_json["end_to_end_us"],
+        "compute_us": main_json["compute_us"],
+        "daemon_lateness_us": lat,
+        "deadline_misses": main_json["deadline_misses"],
+        "frames_skipped": main_json["frames_skipped"],
+        "allocations_per_cycle": main_json["allocations_per_cycle"],
+        "raw_rtt_us": raw_busy.rtt.summary(),
+        "raw_rtt_lost": raw_busy.lost,
+        "raw_rtt_event_us": raw_event.rtt.summary(),
+        "raw_rtt_event_lost": raw_event.lost,
+        "bare_loop_lateness_us": bare.lateness,
+        "bare_loop_deadline_misses": bare.deadline_misses,
+        "bare_loop_cycles": bare.cycles,
+        "daemon_lateness_p99_over_bare_loop_p99": ratio(lat.p99, bare.lateness.p99),
+        "modes": per_mode,
+    })
+}
+
+/// Online CPUs and the 1-minute load average (the bench shares the machine; say how busy).
+fn machine() -> (usize, f64) {
+    let cpus = std::thread::available_parallelism().map_or(0, |n| n.get());
+    let load = std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|s| s.split_whitespace().next().and_then(|x| x.parse().ok()))
+        .unwrap_or(f64::NAN);
+    (cpus, load)
+}
+
+pub fn print_tables(
+    o: &mut impl Write,
+    args: &Args,
+    modes: &[ModeResult],
+    raw_busy: &PingPong,
+    raw_event: &PingPong,
+    bare: &BareLoop,
+    summary: &Value,
+) -> anyhow::Result<()> {
+    writeln!(
+        o,
+        "viservo bench: {} Hz, {} points, law {:?}, {} s per phase (machine: {} CPUs, load {})",
+        args.rate,
+        args.points,
+        args.law,
+        args.seconds,
+        summary["machine"]["cpus"],
+        summary["machine"]["loadavg_1min"]
+    )?;
+    report::print_table(
+        o,
+        "baselines",
+        &[
+            Row {
+                label: "raw iceoryx2 RTT, busy-poll",
+                summary: raw_busy.rtt.summary(),
+            },
+            Row {
+                label: "raw iceoryx2 RTT, event",
+                summary: raw_event.rtt.summary(),
+            },
+            Row {
+                label: "bare loop lateness",
+                summary: bare.lateness,
+            },
+        ],
+    )?;
+    writeln!(
+        o,
+        "  raw pongs lost: busy {} event {}; bare loop: {} cycles, {} deadline misses",
+        raw_busy.lost, raw_event.lost, bare.cycles, bare.deadline_misses
+    )?;
+    for m in modes {
+        let s = &m.samples;
+        let d = &m.status_delta;
+        let mj = &summary["modes"][m.mode.slug()];
+        let mut rows = vec![
+            Row {
+                label: "end to end (frame pub -> screw rx)",
+                summary: s.end_to_end.summary(),
+            },
+            Row {
+                label: "  frame pub -> screw pub",
+                summary: s.frame_to_screw_publish.summary(),
+            },
+            Row {
+                label: "  daemon cycle start -> publish",
+                summary: s.compute.summary(),
+            },
+            Row {
+                label: "    receive",
+                summary: s.receive.summary(),
+            },
+            Row {
+                label: "    estimation",
+                summary: s.estimation.summary(),
+            },
+            Row {
+                label: "    control",
+                summary: s.control.summary(),
+            },
+            Row {
+                label: "    publish",
+                summary: s.publish.summary(),
+            },
+            Row {
+                label: "lateness",
+                summary: m.lateness,
+            },
+            Row {
+                label: "cycle period",
+                summary: s.cycle_period.summary(),
+            },
+        ];
+        if m.mode == Mode::Clock {
+            rows.push(Row {
+                label: "frame age when used",
+                summary: s.frame_age.summary(),
+            });
+        }
+        report::print_table(o, &format!("daemon, mode {}", m.mode.slug()), &rows)?;
+        writeln!(o, "  lateness: {}", m.lateness_source)?;
+        writeln!(
+            o,
+            "  screws {} {:?}; missed by receiver {}, observed late {}; frames unanswered {}",
+            s.screws, s.by_status, s.screws_missed, s.observed_late, s.frames_unanswered
+        )?;
+        if d.seen {
+            writeln!(
+                o,
+                "  status over the window: cycles {}, deadline misses {}, over budget {}, frames skipped {}, allocations/cycle {:.3}",
+                d.cycles, d.deadline_misses, d.over_budget, d.frames_skipped, d.allocations_per_cycle()
+            )?;
+        } else {
+            writeln!(o, "  no daemon status received: counters unknown")?;
+        }
+        writeln!(
+            o,
+            "  e2e p99 / raw RTT p99 = {:.2}; bound 2 x raw p99 + compute p99 = {:.1} us: {}",
+            mj["end_to_end_p99_over_raw_rtt_p99"]
+                .as_f64()
+                .unwrap_or(f64::NAN),
+            mj["end_to_end_p99_bound_us"].as_f64().unwrap_or(f64::NAN),
+            if mj["end_to_end_p99_within_bound"].as_bool() == Some(true) {
+                "met"
+            } else {
+                "NOT met"
+            }
+        )?;
+    }
+    writeln!(
+        o,
+        "\ndaemon lateness p99 / bare loop p99 = {:.2}",
+        summary["daemon_lateness_p99_over_bare_loop_p99"]
+            .as_f64()
+            .unwrap_or(f64::NAN)
+    )?;
+    Ok(())
+}
+
+pub fn write_out(
+    out: &Path,
+    modes: &[ModeResult],
+    raw_busy: &PingPong,
+    raw_event: &PingPong,
+) -> anyhow::Result<()> {
+    let mut named: Vec<(String, &Latency)> = vec![
+        ("raw_rtt_busy_poll".into(), &raw_busy.rtt),
+        ("raw_rtt_event".into(), &raw_event.rtt),
+    ];
+    for m in modes {
+        let s = &m.samples;
+        let slug = m.mode.slug();
+        named.push((format!("{slug}_end_to_end"), &s.end_to_end));
+        named.push((format!("{slug}_compute"), &s.compute));
+        named.push((format!("{slug}_wake"), &s.wake));
+        named.push((format!("{slug}_frame_age"), &s.frame_age));
+        named.push((format!("{slug}_cycle_period"), &s.cycle_period));
+    }
+    let files = report::write_histograms(&out.join("hdr"), &named)?;
+    let plotted: Vec<(String, &Latency)> = named
+        .iter()
+        .filter(|(n, _)| {
+            n.starts_with("raw") || n.ends_with("end_to_end") || n.ends_with("compute")
+        })
+        .map(|(n, l)| (n.clone(), *l))
+        .collect();
+    report::plot_percentiles(
+        &out.join("latency.svg"),
+        "viservo bench: latency percentiles",
+        &plotted,
+    )?;
+    eprintln!(
+        "viservo bench: wrote {} histograms, latency.svg and bench.json under {}",
+        files.len(),
+        out.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,633 @@
+//! `viservo demo`: the README's main command. Starts `viservo-daemon` and `viservo-sim` (found
+//! next to this executable) under a service prefix of its own, teaches the sim's view as the
+//! goal, moves the sim ~50 deg and ~30 cm away, servos to convergence over IPC, prints a
+//! summary, writes the plots, and stops both processes with SIGTERM.
+//!
+//! Exit 0 only when the task converged: the daemon reports `Converged` (its measured image
+//! error under the threshold, 0.5 px by default) and the noise-free view at the sim's true pose
+//! is within that threshold of the goal too.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use hdrhistogram::Histogram;
+use nalgebra::Vector3;
+use viservo_geometry::{so3, Pose};
+use viservo_protocol::services;
+use viservo_protocol::{
+    monotonic_ns, FeatureFrame, GoalRequest, GoalSpec, PoseWire, ScrewStatus, SimOp, VelocityScrew,
+};
+
+use crate::cmd::goal::{apply_options, print_response, spec_from_frame, GoalOptionArgs};
+use crate::ipc::{pose_from_wire, pose_to_wire, pose_wire_from_args, Ipc, NotRunning};
+use crate::plots::{self, RunSeries};
+
+#[derive(clap::Args)]
+pub struct Args {
+    #[command(flatten)]
+    pub options: GoalOptionArgs,
+    /// Directory of the plots, the logs of both processes and their effective configs.
+    #[arg(long, default_value = "out/demo")]
+    pub out: PathBuf,
+    /// Print the summary as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+    /// The sim's configuration (its start pose is the taught goal) [config/sim.toml].
+    #[arg(long)]
+    pub sim_config: Option<PathBuf>,
+    /// The daemon's base configuration; the demo overrides its prefix, camera (the sim's,
+    /// i.e. a calibrated camera), library and telemetry paths [config/daemon.toml if present].
+    #[arg(long)]
+    pub daemon_config: Option<PathBuf>,
+    /// Start pose cMo (tx ty tz in m, theta-u in rad) instead of the default ~50 deg / 30 cm
+    /// displacement from the goal.
+    #[arg(long, num_args = 6, value_names = ["TX", "TY", "TZ", "RX", "RY", "RZ"], allow_negative_numbers = true)]
+    pub start: Option<Vec<f64>>,
+    /// Daemon cycle rate (Hz) [the daemon config's].
+    #[arg(long)]
+    pub rate: Option<f64>,
+    /// Pixel noise of the sim (px std) [the sim config's].
+    #[arg(long)]
+    pub noise: Option<f64>,
+    /// Carry the camera on the sim's 6-DOF arm (PUMA 560) instead of free-flying.
+    #[arg(long)]
+    pub eye_in_hand: bool,
+    /// Give up after this many seconds of servoing.
+    #[arg(long, default_value_t = 40.0)]
+    pub timeout: f64,
+    /// Service prefix (default: unique per run, so concurrent demos and tests never collide).
+    #[arg(long)]
+    pub prefix: Option<String>,
+}
+
+/// The default displacement of the start from the goal, as c*Mc (the start camera seen from
+/// the goal camera): 50 deg about an axis close to the optical axis, 30 cm mostly backwards.
+pub fn default_displacement() -> Pose {
+    let axis = Vector3::new(0.25, -0.2, 0.95).normalize();
+    let t = Vector3::new(0.12, -0.08, -0.26);
+    Pose::from_translation_theta_u(&(t * (0.3 / t.norm())), &(axis * 50f64.to_radians()))
+}
+
+/// cMo at the start from the goal's c*Mo and the displacement c*Mc: cMo = (c*Mc)^-1 c*Mo.
+pub fn start_pose(goal_c_m_o: &Pose, displacement: &Pose) -> Pose {
+    displacement.inverse().compose(goal_c_m_o)
+}
+
+/// The summary `--json` prints.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Summary {
+    pub converged: bool,
+    pub final_error_px: f64,
+    pub true_final_error_px: f64,
+    pub iterations: u64,
+    pub seconds: f64,
+    pub latency_p50_us: f64,
+    pub latency_p99_us: f64,
+    pub latency_max_us: f64,
+    pub deadline_misses: u64,
+    pub over_budget: u64,
+    pub allocations_in_cycles: u64,
+    pub start_rotation_deg: f64,
+    pub start_distance_m: f64,
+    pub prefix: String,
+    pub plots: Vec<PathBuf>,
+    pub reason: String,
+}
+
+pub fn run(args: Args) -> Result<i32> {
+    let prefix = args.prefix.clone().unwrap_or_else(|| {
+        format!(
+            "demo-{}-{}",
+            std::process::id(),
+            monotonic_ns() % 1_000_000_000
+        )
+    });
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let sim_cfg = locate_config(args.sim_config.as_deref(), "sim.toml")?
+        .context("config/sim.toml not found: pass --sim-config")?;
+    let daemon_base = locate_config(args.daemon_config.as_deref(), "daemon.toml")?;
+    let sim_path = write_sim_config(&sim_cfg, &args, &prefix)?;
+    let daemon_path = write_daemon_config(daemon_base.as_deref(), &sim_cfg, &args, &prefix)?;
+
+    let mut children = Children::default();
+    children.spawn("viservo-sim", &sim_path, &args.out)?;
+    children.spawn("viservo-daemon", &daemon_path, &args.out)?;
+    let result = servo(&args, &prefix);
+    // Stop both processes cleanly whatever happened (the daemon first: its last screw is zero).
+    let stopped = children.stop_all();
+    let mut summary = match result {
+        Ok(s) => s,
+        Err(e) => {
+            if e.downcast_ref::<NotRunning>().is_some() {
+                eprintln!("viservo demo: {e:#} (logs in {})", args.out.display());
+                return Ok(2);
+            }
+            return Err(e.context(format!("demo failed (logs in {})", args.out.display())));
+        }
+    };
+    if let Err(e) = stopped {
+        summary.reason = format!("{}; {e:#}", summary.reason);
+    }
+    if args.json {
+        println!("{}", serde_json::to_string(&summary)?);
+    } else {
+        print_summary(&summary);
+    }
+    Ok(if summary.converged { 0 } else { 1 })
+}
+
+fn print_summary(s: &Summary) {
+    println!(
+        "viservo demo: {} ({})",
+        if s.converged {
+            "converged"
+        } else {
+            "NOT converged"
+        },
+        s.reason
+    );
+    println!(
+        "  start: {:.1} deg, {:.3} m from the goal   prefix {}",
+        s.start_rotation_deg, s.start_distance_m, s.prefix
+    );
+    println!(
+        "  iterations {}   time {:.2} s   final image error {:.3} px (daemon), {:.3} px (true pose, noise-free)",
+        s.iterations, s.seconds, s.final_error_px, s.true_final_error_px
+    );
+    println!(
+        "  cycle latency (receive -> publish) p50 {:.1} us  p99 {:.1} us  max {:.1} us   deadline misses {}   over budget {}   allocations in cycles {}",
+        s.latency_p50_us, s.latency_p99_us, s.latency_max_us, s.deadline_misses, s.over_budget, s.allocations_in_cycles
+    );
+    for p in &s.plots {
+        println!("  plot: {}", p.display());
+    }
+}
+
+/// The config file `name`: the one given, else `config/NAME` in the working directory, else
+/// next to the workspace this executable was built in (target/<profile>/../../config).
+fn locate_config(given: Option<&Path>, name: &str) -> Result<Option<PathBuf>> {
+    if let Some(p) = given {
+        anyhow::ensure!(p.is_file(), "{} does not exist", p.display());
+        return Ok(Some(p.to_path_buf()));
+    }
+    let local = Path::new("config").join(name);
+    if local.is_file() {
+        return Ok(Some(local));
+    }
+    let exe = std::env::current_exe().context("locating this executable")?;
+    Ok(exe
+        .ancestors()
+        .skip(1)
+        .take(4)
+        .map(|d| d.join("config").join(name))
+        .find(|p| p.is_file()))
+}
+
+fn read_toml(path: &Path) -> Result<toml::Table> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    text.parse::<toml::Table>()
+        .with_context(|| format!("parsing {}", path.display()))
+}
+
+fn section<'a>(t: &'a mut toml::Table, name: &str) -> Result<&'a mut toml::Table> {
+    t.entry(name)
+        .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+        .as_table_mut()
+        .with_context(|| format!("`{name}` is not a table"))
+}
+
+fn write_sim_config(base: &Path, args: &Args, prefix: &str) -> Result<PathBuf> {
+    let mut t = read_toml(base)?;
+    t.insert("service_prefix".into(), prefix.into());
+    if let Some(n) = args.noise {
+        section(&mut t, "noise")?.insert("pixel_std".into(), n.into());
+    }
+    // The sim records its true pose next to the daemon's telemetry (`viservo plot DIR`).
+    let tel = section(&mut t, "telemetry")?;
+    tel.insert("enabled".into(), true.into());
+    tel.insert(
+        "dir".into(),
+        args.out.join("telemetry").display().to_string().into(),
+    );
+    if args.eye_in_hand {
+        section(&mut t, "robot")?.insert("mode".into(), "eye-in-hand".into());
+    }
+    let path = args.out.join("sim.toml");
+    std::fs::write(&path, toml::to_string(&t)?)
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(path)
+}
+
+fn write_daemon_config(
+    base: Option<&Path>,
+    sim: &Path,
+    args: &Args,
+    prefix: &str,
+) -> Result<PathBuf> {
+    let mut t = match base {
+        Some(p) => read_toml(p)?,
+        None => toml::Table::new(),
+    };
+    section(&mut t, "service")?.insert("prefix".into(), prefix.into());
+    let sim_t = read_toml(sim)?;
+    let cam = sim_t
+        .get("camera")
+        .and_then(|c| c.as_table())
+        .context("sim config has no [camera]")?;
+    let dcam = section(&mut t, "camera")?;
+    for key in ["fx", "fy", "cx", "cy", "skew"] {
+        if let Some(v) = cam.get(key) {
+            dcam.insert(key.into(), v.clone());
+        }
+    }
+    let lib = args.out.join("demo-goals.sqlite");
+    // A fresh library per run: the demo must not depend on an earlier one.
+    let _ = std::fs::remove_file(&lib);
+    section(&mut t, "library")?.insert("path".into(), lib.display().to_string().into());
+    section(&mut t, "telemetry")?.insert(
+        "dir".into(),
+        args.out.join("telemetry").display().to_string().into(),
+    );
+    if let Some(r) = args.rate {
+        section(&mut t, "schedule")?.insert("rate_hz".into(), r.into());
+    }
+    let path = args.out.join("daemon.toml");
+    std::fs::write(&path, toml::to_string(&t)?)
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(path)
+}
+
+/// The daemon and sim child processes; stopped with SIGTERM (then SIGKILL after 5 s).
+#[derive(Default)]
+struct Children {
+    procs: Vec<(String, Child)>,
+}
+
+impl Children {
+    fn spawn(&mut self, bin: &str, config: &Path, out: &Path) -> Result<()> {
+        let path = locate_binary(bin)?;
+        let log = std::fs::File::create(out.join(format!("{bin}.log")))
+            .with_context(|| format!("creating the log of {bin}"))?;
+        let child = Command::new(&path)
+            .arg("--config")
+            .arg(config)
+            .stdin(Stdio::null())
+            .stdout(log.try_clone()?)
+            .stderr(log)
+            .spawn()
+            .with_context(|| format!("starting {}", path.display()))?;
+        self.procs.push((bin.to_string(), child));
+        Ok(())
+    }
+
+    /// SIGTERM to each, newest first (the daemon before the sim), and wait.
+    fn stop_all(&mut self) -> Result<()> {
+        let mut problems = Vec::new();
+        while let Some((name, mut child)) = self.procs.pop() {
+            match terminate(&mut child, Duration::from_secs(5)) {
+                Ok(Some(0)) => {}
+                Ok(Some(code)) => problems.push(format!("{name} exited with {code}")),
+                Ok(None) => problems.push(format!("{name} ignored SIGTERM and was killed")),
+                Err(e) => problems.push(format!("{name}: {e:#}")),
+            }
+        }
+        if problems.is_empty() {
+            Ok(())
+        } else {
+            bail!("{}", problems.join("; "))
+        }
+    }
+}
+
+impl Drop for Children {
+    fn drop(&mut self) {
+        let _ = self.stop_all();
+    }
+}
+
+/// SIGTERM, wait up to `grace`, then SIGKILL. The exit code, or None when it had to be killed
+/// (or died of a signal).
+fn terminate(child: &mut Child, grace: Duration) -> Result<Option<i32>> {
+    if let Some(status) = child.try_wait()? {
+        return Ok(status.code());
+    }
+    // SAFETY: kill(2) on the pid of our own child, which has not been reaped yet.
+    unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
+    let deadline = Instant::now() + grace;
+    while Instant::now() < deadline {
+        if let Some(status) = child.try_wait()? {
+            return Ok(status.code());
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    child.kill()?;
+    child.wait()?;
+    Ok(None)
+}
+
+/// A sibling binary: next to this executable (or its parent, for test executables in deps/),
+/// or in the directory named by VISERVO_BIN_DIR.
+fn locate_binary(name: &str) -> Result<PathBuf> {
+    let mut dirs = Vec::new();
+    if let Some(d) = std::env::var_os("VISERVO_BIN_DIR") {
+        dirs.push(PathBuf::from(d));
+    }
+    let exe = std::env::current_exe().context("locating this executable")?;
+    dirs.extend(exe.ancestors().skip(1).take(2).map(Path::to_path_buf));
+    dirs.iter()
+        .map(|d| d.join(name))
+        .find(|p| p.is_file())
+        .with_context(|| {
+            format!(
+                "{name} not found next to {} (build the whole workspace: `cargo build --release`)",
+                exe.display()
+            )
+        })
+}
+
+/// Retries `f` until it succeeds or `timeout` passes (the processes are starting).
+fn retry<T>(timeout: Duration, mut f: impl FnMut() -> Result<T>) -> Result<T> {
+    let deadline = Instant::now() + timeout;
+    loop {
+        match f() {
+            Ok(v) => return Ok(v),
+            Err(e) if Instant::now() >= deadline => return Err(e),
+            Err(_) => std::thread::sleep(Duration::from_millis(50)),
+        }
+    }
+}
+
+/// Largest pixel distance between a view and the goal over the goal's points (a goal point
+/// missing from the view counts as infinite).
+pub fn max_pixel_error(view: &FeatureFrame, goal: &GoalSpec) -> f64 {
+    goal.goal
+        .points()
+        .iter()
+        .map(|g| {
+            view.points()
+                .iter()
+                .find(|p| p.id == g.id && p.is_valid())
+                .map(|p| ((p.u - g.u).powi(2) + (p.v - g.v).powi(2)).sqrt())
+                .unwrap_or(f64::INFINITY)
+        })
+        .fold(0.0, f64::max)
+}
+
+fn servo(args: &Args, prefix: &str) -> Result<Summary> {
+    let ipc = Ipc::new(prefix)?;
+    // Both processes up: the sim answers, the daemon publishes its status.
+    let startup = Duration::from_secs(15);
+    retry(startup, || {
+        ipc.sim_request(SimOp::GetPose, PoseWire::default())
+    })?;
+    let first_status = retry(startup, || ipc.status(Duration::from_millis(500)))?;
+    ipc.wait_goal_service(startup)?;
+
+    // Teach: the sim's current (start-up) view is the goal.
+    let taught = ipc.sim_request(SimOp::RenderCurrent, PoseWire::default())?;
+    anyhow::ensure!(
+        taught.ok != 0 && taught.n_frames > 0,
+        "the sim refused to render: {}",
+        taught.reason()
+    );
+    let goal_pose = pose_from_wire(&taught.pose);
+    let mut spec = spec_from_frame(&taught.frames[0], "demo: taught at the sim's start pose")?;
+    // Defaults of the demo: 2.5D, gain 1 (the daemon saturates the screw), d-hat* = the taught
+    // depth of the target origin, 0.5 px threshold; each overridable by a flag.
+    spec.options.gain = 1.0;
+    spec.options.depth_estimate = goal_pose.translation.z;
+    spec.options.convergence_px = 0.5;
+    apply_options(&mut spec.options, &args.options)?;
+    let threshold = spec.options.convergence_px;
+
+    // Move away: the start pose, checked to show every goal point.
+    let start = match &args.start {
+        Some(v) => pose_from_wire(&pose_wire_from_args(v)?),
+        None => start_pose(&goal_pose, &default_displacement()),
+    };
+    let shown = ipc.sim_request(SimOp::RenderAtPose, pose_to_wire(&start))?;
+    anyhow::ensure!(
+        shown.ok != 0,
+        "the sim refused the start pose: {}",
+        shown.reason()
+    );
+    let visible = max_pixel_error(&shown.frames[0], &spec);
+    anyhow::ensure!(
+        visible.is_finite(),
+        "a goal point is not visible from the start pose"
+    );
+    let displacement = goal_pose.compose(&start.inverse()); // c*Mc
+    let moved = ipc.sim_request(SimOp::SetPose, pose_to_wire(&start))?;
+    anyhow::ensure!(moved.ok != 0, "the sim refused to move: {}", moved.reason());
+
+    // Subscribe before the goal is set so the whole run is seen.
+    let screws = services::screws(ipc.node(), ipc.names())?;
+    let screw_sub = screws
+        .subscriber_builder()
+        .create()
+        .context("screw subscriber")?;
+    let frames = services::frames(ipc.node(), ipc.names())?;
+    let frame_sub = frames
+        .subscriber_builder()
+        .create()
+        .context("frame subscriber")?;
+    let poses = services::sim_pose(ipc.node(), ipc.names())?;
+    let pose_sub = poses
+        .subscriber_builder()
+        .create()
+        .context("pose subscriber")?;
+
+    let response = ipc.goal_request(GoalRequest::set_goal(spec))?;
+    if !response.is_accepted() {
+        bail!("the daemon rejected the demo goal: {}", response.reason());
+    }
+    if !args.json {
+        print_response("demo goal", &response);
+    }
+    let goal_id = response.goal_id;
+
+    let mut series = RunSeries::new(format!(
+        "viservo demo: {} law, {} points",
+        viservo_protocol::LawKind::from_u32(spec.options.law)
+            .map(|l| l.name())
+            .unwrap_or("?"),
+        spec.goal.n_points
+    ));
+    series.latency_label = "daemon cycle receive -> publish (us)".into();
+    series.image_size = Some((640.0, 480.0));
+    let mut latency = Histogram::<u64>::new_with_bounds(1, 10_000_000, 3)?;
+    let t0 = monotonic_ns();
+    let secs = |ns: u64| (ns as i64 - t0 as i64) as f64 * 1e-9;
+    let mut latest_frame: Option<FeatureFrame> = None;
+    let (mut iterations, mut converged_since, mut last_screw) =
+        (0u64, None::<u64>, None::<VelocityScrew>);
+    let mut pts: Vec<(u32, [f64; 2], [f64; 2])> = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs_f64(args.timeout.max(1.0));
+    let mut reason = String::from("timed out");
+    let converged = loop {
+        while let Some(f) = frame_sub.receive()? {
+            latest_frame = Some(*f);
+        }
+        while let Some(p) = pose_sub.receive()? {
+            let pose = pose_from_wire(&p.pose);
+            let centre = -(pose.rotation.transpose() * pose.translation);
+            series.push_camera(secs(p.stamp_ns), centre.into());
+        }
+        while let Some(s) = screw_sub.receive()? {
+            let s = *s;
+            if s.goal_id != goal_id {
+                continue;
+            }
+            iterations += 1;
+            let lat = (s.receive_ns > 0 && s.publish_ns >= s.receive_ns)
+                .then(|| (s.publish_ns - s.receive_ns) as f64 / 1e3);
+            if let Some(l) = lat {
+                latency.saturating_record((l * 1e3) as u64);
+            }
+            pts.clear();
+            if let Some(f) = &latest_frame {
+                for g in spec.goal.points() {
+                    let followed = f
+                        .points()
+                        .iter()
+                        .find(|p| p.id == g.id && p.is_valid())
+                        .map(|p| [p.u, p.v])
+                        .unwrap_or([f64::NAN; 2]);
+                    pts.push((g.id, followed, [g.u, g.v]));
+                }
+            }
+            series.push_sample(secs(s.publish_ns), &pts, s.error_norm, s.screw, lat);
+            match s.status() {
+                Some(ScrewStatus::Converged) if s.image_error_px < threshold => {
+                    converged_since.get_or_insert(s.publish_ns);
+                }
+                _ => converged_since = None,
+            }
+            last_screw = Some(s);
+        }
+        // Converged and staying so for 200 ms (noise can flicker the status at the threshold).
+        if let (Some(since), Some(s)) = (converged_since, last_screw) {
+            if s.publish_ns.saturating_sub(since) > 200_000_000 {
+                reason = "converged".into();
+                break true;
+            }
+        }
+        if Instant::now() >= deadline {
+            if let Some(s) = last_screw {
+                reason = format!(
+                    "timed out after {:.0} s, last status: {}",
+                    args.timeout,
+                    s.status().map(|x| x.name()).unwrap_or("unknown")
+                );
+            }
+            break false;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    };
+    let seconds = secs(last_screw.map(|s| s.publish_ns).unwrap_or(t0));
+
+    // Ground truth: the noise-free view at the sim's true pose against the goal.
+    let truth = ipc.sim_request(SimOp::RenderCurrent, PoseWire::default())?;
+    let true_error = max_pixel_error(&truth.frames[0], &spec);
+    let status = ipc.status(Duration::from_secs(2)).unwrap_or(first_status);
+    let stop = ipc.goal_request(GoalRequest::new(viservo_protocol::GoalOp::Stop));
+    if let Err(e) = stop {
+        eprintln!("viservo demo: stop request failed: {e:#}");
+    }
+    let converged = converged && true_error < threshold;
+    if !converged && reason == "converged" {
+        reason =
+            format!("the daemon reported convergence but the true error is {true_error:.3} px");
+    }
+    let plots = plots::render(&series, &args.out)?;
+    let us = |q: f64| latency.value_at_quantile(q) as f64 / 1e3;
+    Ok(Summary {
+        converged,
+        final_error_px: last_screw.map(|s| s.image_error_px).unwrap_or(f64::NAN),
+        true_final_error_px: true_error,
+        iterations,
+        seconds,
+        latency_p50_us: us(0.5),
+        latency_p99_us: us(0.99),
+        latency_max_us: latency.max() as f64 / 1e3,
+        deadline_misses: status.stats.deadline_misses,
+        over_budget: status.stats.over_budget,
+        allocations_in_cycles: status.stats.allocations_in_cycles,
+        start_rotation_deg: so3::angle(&displacement.rotation).to_degrees(),
+        start_distance_m: displacement.translation.norm(),
+        prefix: prefix.to_string(),
+        plots,
+        reason,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use viservo_geometry::CameraIntrinsics;
+
+    #[test]
+    fn default_displacement_is_50_deg_and_30_cm() {
+        let d = default_displacement();
+        assert!((so3::angle(&d.rotation).to_degrees() - 50.0).abs() < 1e-9);
+        assert!((d.translation.norm() - 0.3).abs() < 1e-12);
+        // start_pose inverts it: c*Mo = c*Mc cMo.
+        let goal = Pose::from_translation_theta_u(&Vector3::new(0.0, 0.0, 0.5), &Vector3::zeros());
+        let back = d.compose(&start_pose(&goal, &d));
+        assert!((back.translation - goal.translation).norm() < 1e-12);
+    }
+
+    #[test]
+    fn shipped_target_is_in_view_at_the_default_start() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/sim.toml");
+        let t = read_toml(&path).unwrap();
+        let cam = t["camera"].as_table().unwrap();
+        let f = |k: &str| cam[k].as_float().unwrap();
+        let k = CameraIntrinsics::new(f("fx"), f("fy"), f("cx"), f("cy"), 0.0).unwrap();
+        let (w, h) = (
+            cam["width"].as_integer().unwrap() as f64,
+            cam["height"].as_integer().unwrap() as f64,
+        );
+        let sp = t["start_pose"].as_table().unwrap();
+        let v3 = |a: &toml::Value| {
+            let a = a.as_array().unwrap();
+            Vector3::new(
+                a[0].as_float().unwrap(),
+                a[1].as_float().unwrap(),
+                a[2].as_float().unwrap(),
+            )
+        };
+        let goal = Pose::from_translation_theta_u(&v3(&sp["t"]), &v3(&sp["theta_u"]));
+        let start = start_pose(&goal, &default_displacement());
+        let margin = 20.0;
+        for p in t["target"]["points"].as_array().unwrap() {
+            let px = k.project(&start.transform_point(&v3(p))).unwrap();
+            assert!(
+                px.x > margin && px.x < w - margin && px.y > margin && px.y < h - margin,
+                "{px:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn max_pixel_error_counts_missing_points_as_infinite() {
+        let mut goal = GoalSpec::EMPTY;
+        goal.goal = viservo_protocol::ImagePoints::from_points(&[
+            viservo_protocol::FeaturePoint::new(1, 10.0, 10.0),
+            viservo_protocol::FeaturePoint::new(2, 20.0, 20.0),
+        ])
+        .unwrap();
+        let mut view = FeatureFrame::new(0, 0, 0);
+        view.push(viservo_protocol::FeaturePoint::new(2, 23.0, 24.0))
+            .unwrap();
+        view.push(viservo_protocol::FeaturePoint::new(1, 10.0, 10.0))
+            .unwrap();
+        assert!((max_pixel_error(&view, &goal) - 5.0).abs() < 1e-12);
+        view.points[0].valid = 0;
+        assert!(max_pixel_error(&view, &goal).is_infinite());
+    }
+}

@@ -1,0 +1,99 @@
+//! `viservo bench --json` end to end with the real daemon (short, low rate, event wake-up so
+//! nothing spins on the shared machine). Checks that every figure is present and counted,
+//! never how fast anything is.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+use serde_json::Value;
+
+fn daemon_binary() -> Option<PathBuf> {
+    let viservo = PathBuf::from(env!("CARGO_BIN_EXE_viservo"));
+    let daemon = viservo.parent()?.join("viservo-daemon");
+    daemon.is_file().then_some(daemon)
+}
+
+fn assert_distribution(v: &Value, name: &str) {
+    let d = &v[name];
+    for k in ["p50", "p90", "p99", "p999", "max"] {
+        assert!(d[k].as_f64().is_some_and(|x| x >= 0.0), "{name}.{k} in {d}");
+    }
+    assert!(
+        d["count"].as_u64().is_some_and(|n| n > 0),
+        "{name} has no samples: {d}"
+    );
+    assert!(
+        d["p50"].as_f64() <= d["p99"].as_f64(),
+        "{name} percentiles out of order"
+    );
+    assert!(
+        d["p99"].as_f64() <= d["max"].as_f64(),
+        "{name} percentiles out of order"
+    );
+}
+
+#[test]
+fn bench_json_carries_every_figure() {
+    let Some(daemon) = daemon_binary() else {
+        eprintln!("viservo-daemon is not built next to viservo: build it (cargo build -p viservo-daemon) to run this test");
+        return;
+    };
+    let out = std::env::temp_dir().join(format!("viservo-bench-test-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let result = Command::new(env!("CARGO_BIN_EXE_viservo"))
+        .args([
+            "bench",
+            "--json",
+            "--rate",
+            "200",
+            "--seconds",
+            "1",
+            "--warmup",
+            "0.3",
+        ])
+        .args(["--modes", "frame-event,clock"])
+        .arg("--daemon")
+        .arg(&daemon)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .expect("run viservo bench");
+    let stderr = String::from_utf8_lossy(&result.stderr);
+    assert!(result.status.success(), "bench failed: {stderr}");
+    let v: Value = serde_json::from_slice(&result.stdout).expect("one JSON object on stdout");
+    for name in [
+        "end_to_end_us",
+        "compute_us",
+        "daemon_lateness_us",
+        "raw_rtt_us",
+        "raw_rtt_event_us",
+        "bare_loop_lateness_us",
+    ] {
+        assert_distribution(&v, name);
+    }
+    assert!(v["deadline_misses"].is_u64(), "{}", v["deadline_misses"]);
+    assert!(
+        v["allocations_per_cycle"].is_number(),
+        "{}",
+        v["allocations_per_cycle"]
+    );
+    assert_eq!(v["headline_mode"], "frame-event");
+    let clock = &v["modes"]["clock"];
+    assert_distribution(clock, "frame_age_us");
+    assert_distribution(clock, "cycle_period_us");
+    // --out: the HDR histograms, the plot and the JSON.
+    assert!(out.join("latency.svg").is_file());
+    assert!(out.join("bench.json").is_file());
+    assert!(out.join("hdr/frame-event_end_to_end.hdr").is_file());
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn bench_rejects_too_few_points() {
+    let result = Command::new(env!("CARGO_BIN_EXE_viservo"))
+        .args(["bench", "--points", "3"])
+        .output()
+        .expect("run viservo bench");
+    assert_eq!(result.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&result.stderr).contains("--points"));
+}

@@ -1,0 +1,76 @@
+//! `viservo compare-estimators --quick`: writes the CSV and the plots, and reproduces the
+//! robust part of Malis's claims (Sec. 5.1-5.2.1): on a planar target HL is far more accurate
+//! than EL (whose epipole is undefined), and under pure rotation HL beats VP.
+
+use std::collections::HashMap;
+use std::process::Command;
+
+#[test]
+fn quick_comparison_writes_csv_and_plots() {
+    let dir = std::env::temp_dir().join(format!("viservo-compare-{}", std::process::id()));
+    let out = Command::new(env!("CARGO_BIN_EXE_viservo"))
+        .args([
+            "compare-estimators",
+            "--quick",
+            "--samples",
+            "12",
+            "--seed",
+            "3",
+            "--out",
+        ])
+        .arg(&dir)
+        .output()
+        .expect("run viservo");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("Claims"), "{stdout}");
+    let csv = std::fs::read_to_string(dir.join("compare_estimators.csv")).expect("csv");
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    // (case, n, estimator) -> rotation median
+    let mut rot = HashMap::new();
+    let mut rows = 0;
+    for line in lines {
+        let f: Vec<&str> = line.split(',').collect();
+        assert_eq!(f.len(), header.len(), "{line}");
+        let n: usize = f[col("n")].parse().unwrap();
+        rot.insert(
+            (
+                f[col("case")].to_string(),
+                n,
+                f[col("estimator")].to_string(),
+            ),
+            f[col("rot_median_deg")].parse::<f64>().unwrap(),
+        );
+        rows += 1;
+    }
+    assert_eq!(rows, 5 * 4 * 5, "5 cases x 4 sizes x 5 estimators");
+    for case in [
+        "planar",
+        "null-rotation",
+        "pure-rotation",
+        "pure-translation",
+        "generic",
+    ] {
+        assert!(dir.join(format!("{case}.svg")).exists(), "{case}.svg");
+    }
+    let get = |case: &str, n: usize, e: &str| rot[&(case.to_string(), n, e.to_string())];
+    for n in [8, 12, 20, 28] {
+        assert!(
+            get("planar", n, "HL") < 0.5 * get("planar", n, "EL"),
+            "planar N = {n}"
+        );
+    }
+    for n in [12, 20, 28] {
+        assert!(
+            get("pure-rotation", n, "HL") < get("pure-rotation", n, "VP"),
+            "pure rotation N = {n}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,0 +1,203 @@
+//! The goal service's logic, without IPC: validate each request, answer accepted/rejected
+//! with a reason, build tasks off the servo thread and hand them over through a bounded
+//! channel; old tasks come back through another channel and are dropped here.
+
+use crossbeam::channel::{Receiver, Sender, TrySendError};
+use viservo_protocol::{
+    text, GoalOp, GoalRequest, GoalResponse, GoalSpec, RejectCode, MAX_LIST_NAMES, PROTOCOL_VERSION,
+};
+
+use crate::library::{check_name, Library, LibraryError};
+use crate::task::{build_task, Rejection, Task, TaskDefaults};
+
+/// What the goal side asks the servo thread to do between two cycles.
+pub enum Command {
+    SetTask(Box<Task>),
+    Stop,
+}
+
+pub struct GoalHandler {
+    defaults: TaskDefaults,
+    library: Library,
+    commands: Sender<Command>,
+    retired: Receiver<Box<Task>>,
+    last_goal_id: u64,
+}
+
+fn unix_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
+fn library_rejection(e: LibraryError) -> Rejection {
+    match e {
+        LibraryError::Exists(_) | LibraryError::InvalidName(_) => {
+            Rejection::new(RejectCode::InvalidName, e.to_string())
+        }
+        _ => Rejection::new(RejectCode::Library, e.to_string()),
+    }
+}
+
+impl GoalHandler {
+    pub fn new(
+        defaults: TaskDefaults,
+        library: Library,
+        commands: Sender<Command>,
+        retired: Receiver<Box<Task>>,
+    ) -> Self {
+        Self {
+            defaults,
+            library,
+            commands,
+            retired,
+            last_goal_id: 0,
+        }
+    }
+
+    /// Drops the tasks the servo thread handed back (here, off the servo thread).
+    pub fn collect_retired(&mut self) -> usize {
+        self.retired.try_iter().count()
+    }
+
+    /// Answers one request.
+    pub fn handle(&mut self, req: &GoalRequest) -> GoalResponse {
+        let mut response = match self.dispatch(req) {
+            Ok(r) => r,
+            Err(rej) => GoalResponse::reject(req.op, rej.code, &rej.reason),
+        };
+        response.name = req.name;
+        response
+    }
+
+    fn dispatch(&mut self, req: &GoalRequest) -> Result<GoalResponse, Rejection> {
+        if req.version != PROTOCOL_VERSION {
+            return Err(Rejection::new(
+                RejectCode::VersionMismatch,
+                format!(
+                    "protocol version {} (daemon speaks {PROTOCOL_VERSION})",
+                    req.version
+                ),
+            ));
+        }
+        let op = req.op().ok_or_else(|| {
+            Rejection::new(RejectCode::UnknownValue, format!("unknown op {}", req.op))
+        })?;
+        let name = || {
+            req.name()
+                .map_err(|e| Rejection::new(RejectCode::InvalidName, e.to_string()))
+                .and_then(|n| check_name(n).map(|_| n).map_err(library_rejection))
+        };
+        match op {
+            GoalOp::SetGoal => self.activate(req.op, &req.spec),
+            GoalOp::Stop => {
+                self.send(Command::Stop)?;
+                Ok(GoalResponse::accept(
+                    req.op,
+                    "stopped: zero screws until a new goal",
+                ))
+            }
+            GoalOp::LibraryList => {
+                let (names, total) = self
+                    .library
+                    .list(req.list_offset as usize, MAX_LIST_NAMES)
+                    .map_err(library_rejection)?;
+                let mut r = GoalResponse::accept(req.op, &format!("{total} goals"));
+                r.total_names = total as u32;
+                for (slot, n) in r.names.iter_mut().zip(&names) {
+                    *slot = text::encode_lossy(n);
+                }
+                r.n_names = names.len().min(MAX_LIST_NAMES) as u32;
+                Ok(r)
+            }
+            GoalOp::LibraryAdd => {
+                let name = name()?;
+                check_points(&req.spec)?;
+                self.library
+                    .add(name, &req.spec)
+                    .map_err(library_rejection)?;
+                Ok(GoalResponse::accept(req.op, &format!("stored `{name}`")))
+            }
+            GoalOp::LibraryShow => {
+                let name = name()?;
+                let spec = self.lookup(name)?;
+                let mut r = GoalResponse::accept(req.op, &format!("goal `{name}`"));
+                r.spec = spec;
+                Ok(r)
+            }
+            GoalOp::LibraryRemove => {
+                let name = name()?;
+                if self.library.remove(name).map_err(library_rejection)? {
+                    Ok(GoalResponse::accept(req.op, &format!("removed `{name}`")))
+                } else {
+                    Err(Rejection::new(
+                        RejectCode::NotFound,
+                        format!("no goal named `{name}`"),
+                    ))
+                }
+            }
+            GoalOp::LibraryActivate => {
+                let spec = self.lookup(name()?)?;
+                self.activate(req.op, &spec)
+            }
+        }
+    }
+
+    fn lookup(&self, name: &str) -> Result<GoalSpec, Rejection> {
+        self.library
+            .get(name)
+            .map_err(library_rejection)?
+            .ok_or_else(|| Rejection::new(RejectCode::NotFound, format!("no goal named `{name}`")))
+    }
+
+    fn activate(&mut self, op: u32, spec: &GoalSpec) -> Result<GoalResponse, Rejection> {
+        let goal_id = unix_ns().max(self.last_goal_id + 1);
+        let task = build_task(spec, &self.defaults, goal_id)?;
+        let (n, law) = (task.n, task.law_kind.name());
+        self.collect_retired();
+        self.send(Command::SetTask(Box::new(task)))?;
+        self.last_goal_id = goal_id;
+        let mut r = GoalResponse::accept(op, &format!("servoing to {n} points with the {law} law"));
+        r.goal_id = goal_id;
+        Ok(r)
+    }
+
+    fn send(&self, command: Command) -> Result<(), Rejection> {
+        self.commands.try_send(command).map_err(|e| match e {
+            TrySendError::Full(_) => Rejection::new(
+                RejectCode::Busy,
+                "the servo thread has not taken the previous command yet",
+            ),
+            TrySendError::Disconnected(_) => {
+                Rejection::new(RejectCode::Busy, "the daemon is shutting down")
+            }
+        })
+    }
+}
+
+/// Checks a goal's points before it is stored: 1..=64 valid, finite points with unique ids.
+fn check_points(spec: &GoalSpec) -> Result<(), Rejection> {
+    let n = spec.goal.n_points as usize;
+    if n == 0 || n > viservo_protocol::MAX_FRAME_POINTS {
+        return Err(Rejection::new(
+            RejectCode::PointCount,
+            format!("{n} goal points: 1..=64 are accepted"),
+        ));
+    }
+    let points = spec.goal.points();
+    for (i, p) in points.iter().enumerate() {
+        if !p.is_valid() || !p.u.is_finite() || !p.v.is_finite() {
+            return Err(Rejection::new(
+                RejectCode::InvalidValue,
+                format!("goal point {i} is invalid or not finite"),
+            ));
+        }
+        if points[..i].iter().any(|q| q.id == p.id) {
+            return Err(Rejection::new(
+                RejectCode::DuplicateIds,
+                format!("goal id {} appears twice", p.id),
+            ));
+        }
+    }
+    Ok(())
+}

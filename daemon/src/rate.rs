@@ -1,0 +1,199 @@
+//! The fixed-rate limiter of clock mode: absolute deadlines on CLOCK_MONOTONIC, sleep with
+//! clock_nanosleep(TIMER_ABSTIME) to just before the deadline, then spin to it only when
+//! spinning is allowed (thread pinned and not SCHED_FIFO: a FIFO thread that spins is
+//! throttled by the kernel, iceoryx2.md). Also the `--bare-loop` measurement.
+
+use serde::Serialize;
+use viservo_protocol::monotonic_ns;
+
+/// One wake-up of the limiter.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Tick {
+    /// The deadline this cycle belongs to.
+    pub deadline_ns: u64,
+    /// When the wait returned.
+    pub start_ns: u64,
+    /// Whole periods that passed without a cycle (the cycle before overran): each is a miss.
+    pub skipped_deadlines: u64,
+}
+
+impl Tick {
+    pub fn lateness_ns(&self) -> u64 {
+        self.start_ns.saturating_sub(self.deadline_ns)
+    }
+}
+
+/// Absolute-deadline rate limiter. Allocation-free.
+#[derive(Debug, Clone)]
+pub struct RateLimiter {
+    period_ns: u64,
+    spin_ns: u64,
+    spin: bool,
+    next_deadline_ns: u64,
+}
+
+/// Sleeps until CLOCK_MONOTONIC reaches `target_ns` (returns early only on a signal).
+pub fn sleep_until(target_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (target_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (target_ns % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: valid timespec, no remaining-time output with TIMER_ABSTIME. EINTR (a signal)
+    // just ends the sleep early; the caller re-checks the clock.
+    unsafe {
+        libc::clock_nanosleep(
+            libc::CLOCK_MONOTONIC,
+            libc::TIMER_ABSTIME,
+            &ts,
+            std::ptr::null_mut(),
+        );
+    }
+}
+
+impl RateLimiter {
+    /// First deadline one period after `start_ns`.
+    pub fn new(period_ns: u64, spin_ns: u64, spin: bool, start_ns: u64) -> Self {
+        Self {
+            period_ns,
+            spin_ns: spin_ns.min(period_ns),
+            spin,
+            next_deadline_ns: start_ns + period_ns,
+        }
+    }
+
+    pub fn period_ns(&self) -> u64 {
+        self.period_ns
+    }
+
+    /// Waits for the next deadline and returns it. When the caller overran past later
+    /// deadlines, those are skipped (counted) so the loop keeps its phase instead of bursting.
+    pub fn wait(&mut self) -> Tick {
+        let deadline = self.next_deadline_ns;
+        let sleep_target = if self.spin {
+            deadline.saturating_sub(self.spin_ns)
+        } else {
+            deadline
+        };
+        let mut now = monotonic_ns();
+        while now < sleep_target {
+            sleep_until(sleep_target);
+            now = monotonic_ns();
+        }
+        if self.spin {
+            while now < deadline {
+                std::hint::spin_loop();
+                now = monotonic_ns();
+            }
+        } else {
+            while now < deadline {
+                sleep_until(deadline);
+                now = monotonic_ns();
+            }
+        }
+        let behind = (now - deadline) / self.period_ns;
+        self.next_deadline_ns = deadline + (behind + 1) * self.period_ns;
+        Tick {
+            deadline_ns: deadline,
+            start_ns: now,
+            skipped_deadlines: behind,
+        }
+    }
+}
+
+/// Percentiles of a latency distribution, microseconds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Percentiles {
+    pub p50: f64,
+    pub p90: f64,
+    pub p99: f64,
+    pub p999: f64,
+    pub max: f64,
+    pub count: u64,
+}
+
+impl Percentiles {
+    pub fn from_histogram_ns(h: &hdrhistogram::Histogram<u64>) -> Self {
+        let us = |q: f64| h.value_at_quantile(q) as f64 / 1e3;
+        Self {
+            p50: us(0.5),
+            p90: us(0.9),
+            p99: us(0.99),
+            p999: us(0.999),
+            max: h.max() as f64 / 1e3,
+            count: h.len(),
+        }
+    }
+}
+
+/// What `--bare-loop` prints.
+#[derive(Debug, Clone, Serialize)]
+pub struct BareLoopReport {
+    pub rate_hz: f64,
+    pub seconds: f64,
+    pub spin: bool,
+    pub cycles: u64,
+    /// Cycles that started more than one period late, plus skipped deadlines.
+    pub deadline_misses: u64,
+    pub lateness_us: Percentiles,
+}
+
+/// Runs the limiter with no work for `seconds` and measures each wake-up's lateness.
+pub fn bare_loop(
+    rate_hz: f64,
+    spin_ns: u64,
+    spin: bool,
+    seconds: f64,
+) -> Result<BareLoopReport, hdrhistogram::CreationError> {
+    let period_ns = (1e9 / rate_hz).round() as u64;
+    let mut hist = hdrhistogram::Histogram::<u64>::new_with_bounds(1, 10_000_000_000, 3)?;
+    let start = monotonic_ns();
+    let end = start + (seconds * 1e9) as u64;
+    let mut limiter = RateLimiter::new(period_ns, spin_ns, spin, start);
+    let (mut cycles, mut misses) = (0u64, 0u64);
+    loop {
+        let tick = limiter.wait();
+        if tick.start_ns >= end {
+            break;
+        }
+        cycles += 1;
+        let late = tick.lateness_ns();
+        misses += tick.skipped_deadlines + u64::from(late > period_ns);
+        hist.saturating_record(late.max(1));
+    }
+    Ok(BareLoopReport {
+        rate_hz,
+        seconds,
+        spin,
+        cycles,
+        deadline_misses: misses,
+        lateness_us: Percentiles::from_histogram_ns(&hist),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn deadlines_advance_by_whole_periods_and_skip_when_overrun() {
+        let period = 2_000_000;
+        let start = monotonic_ns();
+        let mut l = RateLimiter::new(period, 0, false, start);
+        let a = l.wait();
+        assert_eq!(a.deadline_ns, start + period);
+        assert!(a.start_ns >= a.deadline_ns);
+        // Overrun to 2.5 periods past `a`: the next tick is the (late) deadline after `a`, and
+        // the deadlines that passed meanwhile are skipped and counted, keeping the phase.
+        sleep_until(a.deadline_ns + 2 * period + period / 2);
+        let b = l.wait();
+        assert_eq!(b.deadline_ns, a.deadline_ns + period);
+        assert!(b.lateness_ns() > period, "{b:?}");
+        assert!(b.skipped_deadlines >= 1, "{b:?}");
+        let c = l.wait();
+        assert_eq!(
+            c.deadline_ns,
+            b.deadline_ns + (b.skipped_deadlines + 1) * period
+        );
+        assert!(c.start_ns >= c.deadline_ns);
+    }
+}

@@ -1,0 +1,454 @@
+//! A servo task: a validated goal turned into a law that runs every cycle. Built off the servo
+//! thread (validation and construction may allocate), handed over boxed, stepped allocation-free.
+
+use nalgebra::{Vector2, Vector3};
+use viservo_control::law::ibvs::{Ibvs, IbvsConfig, IbvsDepth, InteractionAt, IBVS_MIN_POINTS};
+use viservo_control::law::saturation::Saturation;
+use viservo_control::pipeline::{self, Pipeline25d, PipelineConfig};
+use viservo_control::ControlError;
+use viservo_geometry::homography::Method;
+use viservo_geometry::CameraIntrinsics;
+use viservo_protocol::goal::INDEX_DEFAULT;
+use viservo_protocol::{
+    EstimatorKind, GoalSpec, InteractionKind, LawKind, MezouarCriterion, PlannerKind, RejectCode,
+    MAX_FRAME_POINTS,
+};
+
+use crate::config::{Config, Estimator};
+
+/// What one law step produced (filled in place by [`ServoLaw::step`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LawOutput {
+    /// The screw to send (already saturated), current camera frame.
+    pub screw: [f64; 6],
+    /// The saturation scaled the law's screw down.
+    pub saturated: bool,
+    /// The task error vector (`error_dim` components).
+    pub error: [f64; 6],
+    pub error_dim: u32,
+    pub error_norm: f64,
+    /// Largest goal-to-current image distance, pixels (through K-hat).
+    pub image_error_px: f64,
+    /// Estimated partial pose: theta-u of cR_c*, t/d*, n* (when `pose_valid`).
+    pub theta_u: [f64; 3],
+    pub t_over_d: [f64; 3],
+    pub normal: [f64; 3],
+    pub pose_valid: bool,
+}
+
+/// A control law as the servo cycle sees it. `step` must not allocate, lock, log or block.
+pub trait ServoLaw: Send {
+    /// One step from the current points (normalised with K-hat, in the goal's order).
+    fn step(&mut self, current: &[Vector2<f64>], out: &mut LawOutput) -> Result<(), ControlError>;
+}
+
+impl ServoLaw for Pipeline25d {
+    // Homography -> decomposition (Malis eq. 36-38) -> 2.5D law (Malis eq. 59-63) ->
+    // saturation, all inside the control crate's pipeline.
+    fn step(&mut self, current: &[Vector2<f64>], out: &mut LawOutput) -> Result<(), ControlError> {
+        let s = Pipeline25d::step(self, current)?;
+        out.screw = s.screw.into();
+        out.saturated = s.screw != s.screw_unsaturated;
+        out.error = s.error.into();
+        out.error_dim = 6;
+        out.error_norm = s.error_norm;
+        out.image_error_px = s.image_error_max_px;
+        out.theta_u = viservo_geometry::so3::log(&s.pose.rotation).into();
+        out.t_over_d = s.pose.t_over_d.into();
+        out.normal = s.pose.normal.into();
+        out.pose_valid = true;
+        Ok(())
+    }
+}
+
+/// A goal refused, with its code and a human-readable reason (off the hot path).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rejection {
+    pub code: RejectCode,
+    pub reason: String,
+}
+
+impl Rejection {
+    pub fn new(code: RejectCode, reason: impl Into<String>) -> Self {
+        Self {
+            code,
+            reason: reason.into(),
+        }
+    }
+}
+
+/// The daemon-side defaults a goal's options fall back to.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TaskDefaults {
+    pub camera: CameraIntrinsics,
+    pub camera_id: u32,
+    pub gain: f64,
+    pub depth_estimate: f64,
+    pub method: Method,
+    pub planar: Option<bool>,
+    pub convergence_px: f64,
+    pub max_linear: f64,
+    pub max_angular: f64,
+}
+
+impl TaskDefaults {
+    /// From a validated configuration.
+    pub fn from_config(cfg: &Config) -> Result<Self, ControlError> {
+        let c = &cfg.camera;
+        let camera = CameraIntrinsics::new(c.fx, c.fy, c.cx, c.cy, c.skew)?;
+        Ok(Self {
+            camera,
+            camera_id: c.id,
+            gain: cfg.control.gain,
+            depth_estimate: cfg.control.depth_estimate,
+            method: match cfg.control.estimator {
+                Estimator::Auto => Method::Auto,
+                Estimator::Hl => Method::Hl,
+                Estimator::Dlt => Method::Dlt,
+                Estimator::Vp => Method::Vp,
+                Estimator::El => Method::El,
+            },
+            planar: cfg.control.planar_target,
+            convergence_px: cfg.control.convergence_px,
+            max_linear: cfg.safety.max_linear,
+            max_angular: cfg.safety.max_angular,
+        })
+    }
+}
+
+/// A validated goal with its law, ready for the servo thread.
+pub struct Task {
+    /// Changes with every accepted goal (CLOCK_REALTIME ns at acceptance).
+    pub goal_id: u64,
+    pub law_kind: LawKind,
+    pub planner: PlannerKind,
+    pub camera_id: u32,
+    /// Goal feature ids and pixels, in the order the law expects the current points.
+    pub n: usize,
+    pub ids: [u32; MAX_FRAME_POINTS],
+    pub goal_px: [[f64; 2]; MAX_FRAME_POINTS],
+    /// Image error (px) below which the status is `Converged`.
+    pub convergence_px: f64,
+    /// K-hat, to normalise measured pixels.
+    pub camera: CameraIntrinsics,
+    law: Box<dyn ServoLaw>,
+}
+
+impl Task {
+    /// A task around any law (tests use a trivial one; the daemon uses [`build_task`]).
+    #[allow(clippy::too_many_arguments)]
+    pub fn with_law(
+        goal_id: u64,
+        law_kind: LawKind,
+        camera_id: u32,
+        goal: &[(u32, f64, f64)],
+        convergence_px: f64,
+        camera: CameraIntrinsics,
+        law: Box<dyn ServoLaw>,
+    ) -> Result<Self, Rejection> {
+        if goal.is_empty() || goal.len() > MAX_FRAME_POINTS {
+            return Err(Rejection::new(RejectCode::PointCount, "1..=64 goal points"));
+        }
+        let mut ids = [0; MAX_FRAME_POINTS];
+        let mut goal_px = [[0.0; 2]; MAX_FRAME_POINTS];
+        for (i, &(id, u, v)) in goal.iter().enumerate() {
+            ids[i] = id;
+            goal_px[i] = [u, v];
+        }
+        Ok(Self {
+            goal_id,
+            law_kind,
+            planner: PlannerKind::None,
+            camera_id,
+            n: goal.len(),
+            ids,
+            goal_px,
+            convergence_px,
+            camera,
+            law,
+        })
+    }
+
+    /// One law step (see [`ServoLaw::step`]).
+    pub fn step(
+        &mut self,
+        current: &[Vector2<f64>],
+        out: &mut LawOutput,
+    ) -> Result<(), ControlError> {
+        self.law.step(current, out)
+    }
+
+    pub fn ids(&self) -> &[u32] {
+        &self.ids[..self.n]
+    }
+}
+
+/// A numeric option: `<= 0` means the default, NaN/infinity is refused.
+fn option_or(value: f64, default: f64, field: &str) -> Result<f64, Rejection> {
+    if !value.is_finite() {
+        return Err(Rejection::new(
+            RejectCode::InvalidValue,
+            format!("option {field} is not finite"),
+        ));
+    }
+    Ok(if value > 0.0 { value } else { default })
+}
+
+/// The three goal points spanning the triangle of largest area (Malis Sec. 6.1 picks the
+/// reference plane this way when none is given). O(n^3) with n <= 64, at goal time only.
+fn largest_triangle(points: &[Vector2<f64>]) -> Option<[usize; 3]> {
+    let mut best = (0.0, None);
+    for a in 0..points.len() {
+        for b in a + 1..points.len() {
+            for c in b + 1..points.len() {
+                let (u, v) = (points[b] - points[a], points[c] - points[a]);
+                let area = (u.x * v.y - u.y * v.x).abs();
+                if area > best.0 {
+                    best = (area, Some([a, b, c]));
+                }
+            }
+        }
+    }
+    best.1
+}
+
+/// Validates a goal against the daemon's defaults and builds its task. Every refusal says
+/// which value is wrong and why.
+pub fn build_task(
+    spec: &GoalSpec,
+    defaults: &TaskDefaults,
+    goal_id: u64,
+) -> Result<Task, Rejection> {
+    use RejectCode as R;
+    if spec.camera_id != defaults.camera_id {
+        return Err(Rejection::new(
+            R::UnknownCamera,
+            format!(
+                "goal is for camera {}, this daemon serves camera {}",
+                spec.camera_id, defaults.camera_id
+            ),
+        ));
+    }
+    let o = &spec.options;
+    let law = LawKind::from_u32(o.law)
+        .ok_or_else(|| Rejection::new(R::UnknownValue, format!("unknown law {}", o.law)))?;
+    let planner = PlannerKind::from_u32(o.planner)
+        .ok_or_else(|| Rejection::new(R::UnknownValue, format!("unknown planner {}", o.planner)))?;
+    let estimator = EstimatorKind::from_u32(o.estimator).ok_or_else(|| {
+        Rejection::new(
+            R::UnknownValue,
+            format!("unknown estimator {}", o.estimator),
+        )
+    })?;
+    let Some(interaction) = InteractionKind::from_u32(o.interaction) else {
+        return Err(Rejection::new(
+            R::UnknownValue,
+            format!("unknown interaction {}", o.interaction),
+        ));
+    };
+    if MezouarCriterion::from_u32(o.criterion).is_none() {
+        return Err(Rejection::new(
+            R::UnknownValue,
+            format!("unknown criterion {}", o.criterion),
+        ));
+    }
+    if law == LawKind::Pbvs || planner != PlannerKind::None {
+        return Err(Rejection::new(
+            R::Unsupported,
+            format!(
+                "law {} with planner {} is not served by the daemon (it runs the image-fed 2.5D \
+                 law or IBVS, without planner; PBVS and the planners run in `viservo simulate`)",
+                law.name(),
+                planner.name()
+            ),
+        ));
+    }
+    if spec.n_relays != 0 {
+        return Err(Rejection::new(
+            R::Unsupported,
+            "relay images need the relay planner",
+        ));
+    }
+    let n = spec.goal.n_points as usize;
+    if n == 0 || n > MAX_FRAME_POINTS {
+        return Err(Rejection::new(
+            R::PointCount,
+            format!("{n} goal points: 1..=64 are accepted"),
+        ));
+    }
+    let points = &spec.goal.points[..n];
+    let mut goal_norm = [Vector2::zeros(); MAX_FRAME_POINTS];
+    let mut goal_px = [(0u32, 0.0, 0.0); MAX_FRAME_POINTS];
+    for (i, p) in points.iter().enumerate() {
+        if !p.is_valid() {
+            return Err(Rejection::new(
+                R::InvalidValue,
+                format!("goal point {i} (id {}) is flagged invalid", p.id),
+            ));
+        }
+        if !p.u.is_finite() || !p.v.is_finite() {
+            return Err(Rejection::new(
+                R::InvalidValue,
+                format!("goal point {i} (id {}) is not finite", p.id),
+            ));
+        }
+        if let Some(j) = points[..i].iter().position(|q| q.id == p.id) {
+            return Err(Rejection::new(
+                R::DuplicateIds,
+                format!("goal points {j} and {i} share id {}", p.id),
+            ));
+        }
+        goal_norm[i] = defaults.camera.pixel_to_normalized(&Vector2::new(p.u, p.v));
+        goal_px[i] = (p.id, p.u, p.v);
+    }
+    let max_linear =
+        option_or(o.max_linear, defaults.max_linear, "max_linear")?.min(defaults.max_linear);
+    let max_angular =
+        option_or(o.max_angular, defaults.max_angular, "max_angular")?.min(defaults.max_angular);
+    let saturation = Saturation::new(max_linear, max_angular)
+        .map_err(|e| Rejection::new(R::InvalidValue, e.to_string()))?;
+    let gain = option_or(o.gain, defaults.gain, "gain")?;
+    let depth = option_or(o.depth_estimate, defaults.depth_estimate, "depth_estimate")?;
+    let convergence_px = option_or(o.convergence_px, defaults.convergence_px, "convergence_px")?;
+    // A value a law refuses is the goal's fault; anything else is a build failure.
+    let refused = |what: &str, e: ControlError| {
+        let code = match e {
+            ControlError::InvalidParameter { .. }
+            | ControlError::NotFinite { .. }
+            | ControlError::TooFewFeatures { .. }
+            | ControlError::Geometry(_) => R::InvalidValue,
+            _ => R::TaskFailed,
+        };
+        Rejection::new(code, format!("the {what} refused the goal: {e}"))
+    };
+    let law_impl: Box<dyn ServoLaw> = match law {
+        LawKind::Law25d => {
+            let method = match estimator {
+                EstimatorKind::Auto => defaults.method,
+                EstimatorKind::Hl => Method::Hl,
+                EstimatorKind::Dlt => Method::Dlt,
+                EstimatorKind::Vp => Method::Vp,
+                EstimatorKind::El => Method::El,
+            };
+            let needed = pipeline::min_points(method, defaults.planar);
+            if n < needed {
+                return Err(Rejection::new(
+                    R::PointCount,
+                    format!(
+                        "the 2.5D law with the {} estimator needs at least {needed} points, got {n}",
+                        method.name()
+                    ),
+                ));
+            }
+            let reference_points = if o.reference_points == [INDEX_DEFAULT; 3] {
+                largest_triangle(&goal_norm[..n]).ok_or_else(|| {
+                    Rejection::new(R::InvalidValue, "the goal points are all collinear")
+                })?
+            } else if o.reference_points.iter().all(|&r| (r as usize) < n) {
+                o.reference_points.map(|r| r as usize)
+            } else {
+                return Err(Rejection::new(
+                    R::InvalidValue,
+                    format!("reference points {:?} out of 0..{n}", o.reference_points),
+                ));
+            };
+            let control_point = match o.control_point {
+                INDEX_DEFAULT => reference_points[0],
+                c if (c as usize) < n => c as usize,
+                c => {
+                    return Err(Rejection::new(
+                        R::InvalidValue,
+                        format!("control point {c} out of 0..{n}"),
+                    ))
+                }
+            };
+            let cfg = PipelineConfig {
+                camera: defaults.camera,
+                reference_points,
+                control_point,
+                d_hat_star: depth,
+                gain,
+                method,
+                planar: defaults.planar,
+                saturation: Some(saturation),
+                normal_prior: Some(Vector3::z()),
+            };
+            Box::new(
+                Pipeline25d::new(cfg, &goal_norm[..n]).map_err(|e| refused("2.5D pipeline", e))?,
+            )
+        }
+        LawKind::Ibvs => {
+            if n < IBVS_MIN_POINTS {
+                return Err(Rejection::new(
+                    R::PointCount,
+                    format!("the IBVS law needs at least {IBVS_MIN_POINTS} points, got {n}"),
+                ));
+            }
+            let cfg = IbvsConfig {
+                gain,
+                interaction: match interaction {
+                    InteractionKind::Current => InteractionAt::Current,
+                    InteractionKind::Desired => InteractionAt::Desired,
+                    InteractionKind::Mean => InteractionAt::Mean,
+                },
+                depth: IbvsDepth::Constant(depth),
+            };
+            let ibvs = Ibvs::new(cfg, &goal_norm[..n], None).map_err(|e| refused("IBVS law", e))?;
+            let mut goal = [Vector2::zeros(); MAX_FRAME_POINTS];
+            goal[..n].copy_from_slice(&goal_norm[..n]);
+            Box::new(IbvsServo {
+                law: ibvs,
+                saturation,
+                camera: defaults.camera,
+                goal,
+                n,
+            })
+        }
+        LawKind::Pbvs => unreachable_pbvs()?,
+    };
+    let mut task = Task::with_law(
+        goal_id,
+        law,
+        spec.camera_id,
+        &goal_px[..n],
+        convergence_px,
+        defaults.camera,
+        law_impl,
+    )?;
+    task.planner = planner;
+    Ok(task)
+}
+
+/// PBVS is refused before the law is built (it needs a pose estimate the daemon does not
+/// have); this keeps the match exhaustive without a panic.
+fn unreachable_pbvs() -> Result<Box<dyn ServoLaw>, Rejection> {
+    Err(Rejection::new(
+        RejectCode::Unsupported,
+        "law pbvs is not served by the daemon",
+    ))
+}
+
+/// IBVS (Malis eq. 46-49) with a constant depth estimate, saturated like the 2.5D pipeline.
+struct IbvsServo {
+    law: Ibvs,
+    saturation: Saturation,
+    camera: CameraIntrinsics,
+    goal: [Vector2<f64>; MAX_FRAME_POINTS],
+    n: usize,
+}
+
+impl ServoLaw for IbvsServo {
+    fn step(&mut self, current: &[Vector2<f64>], out: &mut LawOutput) -> Result<(), ControlError> {
+        // T = -lambda L^+ (s - s*) (Malis eq. 49), then ViSP's whole-screw saturation.
+        let o = self.law.compute(current, None)?;
+        let screw = self.saturation.apply(&o.screw);
+        out.screw = screw.into();
+        out.saturated = screw != o.screw;
+        // The 2N-dimensional image error is not stored (it is measured - goal, per point).
+        out.error_dim = 0;
+        out.error_norm = o.error_norm;
+        out.image_error_px = pipeline::pixel_errors(&self.camera, &self.goal[..self.n], current).0;
+        out.pose_valid = false;
+        Ok(())
+    }
+}

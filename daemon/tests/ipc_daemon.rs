@@ -1,0 +1,394 @@
+//! The real binary over iceoryx2: frames published from this test, a goal over the goal
+//! service, screws and status read back; a stale stream stops the robot; SIGTERM ends with a
+//! zero screw and exit code 0. (The multi-process sim tests live in tests/.)
+
+mod common;
+
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::*;
+use iceoryx2::prelude::*;
+use viservo_daemon::config::Config;
+use viservo_protocol::services;
+use viservo_protocol::{
+    monotonic_ns, DaemonState, GoalOp, GoalRequest, ScrewStatus, ServiceNames, VelocityScrew,
+};
+
+struct Daemon(Child);
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn start(prefix: &str, dir: &std::path::Path, extra: &[&str]) -> Daemon {
+    let cfg = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../config/daemon.toml");
+    let child = Command::new(env!("CARGO_BIN_EXE_viservo-daemon"))
+        .args([
+            "--config",
+            cfg.to_str().unwrap(),
+            "--prefix",
+            prefix,
+            "--rate-hz",
+            "250",
+        ])
+        .arg("--library")
+        .arg(dir.join("goals.sqlite"))
+        .args(extra)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    Daemon(child)
+}
+
+use std::path::PathBuf;
+
+fn wait_for<T>(what: &str, timeout: Duration, mut f: impl FnMut() -> Option<T>) -> T {
+    let end = Instant::now() + timeout;
+    loop {
+        if let Some(v) = f() {
+            return v;
+        }
+        assert!(Instant::now() < end, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+#[test]
+fn daemon_servos_over_ipc_stops_on_stale_frames_and_exits_cleanly_on_sigterm() {
+    let prefix = format!("viservo-f-ipc-{}", std::process::id());
+    let dir = std::env::temp_dir().join(&prefix);
+    std::fs::create_dir_all(&dir).unwrap();
+    let telemetry = dir.join("telemetry");
+    let mut daemon = start(
+        &prefix,
+        &dir,
+        &["--telemetry-dir", telemetry.to_str().unwrap()],
+    );
+    let names = ServiceNames::new(&prefix).unwrap();
+    let node = services::create_node::<ipc::Service>(&names, "test").unwrap();
+    let frames = services::frames(&node, &names).unwrap();
+    let frame_pub = frames.publisher_builder().create().unwrap();
+    let screws = services::screws(&node, &names).unwrap();
+    let screw_sub = screws.subscriber_builder().create().unwrap();
+    let status = services::status(&node, &names).unwrap();
+    let status_sub = status.subscriber_builder().create().unwrap();
+    let latest = |sub: &iceoryx2::port::subscriber::Subscriber<ipc::Service, VelocityScrew, ()>| {
+        let mut last = None;
+        while let Ok(Some(s)) = sub.receive() {
+            last = Some(*s);
+        }
+        last
+    };
+
+    // Before any goal: zero screws with NoGoal.
+    let s = wait_for("a first screw", Duration::from_secs(10), || {
+        latest(&screw_sub)
+    });
+    assert_eq!(s.status(), Some(ScrewStatus::NoGoal));
+    assert!(s.is_zero());
+
+    let goal_service = wait_for("the goal service", Duration::from_secs(10), || {
+        services::goal_client_side(&node, &names).ok()
+    });
+    let client = goal_service.client_builder().create().unwrap();
+    let cfg = Config::default();
+    let cam = camera(&cfg);
+    let ack = services::call(
+        &client,
+        GoalRequest::set_goal(goal_spec(&cam, &desired_pose())),
+        Duration::from_secs(5),
+    )
+    .unwrap();
+    assert!(ack.is_accepted(), "{}", ack.reason());
+    let bad = client
+        .send_copy(GoalRequest::new(GoalOp::LibraryShow))
+        .unwrap();
+    let nack = wait_for("a rejection", Duration::from_secs(5), || {
+        bad.receive().ok().flatten().map(|r| *r)
+    });
+    assert!(!nack.is_accepted() && !nack.reason().is_empty());
+
+    // Publish frames at the start pose: the daemon answers them with moving screws.
+    let mut seq = 0;
+    let servo = wait_for("a moving screw", Duration::from_secs(10), || {
+        seq += 1;
+        let mut f = render(&cam, &start_pose(), seq, monotonic_ns());
+        f.publish_ns = monotonic_ns();
+        frame_pub.send_copy(f).unwrap();
+        std::thread::sleep(Duration::from_millis(3));
+        latest(&screw_sub).filter(|s| s.status() == Some(ScrewStatus::Ok))
+    });
+    assert!(!servo.is_zero());
+    assert_eq!(servo.goal_id, ack.goal_id);
+    assert!(servo.frame_sequence > 0 && servo.publish_ns >= servo.receive_ns);
+    assert!(
+        servo.receive_ns >= servo.cycle_start_ns
+            && servo.control_done_ns >= servo.estimation_done_ns
+    );
+
+    // Frames stop: after the timeout, zero screws with StaleFrame.
+    let stale = wait_for("a stale-frame screw", Duration::from_secs(5), || {
+        latest(&screw_sub).filter(|s| s.status() == Some(ScrewStatus::StaleFrame))
+    });
+    assert!(stale.is_zero());
+
+    // The periodic status reports the fault and the counters.
+    let st = wait_for("a faulted status", Duration::from_secs(5), || {
+        status_sub
+            .receive()
+            .ok()
+            .flatten()
+            .map(|s| *s)
+            .filter(|s| s.state() == Some(DaemonState::Faulted))
+    });
+    assert_eq!(
+        ScrewStatus::from_u32(st.last_fault),
+        Some(ScrewStatus::StaleFrame)
+    );
+    assert!(st.stats.cycles > 0 && st.stats.frames_received > 0 && st.stats.stale_cycles > 0);
+    assert_eq!(st.goal_id, ack.goal_id);
+    // The cycle's own work allocates nothing (tests/no_alloc.rs); what the binary's counting
+    // allocator sees inside cycles is iceoryx2 0.10's publisher, whose `loan_uninit` creates
+    // one `Rc` per sample: at most one allocation per cycle.
+    eprintln!(
+        "cycles {} allocations in cycles {}",
+        st.stats.cycles, st.stats.allocations_in_cycles
+    );
+    assert!(
+        st.stats.allocations_in_cycles <= st.stats.cycles,
+        "{:?}",
+        st.stats
+    );
+
+    // SIGTERM: exit 0, and the last screw published is zero (ShuttingDown).
+    // SAFETY: plain kill(2) on our child's pid.
+    unsafe { libc::kill(daemon.0.id() as i32, libc::SIGTERM) };
+    let code = wait_for("the daemon to exit", Duration::from_secs(10), || {
+        daemon.0.try_wait().unwrap()
+    });
+    assert_eq!(code.code(), Some(0));
+    let last = latest(&screw_sub).expect("screws published while shutting down");
+    assert_eq!(last.status(), Some(ScrewStatus::ShuttingDown));
+    assert!(last.is_zero());
+
+    // The logging thread recorded every cycle it was handed, and the statuses, to MCAP.
+    let rec = viservo_telemetry::read_path(&telemetry).unwrap();
+    assert!(
+        rec.records.len() as u64 >= st.stats.cycles,
+        "{} records",
+        rec.records.len()
+    );
+    assert!(!rec.statuses.is_empty());
+    assert!(rec
+        .records
+        .iter()
+        .any(|r| r.status == ScrewStatus::Ok as u32 && r.pose.valid));
+    assert_eq!(
+        rec.records.last().unwrap().status,
+        ScrewStatus::ShuttingDown as u32
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Frame mode with event wake-ups: each published (and notified) frame gets its own cycle,
+/// answered with that frame's sequence.
+#[test]
+fn frame_mode_answers_each_notified_frame() {
+    let prefix = format!("viservo-f-frame-{}", std::process::id());
+    let dir = std::env::temp_dir().join(&prefix);
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut daemon = start(&prefix, &dir, &["--mode", "frame", "--wake", "event"]);
+    let names = ServiceNames::new(&prefix).unwrap();
+    let node = services::create_node::<ipc::Service>(&names, "test").unwrap();
+    let frames = services::frames(&node, &names).unwrap();
+    let frame_pub = frames.publisher_builder().create().unwrap();
+    let frame_event = services::wake_event(&node, &names.frames()).unwrap();
+    let notifier = frame_event.notifier_builder().create().unwrap();
+    let screws = services::screws(&node, &names).unwrap();
+    let screw_sub = screws.subscriber_builder().create().unwrap();
+    let goal_service = wait_for("the goal service", Duration::from_secs(10), || {
+        services::goal_client_side(&node, &names).ok()
+    });
+    let client = goal_service.client_builder().create().unwrap();
+    let cam = camera(&Config::default());
+    let ack = services::call(
+        &client,
+        GoalRequest::set_goal(goal_spec(&cam, &desired_pose())),
+        Duration::from_secs(5),
+    )
+    .unwrap();
+    assert!(ack.is_accepted(), "{}", ack.reason());
+    // Let the daemon take the task (it is swapped in between cycles).
+    std::thread::sleep(Duration::from_millis(100));
+    let mut answered = 0;
+    for seq in 1000..1040u64 {
+        let mut f = render(&cam, &start_pose(), seq, monotonic_ns());
+        f.publish_ns = monotonic_ns();
+        frame_pub.send_copy(f).unwrap();
+        notifier.notify().unwrap();
+        let s = wait_for("the answer to a frame", Duration::from_secs(5), || {
+            let mut hit = None;
+            while let Ok(Some(s)) = screw_sub.receive() {
+                if s.frame_sequence == seq {
+                    hit = Some(*s);
+                }
+            }
+            hit
+        });
+        if s.status() == Some(ScrewStatus::Ok) {
+            answered += 1;
+            assert!(s.receive_ns >= s.frame_publish_ns, "{s:?}");
+        }
+    }
+    assert!(
+        answered >= 35,
+        "only {answered} of 40 frames got a moving screw"
+    );
+    // SAFETY: plain kill(2) on our child's pid.
+    unsafe { libc::kill(daemon.0.id() as i32, libc::SIGTERM) };
+    let code = wait_for("the daemon to exit", Duration::from_secs(10), || {
+        daemon.0.try_wait().unwrap()
+    });
+    assert_eq!(code.code(), Some(0));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// SIGKILL, then a new daemon on the same prefix: it starts without manual clean-up, serves
+/// goals again, and the library goal added before the kill reads back byte for byte.
+#[test]
+fn restart_after_sigkill_takes_over_and_keeps_the_library() {
+    let prefix = format!("viservo-f-kill-{}", std::process::id());
+    let dir = std::env::temp_dir().join(&prefix);
+    std::fs::create_dir_all(&dir).unwrap();
+    let names = ServiceNames::new(&prefix).unwrap();
+    let node = services::create_node::<ipc::Service>(&names, "test").unwrap();
+    let cam = camera(&Config::default());
+    let mut spec = goal_spec(&cam, &desired_pose());
+    spec.metadata = viservo_protocol::text::encode("before the kill").unwrap();
+    let add = GoalRequest {
+        spec,
+        ..GoalRequest::library(GoalOp::LibraryAdd, "kept").unwrap()
+    };
+
+    let mut first = start(&prefix, &dir, &[]);
+    let goal_service = wait_for("the goal service", Duration::from_secs(10), || {
+        services::goal_client_side(&node, &names).ok()
+    });
+    let client = goal_service.client_builder().create().unwrap();
+    let r = services::call(&client, add, Duration::from_secs(5)).unwrap();
+    assert!(r.is_accepted(), "{}", r.reason());
+    first.0.kill().unwrap(); // SIGKILL
+    first.0.wait().unwrap();
+    drop(client);
+
+    let _second = start(&prefix, &dir, &[]);
+    let screws = services::screws(&node, &names).unwrap();
+    let screw_sub = screws.subscriber_builder().create().unwrap();
+    let client = goal_service.client_builder().create().unwrap();
+    let show = services::call(
+        &client,
+        GoalRequest::library(GoalOp::LibraryShow, "kept").unwrap(),
+        Duration::from_secs(10),
+    )
+    .unwrap();
+    assert!(show.is_accepted(), "{}", show.reason());
+    assert_eq!(show.spec.as_bytes(), spec.as_bytes());
+    let first_seq = wait_for("screws of the new daemon", Duration::from_secs(10), || {
+        screw_sub.receive().ok().flatten().map(|s| s.sequence)
+    });
+    let later = wait_for("more screws", Duration::from_secs(10), || {
+        screw_sub
+            .receive()
+            .ok()
+            .flatten()
+            .map(|s| s.sequence)
+            .filter(|&s| s > first_seq + 5)
+    });
+    assert!(later > first_seq);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Measurement, not a test of timing (run on demand):
+/// `VISERVO_DAEMON_BIN=target/release/viservo-daemon cargo test -p viservo-daemon --test
+/// ipc_daemon measure -- --ignored --nocapture` drives the daemon at 1 kHz (clock mode) with
+/// a frame every millisecond for 10 s and prints the daemon's own figures from its status.
+#[test]
+#[ignore]
+fn measure_cycle_figures_at_1khz() {
+    let bin = std::env::var("VISERVO_DAEMON_BIN")
+        .unwrap_or_else(|_| env!("CARGO_BIN_EXE_viservo-daemon").to_owned());
+    let prefix = format!("viservo-f-measure-{}", std::process::id());
+    let dir = std::env::temp_dir().join(&prefix);
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../config/daemon.toml");
+    let child = Command::new(bin)
+        .args(["--config", cfg.to_str().unwrap(), "--prefix", &prefix])
+        .arg("--library")
+        .arg(dir.join("goals.sqlite"))
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let daemon = Daemon(child);
+    let names = ServiceNames::new(&prefix).unwrap();
+    let node = services::create_node::<ipc::Service>(&names, "test").unwrap();
+    let frames = services::frames(&node, &names).unwrap();
+    let frame_pub = frames.publisher_builder().create().unwrap();
+    let status = services::status(&node, &names).unwrap();
+    let status_sub = status.subscriber_builder().create().unwrap();
+    let goal_service = wait_for("the goal service", Duration::from_secs(10), || {
+        services::goal_client_side(&node, &names).ok()
+    });
+    let client = goal_service.client_builder().create().unwrap();
+    let cam = camera(&Config::default());
+    let spec = goal_spec(&cam, &desired_pose());
+    let ack = services::call(&client, GoalRequest::set_goal(spec), Duration::from_secs(5)).unwrap();
+    assert!(ack.is_accepted());
+    let start = Instant::now();
+    let mut seq = 0;
+    let mut next = monotonic_ns();
+    while start.elapsed() < Duration::from_secs(10) {
+        seq += 1;
+        // Frames at the start pose: the law runs every cycle (the pose is not integrated).
+        let mut f = render(&cam, &start_pose(), seq, monotonic_ns());
+        f.publish_ns = monotonic_ns();
+        frame_pub.send_copy(f).unwrap();
+        next += 1_000_000;
+        viservo_daemon::rate::sleep_until(next);
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    let mut last = None;
+    while let Ok(Some(s)) = status_sub.receive() {
+        last = Some(*s);
+    }
+    let st = last.expect("a status");
+    let c = &st.stats;
+    println!(
+        "cycles {} deadline_misses {} over_budget {} frames {} skipped {} stale {} invalid {} \
+         allocations_in_cycles {} dropped {}",
+        c.cycles,
+        c.deadline_misses,
+        c.over_budget,
+        c.frames_received,
+        c.frames_skipped,
+        c.stale_cycles,
+        c.invalid_frames,
+        c.allocations_in_cycles,
+        c.telemetry_dropped
+    );
+    println!(
+        "receive->publish us: p50 {:.1} p99 {:.1} max {:.1}; lateness us: p50 {:.1} p99 {:.1} max {:.1}",
+        c.latency_p50_ns as f64 / 1e3,
+        c.latency_p99_ns as f64 / 1e3,
+        c.latency_max_ns as f64 / 1e3,
+        c.lateness_p50_ns as f64 / 1e3,
+        c.lateness_p99_ns as f64 / 1e3,
+        c.lateness_max_ns as f64 / 1e3
+    );
+    drop(daemon);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,0 +1,78 @@
+//! The servo cycle allocates nothing: thousands of cycles of the real 2.5D pipeline, with
+//! fresh, held, invalid and stale frames, under the counting global allocator.
+
+mod common;
+
+use common::*;
+use viservo_daemon::alloc_count::{
+    allocations_in_regions, allocations_in_regions_on_this_thread as on_this_thread, counted,
+    CountingAllocator,
+};
+use viservo_daemon::config::Config;
+use viservo_protocol::{ScrewStatus, VelocityScrew};
+
+#[global_allocator]
+static ALLOCATOR: CountingAllocator = CountingAllocator;
+
+#[test]
+fn the_allocator_counts_inside_regions_only() {
+    let (before, global_before) = (on_this_thread(), allocations_in_regions());
+    let v = counted(|| vec![1u8; 100]);
+    assert_eq!(
+        on_this_thread(),
+        before + 1,
+        "a Vec inside a region is counted"
+    );
+    assert!(
+        allocations_in_regions() > global_before,
+        "and in the process-wide count"
+    );
+    let w = vec![2u8; 100];
+    assert_eq!(
+        on_this_thread(),
+        before + 1,
+        "outside a region nothing is counted"
+    );
+    drop((v, w));
+}
+
+#[test]
+fn thousands_of_cycles_allocate_nothing() {
+    let cfg = Config::default();
+    let cam = camera(&cfg);
+    let spec = goal_spec(&cam, &desired_pose());
+    let mut cycle = new_cycle();
+    cycle.set_task(task_for(&cfg, &spec));
+    let mut pose = start_pose();
+    let dt = 0.01;
+    let (mut now, mut statuses) = (1_000_000_000u64, [0usize; 16]);
+    let mut bad = render(&cam, &pose, 0, now);
+    bad.points[2].u = f64::NAN;
+
+    let before = on_this_thread();
+    for k in 0..5000u64 {
+        now += 1_000_000;
+        let frame = render(&cam, &pose, k, now);
+        let screw: VelocityScrew = counted(|| match k % 50 {
+            // An invalid frame now and then, and cycles without a new frame (held frame).
+            7 => step(&mut cycle, now, Some(&bad)),
+            8 | 9 => step(&mut cycle, now, None),
+            _ => step(&mut cycle, now, Some(&frame)),
+        });
+        statuses[screw.status as usize] += 1;
+        pose = integrate(&pose, &screw.screw, dt);
+    }
+    // Stale: no frame for longer than the timeout.
+    let stale = counted(|| step(&mut cycle, now + 2 * TIMEOUT_NS, None));
+    let allocations = on_this_thread() - before;
+
+    assert_eq!(allocations, 0, "the cycle allocated {allocations} times");
+    assert_eq!(stale.status(), Some(ScrewStatus::StaleFrame));
+    let moving = statuses[ScrewStatus::Ok as usize] + statuses[ScrewStatus::Converged as usize];
+    assert!(moving > 4000, "the law ran on most cycles: {statuses:?}");
+    assert_eq!(
+        statuses[ScrewStatus::InvalidFrame as usize],
+        3 * 100,
+        "{statuses:?}"
+    );
+}

@@ -1,0 +1,343 @@
+//! Decomposition of the Euclidean homography H_e = R + (t/d*) n*^T (Malis eq. 36) into every
+//! physically valid (R, t/d*, n*), the choice among them, and the scaled structure of Malis
+//! eq. 37-38 (r = d/d* = det H_e, rho = Z/d*) and Z/Z* per point.
+//!
+//! Method: Faugeras-Lustman (1988) by SVD, derived here in the form used.
+//! Let H = R + t n^T (t = t/d*, |n| = 1) be scaled so that its middle singular value is 1 and
+//! det H > 0 (`normalize_euclidean`), and H = U diag(d1, d2, d3) V^T with d1 >= d2 = 1 >= d3.
+//! Since det H > 0, s = det U det V = +1, and with R' = U^T R V, t' = U^T t, n' = V^T n:
+//!     diag(d1, d2, d3) = R' + t' n'^T.
+//! Every vector x orthogonal to n' keeps its norm through the left side (R' is a rotation),
+//! which forces n'_2 = 0 and
+//!     n'_1 = e1 sqrt((d1^2 - d2^2) / (d1^2 - d3^2)),  n'_3 = e3 sqrt((d2^2 - d3^2) / (d1^2 - d3^2)),
+//! e1, e3 = +-1. Matching the entries of diag(d) - t' n'^T with a rotation about the 2nd axis:
+//!     R' = [[c, 0, -s], [0, 1, 0], [s, 0, c]],  s = (d1 - d3) n'_1 n'_3 / d2,
+//!     c = (d1 n'_3^2 + d3 n'_1^2) / d2,          t' = (d1 - d3) (n'_1, 0, -n'_3)
+//! (check: entry (1,1) is c + (d1 - d3) n'_1^2 = d1, entry (1,3) is -s + (d1 - d3) n'_1 n'_3 = 0).
+//! Then R = U R' V^T, t/d* = U t', n* = V n'. The four sign choices give four candidates with
+//! det R = +1; (e1, e3) and (-e1, -e3) differ only by the sign of (t, n). The case d' = -d2 of
+//! Faugeras' paper corresponds to det H < 0, excluded by the normalisation (both cameras on the
+//! same side of the plane, r > 0).
+//!
+//! Why SVD-based and not Malis-Vargas' analytic formulas: the SVD form divides only by the
+//! gap d1 - d3, which is O(|t|/d*), and every result except n* is a product of that gap with
+//! quantities of error O(eps / gap), so R and t/d* stay exact to ~eps all the way to the goal;
+//! n* (unobservable at t = 0) degrades as eps / (|t|/d*), the best any method can do.
+//! The singular values come from a one-sided Jacobi SVD ([`crate::linalg::svd3`]) so the gaps
+//! themselves are exact to ~eps.
+//!
+//! Pure rotation (d1 - d3 below [`PURE_ROTATION_GAP`]): H = R, every plane induces the same
+//! homography and n* is undefined. One candidate is returned, t = 0, `pure_rotation = true`,
+//! and its normal is the caller's prior when given, zero otherwise (never a made-up vector).
+
+use nalgebra::{Matrix3, Vector2, Vector3};
+
+use crate::error::{GeometryError, Result, MAX_POINTS};
+use crate::linalg::svd3;
+
+/// Below this gap d1 - d3 between the extreme singular values of the normalised H, the
+/// displacement is reported as a pure rotation. At the gap g, n* carries an error ~eps / g, so
+/// 1e-10 keeps it below ~1e-6 rad; t/d* itself is then below 1e-10 (sub-nanometre at d* = 1 m).
+pub const PURE_ROTATION_GAP: f64 = 1e-10;
+
+/// Without a normal prior, visible candidates whose normals and t/d* agree to this are one
+/// answer (near a double singular value the two solutions merge continuously).
+const SAME_SOLUTION_TOL: f64 = 1e-6;
+
+/// One candidate of the decomposition: X_cur = R X_des + t, n*.X_des = d* (desired frame).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PartialPose {
+    /// Rotation cR_c* (det +1).
+    pub rotation: Matrix3<f64>,
+    /// t / d*.
+    pub t_over_d: Vector3<f64>,
+    /// Unit normal n* of the reference plane in the desired frame; zero for a pure rotation
+    /// without a prior (undefined).
+    pub normal: Vector3<f64>,
+}
+
+impl PartialPose {
+    /// Identity rotation, zero translation, undefined (zero) normal: the filler of unused slots.
+    pub fn identity() -> Self {
+        Self {
+            rotation: Matrix3::identity(),
+            t_over_d: Vector3::zeros(),
+            normal: Vector3::zeros(),
+        }
+    }
+
+    /// The normal in the current frame, n = R n*.
+    pub fn current_normal(&self) -> Vector3<f64> {
+        self.rotation * self.normal
+    }
+
+    /// r = d/d* = 1 + n*^T R^T t/d* = 1 + n^T t/d* (Malis eq. 37; the text prints R where
+    /// R^T is needed for X_cur = R X_des + t: d = n.X_cur with n = R n*). Equal to det H_e.
+    pub fn distance_ratio(&self) -> f64 {
+        1.0 + self.current_normal().dot(&self.t_over_d)
+    }
+
+    /// rho = Z/d* = r / (n^T m) of a current normalised point m on the reference plane
+    /// (Malis eq. 38, n = R n* in the current frame).
+    ///
+    /// Errors: the normal is undefined (pure rotation without a prior) or the point's ray does
+    /// not meet the plane in front of the camera (`Degenerate`), non-finite input (`NotFinite`).
+    pub fn rho(&self, r: f64, m_cur: &Vector2<f64>) -> Result<f64> {
+        if !(r.is_finite() && m_cur.x.is_finite() && m_cur.y.is_finite()) {
+            return Err(GeometryError::NotFinite { index: 0 });
+        }
+        if self.normal.norm_squared() < 0.25 {
+            return Err(GeometryError::Degenerate {
+                reason: "normal undefined (pure rotation)",
+            });
+        }
+        let n = self.current_normal();
+        let nm = n.x * m_cur.x + n.y * m_cur.y + n.z;
+        let rho = r / nm;
+        if !(nm > 0.0 && rho > 0.0 && rho.is_finite()) {
+            return Err(GeometryError::Degenerate {
+                reason: "point ray misses the plane",
+            });
+        }
+        Ok(rho)
+    }
+}
+
+/// All candidates, the chosen one, and the scaled structure.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Decomposition {
+    /// The algebraic solutions with det R = +1: `candidates[..count]`.
+    pub candidates: [PartialPose; 4],
+    /// 4 in general, 2 when two singular values are exactly equal, 1 for a pure rotation.
+    pub count: usize,
+    /// `in_front[i]`: every point is in front of both cameras for candidate i
+    /// (n*^T m* > 0 and n^T m > 0, i.e. the plane is seen from its positive side).
+    pub in_front: [bool; 4],
+    /// The candidate retained: the one in front closest to the normal prior, or the only one
+    /// in front; `None` when two different candidates remain and no prior was given.
+    pub chosen: Option<usize>,
+    /// t = 0: the normal is unobservable (see the module documentation).
+    pub pure_rotation: bool,
+    /// det of the normalised H_e = r = d/d* (Malis eq. 37).
+    pub det_h: f64,
+    /// The normalised H_e (middle singular value 1, det > 0) the candidates decompose.
+    pub h_normalized: Matrix3<f64>,
+}
+
+impl Decomposition {
+    /// The chosen candidate, if any.
+    pub fn chosen_pose(&self) -> Option<&PartialPose> {
+        self.chosen.map(|i| &self.candidates[i])
+    }
+
+    /// Candidates that pass the in-front test.
+    pub fn visible_count(&self) -> usize {
+        self.in_front[..self.count].iter().filter(|&&v| v).count()
+    }
+}
+
+/// Z/Z* of a point of the reference plane: from Z m_cur = Z* H_e m_des (Malis eq. 12 with
+/// epsilon = 0), the least-squares scale (m_cur^T H_e m_des) / (m_cur^T m_cur), exact on
+/// noise-free data. `h_e` must be the normalised Euclidean homography (H = R + t n^T / d*).
+///
+/// Errors: non-finite input (`NotFinite`), a non-positive ratio (`Degenerate`: the point would
+/// be behind one of the cameras).
+pub fn depth_ratio(h_e: &Matrix3<f64>, m_des: &Vector2<f64>, m_cur: &Vector2<f64>) -> Result<f64> {
+    let q = h_e * Vector3::new(m_des.x, m_des.y, 1.0);
+    let m = Vector3::new(m_cur.x, m_cur.y, 1.0);
+    let ratio = m.dot(&q) / m.norm_squared();
+    if !ratio.is_finite() {
+        return Err(GeometryError::NotFinite { index: 0 });
+    }
+    if ratio <= 0.0 {
+        return Err(GeometryError::Degenerate {
+            reason: "point behind a camera (Z/Z* <= 0)",
+        });
+    }
+    Ok(ratio)
+}
+
+/// Decomposes `h_e` (any scale) into its candidates, tests them against the points
+/// (normalised coordinates, `desired[i]` <-> `current[i]`, at least one pair) and chooses one.
+///
+/// The in-front test asks every given ray to meet the reference plane in front of both
+/// cameras, so pass points of that plane: all points of a planar target; for HL/VP/EL on a
+/// non-planar target, the three reference points (the ray of a point far off the plane may
+/// miss it, and would reject the true candidate).
+///
+/// Errors: mismatched lengths, no point, more than [`MAX_POINTS`], a non-finite value
+/// (`NotFinite`; index = point, or 0 for H or the prior), a singular H (`Degenerate`), a zero
+/// prior (`Degenerate`), or no candidate with all points in front (`NoValidDecomposition`).
+pub fn decompose(
+    h_e: &Matrix3<f64>,
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+    normal_prior: Option<&Vector3<f64>>,
+) -> Result<Decomposition> {
+    check_points(desired, current)?;
+    let prior = match normal_prior {
+        None => None,
+        Some(p) => {
+            if !p.iter().all(|v| v.is_finite()) {
+                return Err(GeometryError::NotFinite { index: 0 });
+            }
+            let norm = p.norm();
+            if !(norm > 0.0) {
+                return Err(GeometryError::Degenerate {
+                    reason: "normal prior is zero",
+                });
+            }
+            Some(p / norm)
+        }
+    };
+    // One SVD serves both the normalisation (as in `normalize_euclidean`) and the
+    // decomposition: scaling H by k = sign(det H) / s2 scales the singular values by 1/s2 and,
+    // when the sign flips, U by -1.
+    let raw = svd3(h_e)?;
+    let sigma = raw.singular_values;
+    if !(sigma[2] > 1e-12 * sigma[0]) {
+        return Err(GeometryError::Degenerate {
+            reason: "homography is singular",
+        });
+    }
+    let sign = if h_e.determinant() > 0.0 { 1.0 } else { -1.0 };
+    let h = h_e * (sign / sigma[1]);
+    let svd = crate::linalg::Svd3 {
+        u: raw.u * sign,
+        singular_values: sigma / sigma[1],
+        v: raw.v,
+    };
+    let (d1, d2, d3) = (
+        svd.singular_values[0],
+        svd.singular_values[1],
+        svd.singular_values[2],
+    );
+    let mut out = Decomposition {
+        candidates: [PartialPose::identity(); 4],
+        count: 0,
+        in_front: [false; 4],
+        chosen: None,
+        pure_rotation: false,
+        det_h: h.determinant(),
+        h_normalized: h,
+    };
+
+    if d1 - d3 <= PURE_ROTATION_GAP * d2 {
+        // H = R (all singular values 1): the polar factor U V^T is the rotation.
+        let rotation = svd.u * svd.v.transpose();
+        out.pure_rotation = true;
+        out.count = 1;
+        out.candidates[0] = PartialPose {
+            rotation,
+            t_over_d: Vector3::zeros(),
+            normal: prior.unwrap_or_else(Vector3::zeros),
+        };
+        // In front of both cameras: Z/Z* = m^T R m* / |m|^2 > 0 for every point.
+        out.in_front[0] = desired.iter().zip(current).all(|(d, c)| {
+            let q = rotation * Vector3::new(d.x, d.y, 1.0);
+            q.x * c.x + q.y * c.y + q.z > 0.0
+        });
+        if !out.in_front[0] {
+            return Err(GeometryError::NoValidDecomposition);
+        }
+        out.chosen = Some(0);
+        return Ok(out);
+    }
+
+    // Gaps as products (d1 - d2)(d1 + d2): no cancellation when the singular values are close.
+    let span = (d1 - d3) * (d1 + d3);
+    let x1 = (((d1 - d2) * (d1 + d2)) / span).max(0.0).sqrt();
+    let x3 = (((d2 - d3) * (d2 + d3)) / span).max(0.0).sqrt();
+    let (u, v) = (svd.u, svd.v);
+    let signs: &[(f64, f64)] = if x1 == 0.0 || x3 == 0.0 {
+        // A double singular value: n' = +-e3 or +-e1, only the overall sign remains.
+        &[(1.0, 1.0), (-1.0, -1.0)]
+    } else {
+        &[(1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)]
+    };
+    for &(e1, e3) in signs {
+        let (n1, n3) = (e1 * x1, e3 * x3);
+        let sin = (d1 - d3) * n1 * n3 / d2;
+        let cos = (d1 * n3 * n3 + d3 * n1 * n1) / d2;
+        let r_prime = Matrix3::new(cos, 0.0, -sin, 0.0, 1.0, 0.0, sin, 0.0, cos);
+        let mut rotation = u * r_prime * v.transpose();
+        if rotation.determinant() < 0.0 {
+            // U, V are orthogonal with det U = det V (det H > 0), so this cannot happen
+            // unless rounding flipped a near-zero sign; keep det R = +1 by construction.
+            rotation = -rotation;
+        }
+        let t_over_d = u * Vector3::new((d1 - d3) * n1, 0.0, -(d1 - d3) * n3);
+        let normal = v * Vector3::new(n1, 0.0, n3);
+        let k = out.count;
+        out.candidates[k] = PartialPose {
+            rotation,
+            t_over_d,
+            normal,
+        };
+        out.in_front[k] = in_front(&out.candidates[k], desired, current);
+        out.count += 1;
+    }
+
+    out.chosen = choose(&out, prior.as_ref());
+    if out.visible_count() == 0 {
+        return Err(GeometryError::NoValidDecomposition);
+    }
+    Ok(out)
+}
+
+fn check_points(desired: &[Vector2<f64>], current: &[Vector2<f64>]) -> Result<()> {
+    if desired.len() != current.len() {
+        return Err(GeometryError::LengthMismatch {
+            desired: desired.len(),
+            current: current.len(),
+        });
+    }
+    if desired.is_empty() {
+        return Err(GeometryError::TooFewPoints { needed: 1, got: 0 });
+    }
+    if desired.len() > MAX_POINTS {
+        return Err(GeometryError::TooManyPoints {
+            max: MAX_POINTS,
+            got: desired.len(),
+        });
+    }
+    for (i, (d, c)) in desired.iter().zip(current).enumerate() {
+        if !(d.x.is_finite() && d.y.is_finite() && c.x.is_finite() && c.y.is_finite()) {
+            return Err(GeometryError::NotFinite { index: i });
+        }
+    }
+    Ok(())
+}
+
+/// Every desired ray meets the plane in front of C* (n*^T m* = d*/Z* > 0) and every current
+/// ray in front of C (n^T m = d/Z > 0, n = R n*).
+fn in_front(c: &PartialPose, desired: &[Vector2<f64>], current: &[Vector2<f64>]) -> bool {
+    let n_star = c.normal;
+    let n = c.current_normal();
+    desired.iter().zip(current).all(|(d, m)| {
+        n_star.x * d.x + n_star.y * d.y + n_star.z > 0.0 && n.x * m.x + n.y * m.y + n.z > 0.0
+    })
+}
+
+fn choose(out: &Decomposition, prior: Option<&Vector3<f64>>) -> Option<usize> {
+    let visible = || (0..out.count).filter(|&i| out.in_front[i]);
+    match prior {
+        Some(p) => visible().max_by(|&a, &b| {
+            let (da, db) = (
+                out.candidates[a].normal.dot(p),
+                out.candidates[b].normal.dot(p),
+            );
+            da.total_cmp(&db)
+        }),
+        None => {
+            let first = visible().next()?;
+            let a = &out.candidates[first];
+            let all_same = visible().all(|i| {
+                let b = &out.candidates[i];
+                (a.normal - b.normal).norm() <= SAME_SOLUTION_TOL
+                    && (a.t_over_d - b.t_over_d).norm() <= SAME_SOLUTION_TOL
+            });
+            all_same.then_some(first)
+        }
+    }
+}

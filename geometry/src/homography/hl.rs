@@ -1,0 +1,379 @@
+//! Malis HL: the homography of the plane of three reference points, estimated linearly from
+//! the concurrency of the epipolar lines without estimating the epipole (Malis Sec. 2.2.5,
+//! eq. 26-32, Appendix A).
+//!
+//! Steps (normalised coordinates in, Euclidean homography out):
+//! 1. Three reference points (given, or the largest triangle, Sec. 6.1) define the frame
+//!    M, M* in which the homography of their plane is diagonal (eq. 21-23, `hl/frame.rs`).
+//! 2. Each triple of epipolar lines l_j = m~_j x D m~*_j meets at the epipole, a cubic in
+//!    h = diag(D) with seven monomials (eq. 27, 30-31, `hl/cubic.rs`). The rows of a bounded
+//!    set of triples (`hl/triples.rs`, O(N) instead of the paper's O(N^3)) are folded into a
+//!    7-column QR (`linalg::NullSpace`; the normal equations C^T C were tried and lose too
+//!    much near zero parallax for the polish below to recover); the null vector x gives h by
+//!    eq. 32 (corrected).
+//! 3. Small parallax (t -> 0, e.g. |t| < 1 mm). The linear system combines O(1) monomial
+//!    coefficients into a value O(parallax^2), so rounding alone costs ~1e-16 / parallax^2
+//!    (1e-7 at |t| = 0.7 mm). When the gap of the system says so, two Gauss-Newton steps
+//!    on the same cost, evaluated from the lines themselves with x = x(h) enforced (`refine`),
+//!    bring h back to rounding level. They are also taken when there are fewer than 28 rows,
+//!    because under noise the relaxation is then poor: at N = 8 (10 triples, 7 unknowns)
+//!    the relaxed linear x is far from any x(h) and the polish cuts the median rotation error
+//!    of the generic case of `viservo compare-estimators` from 51 to 12 deg.
+//! 4. Zero parallax. With t = 0, or every point on the reference plane, all lines vanish at
+//!    the true h and the cubic system is degenerate (its null space is 6-dimensional: any
+//!    epipole is consistent), so eq. 30 alone cannot give h; near it (t -> 0) it loses
+//!    accuracy. Detect and fall back: the same frame also gives the 3-unknown linear fit of
+//!    the zero-parallax model m~_j x D m~*_j = 0 (a DLT constrained to the reference points).
+//!    When its transfer residual, per degree of freedom, is no larger than twice the epipolar
+//!    residual of the HL solution (parallax below about twice the noise; exactly zero on
+//!    noise-free planar or pure-rotation data), the data are explained by one homography and
+//!    the Hartley-normalised DLT of all points is returned instead (exact for planar targets
+//!    and pure rotations, where every plane induces H = R). This is a detect-and-fall-back,
+//!    not a reformulation; the epipole is then reported as undetermined.
+
+mod cubic;
+pub(crate) mod frame;
+mod reference;
+mod triples;
+
+use nalgebra::{Matrix2, Matrix3, SVector, Vector2, Vector3};
+
+use crate::error::{GeometryError, Result, MAX_POINTS};
+use crate::homography::{
+    dlt, normalize_euclidean, validate_correspondences, HomographyEstimate, Method,
+};
+use crate::linalg::NullSpace;
+
+use cubic::{concurrency_with_gradient, diagonal_from_monomials, triple_row, MONOMIALS};
+use frame::{validate_reference_points, ReferenceFrame};
+
+pub use reference::choose_reference_points;
+use triples::TripleSchedule;
+pub use triples::TripleSet;
+
+/// HL needs three reference points and five points off their plane (Malis Sec. 2.2.5).
+pub const MIN_POINTS: usize = 8;
+
+/// Zero-parallax test: the one-homography model is kept when its residual variance per
+/// degree of freedom is at most this multiple of the epipolar model's (see module doc).
+const ZERO_PARALLAX_RATIO: f64 = 2.0;
+
+/// Below this RMS residual (normalised units, ~1e-7 px at f = 800 px) both models fit to
+/// rounding error and the exact one-homography model is taken.
+const RESIDUAL_FLOOR: f64 = 1e-10;
+
+/// Malis HL with the bounded O(N) triple set. `reference_points`: the three points that
+/// define the plane of the homography; `None` chooses the largest triangle of the desired
+/// image.
+///
+/// Errors: the checks of `validate_correspondences` (N >= 8), `InvalidReferencePoints`
+/// (out of range, repeated, collinear in either image), `Degenerate` when the data determine
+/// no homography.
+pub fn estimate(
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+    reference_points: Option<[usize; 3]>,
+) -> Result<HomographyEstimate> {
+    estimate_with(desired, current, reference_points, TripleSet::Bounded)
+}
+
+/// Malis HL with every triple of epipolar lines, exactly as printed (O(N^3) rows). For
+/// comparisons with [`estimate`] only (`viservo compare-estimators`).
+pub fn estimate_all_triples(
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+    reference_points: Option<[usize; 3]>,
+) -> Result<HomographyEstimate> {
+    estimate_with(desired, current, reference_points, TripleSet::All)
+}
+
+/// Validated reference points: the given ones, or the largest desired triangle (which must
+/// also be a triangle in the current image).
+pub(crate) fn resolve_reference_points(
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+    reference_points: Option<[usize; 3]>,
+) -> Result<[usize; 3]> {
+    let refs = match reference_points {
+        Some(r) => r,
+        None => choose_reference_points(desired)?,
+    };
+    validate_reference_points(desired, current, refs)?;
+    Ok(refs)
+}
+
+/// The non-reference points in the reference frame: current m~ and desired m~* (unit norm),
+/// and the original points, in matching order.
+pub(crate) struct FramedPoints {
+    pub cur: [Vector3<f64>; MAX_POINTS],
+    pub des: [Vector3<f64>; MAX_POINTS],
+    pub cur_raw: [Vector2<f64>; MAX_POINTS],
+    pub des_raw: [Vector2<f64>; MAX_POINTS],
+    pub len: usize,
+}
+
+impl FramedPoints {
+    pub(crate) fn new(
+        frame: &ReferenceFrame,
+        desired: &[Vector2<f64>],
+        current: &[Vector2<f64>],
+        skip: &[usize],
+    ) -> Self {
+        let mut out = Self {
+            cur: [Vector3::zeros(); MAX_POINTS],
+            des: [Vector3::zeros(); MAX_POINTS],
+            cur_raw: [Vector2::zeros(); MAX_POINTS],
+            des_raw: [Vector2::zeros(); MAX_POINTS],
+            len: 0,
+        };
+        for (i, (d, c)) in desired.iter().zip(current).enumerate().take(MAX_POINTS) {
+            if skip.contains(&i) {
+                continue;
+            }
+            let n = out.len;
+            out.cur[n] = frame.current(c);
+            out.des[n] = frame.desired(d);
+            out.cur_raw[n] = *c;
+            out.des_raw[n] = *d;
+            out.len += 1;
+        }
+        out
+    }
+}
+
+fn estimate_with(
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+    reference_points: Option<[usize; 3]>,
+    set: TripleSet,
+) -> Result<HomographyEstimate> {
+    validate_correspondences(desired, current, MIN_POINTS)?;
+    let refs = resolve_reference_points(desired, current, reference_points)?;
+    let frame = ReferenceFrame::new(desired, current, refs)?;
+    let pts = FramedPoints::new(&frame, desired, current, &refs);
+    let n = pts.len;
+
+    // Zero-parallax model: m~_j x D m~*_j = 0, three rows (rank 2) per point.
+    let mut flat = NullSpace::<3>::new();
+    for j in 0..n {
+        let (m, p) = (&pts.cur[j], &pts.des[j]);
+        flat.push([0.0, -m.z * p.y, m.y * p.z]);
+        flat.push([m.z * p.x, 0.0, -m.x * p.z]);
+        flat.push([-m.y * p.x, m.x * p.y, 0.0]);
+    }
+    let h_flat = flat.solve()?.vector;
+    let homography_flat = frame.homography(&h_flat);
+
+    // HL: eq. 30 over the chosen triples, then eq. 32.
+    let schedule = TripleSchedule::new(&pts.des_raw[..n], set);
+    let mut cubic = NullSpace::<MONOMIALS>::new();
+    schedule.for_each(|j, k, l| {
+        cubic.push(triple_row(
+            [&pts.cur[j], &pts.cur[k], &pts.cur[l]],
+            [&pts.des[j], &pts.des[k], &pts.des[l]],
+        ));
+    });
+    let null = cubic.solve()?;
+    let x: SVector<f64, MONOMIALS> = null.vector;
+    // Polish when rounding can matter (small gap: near zero parallax) or when few rows leave
+    // the relaxed x far from any x(h) (N <= 9); otherwise the linear solution is the paper's.
+    let polish =
+        cubic.rows() < POLISH_BELOW_ROWS || !(null.second > POLISH_BELOW_GAP * null.largest);
+    let hl = diagonal_from_monomials(&x).and_then(|h| {
+        let h = if polish {
+            refine(&pts, &schedule, &h)
+        } else {
+            h
+        };
+        let homography = frame.homography(&h);
+        let epipole = epipole_of(&frame, &pts, &h)?;
+        Ok((homography, epipole))
+    });
+
+    let flat_residual = transfer_residual(&homography_flat, &pts) / (2 * n - 2) as f64;
+    let hl_choice = match hl {
+        Ok((homography, epipole)) => {
+            let epi = epipolar_residual(&homography, &epipole, &pts)
+                / (n.saturating_sub(4).max(1)) as f64;
+            let floor = RESIDUAL_FLOOR * RESIDUAL_FLOOR;
+            if flat_residual <= ZERO_PARALLAX_RATIO * epi || flat_residual <= floor {
+                None
+            } else {
+                Some((homography, epipole))
+            }
+        }
+        // The concurrency system has no unique solution: only zero parallax explains that.
+        Err(GeometryError::Degenerate { .. }) => None,
+        Err(e) => return Err(e),
+    };
+    match hl_choice {
+        Some((homography, epipole)) => Ok(HomographyEstimate {
+            h: normalize_euclidean(&homography)?,
+            method: Method::Hl,
+            reference_points: Some(refs),
+            epipole: Some(epipole),
+        }),
+        None => {
+            let flat = dlt::estimate(desired, current)?;
+            Ok(HomographyEstimate {
+                h: flat.h,
+                method: Method::Hl,
+                reference_points: Some(refs),
+                epipole: None,
+            })
+        }
+    }
+}
+
+/// Sum over the triples of f(h)^2 and, with `basis`, the 2x2 Gauss-Newton normal equations
+/// in the tangent plane of the unit sphere at h.
+fn concurrency_cost(
+    pts: &FramedPoints,
+    schedule: &TripleSchedule,
+    h: &Vector3<f64>,
+    basis: Option<&[Vector3<f64>; 2]>,
+) -> (f64, Matrix2<f64>, Vector2<f64>) {
+    let (mut cost, mut jtj, mut jtf) = (0.0, Matrix2::zeros(), Vector2::zeros());
+    schedule.for_each(|j, k, l| {
+        let (f, g) = concurrency_with_gradient(
+            [&pts.cur[j], &pts.cur[k], &pts.cur[l]],
+            [&pts.des[j], &pts.des[k], &pts.des[l]],
+            h,
+        );
+        cost += f * f;
+        if let Some([b1, b2]) = basis {
+            let jt = Vector2::new(g.dot(b1), g.dot(b2));
+            jtj += jt * jt.transpose();
+            jtf += jt * f;
+        }
+    });
+    (cost, jtj, jtf)
+}
+
+/// Polish when the gap of the 7-column system (second smallest over largest singular value)
+/// is below this: the rounding error of the linear solution, ~1e-16 / gap, could exceed 1e-12.
+const POLISH_BELOW_GAP: f64 = 1e-4;
+
+/// Polish when the system has fewer rows than this (4 per unknown): N = 8 and 9.
+const POLISH_BELOW_ROWS: usize = 28;
+
+/// Gauss-Newton steps after the linear solution (3 passes over the triples in all).
+const REFINE_STEPS: usize = 2;
+
+/// Polishes the linear HL solution by Gauss-Newton steps on the same cost, the sum of
+/// det[l_j l_k l_l]^2 over the triples, with the constraint x = x(h) of eq. 31 now enforced
+/// (the linear step relaxes it to any x in R^7) and |h| = 1. Why: the linear system is formed
+/// from O(1) monomial coefficients whose combination near the solution is O(parallax^2), so as
+/// t -> 0 rounding alone costs ~1e-16 / parallax^2 (1e-7 at |t| = 0.7 mm); the cost evaluated
+/// from the lines (`concurrency_with_gradient`) keeps full accuracy, and Gauss-Newton converges
+/// quadratically from the linear solution (two steps reach rounding level). A step that does
+/// not lower the cost is refused.
+fn refine(pts: &FramedPoints, schedule: &TripleSchedule, h0: &Vector3<f64>) -> Vector3<f64> {
+    let mut h = h0.normalize();
+    let mut basis = tangent_basis(&h);
+    let (mut cost, mut jtj, mut jtf) = concurrency_cost(pts, schedule, &h, Some(&basis));
+    for step in 0..REFINE_STEPS {
+        let Some(inv) = jtj.try_inverse() else { break };
+        let delta = -(inv * jtf);
+        let candidate = (h + basis[0] * delta.x + basis[1] * delta.y).normalize();
+        let next_basis = tangent_basis(&candidate);
+        let last = step + 1 == REFINE_STEPS;
+        let (new_cost, new_jtj, new_jtf) = concurrency_cost(
+            pts,
+            schedule,
+            &candidate,
+            if last { None } else { Some(&next_basis) },
+        );
+        if !(new_cost < cost) {
+            break;
+        }
+        (h, basis, cost, jtj, jtf) = (candidate, next_basis, new_cost, new_jtj, new_jtf);
+    }
+    h
+}
+
+/// Two unit vectors completing the unit vector h to an orthonormal basis.
+fn tangent_basis(h: &Vector3<f64>) -> [Vector3<f64>; 2] {
+    let axis = if h.x.abs() <= h.y.abs() && h.x.abs() <= h.z.abs() {
+        Vector3::x()
+    } else if h.y.abs() <= h.z.abs() {
+        Vector3::y()
+    } else {
+        Vector3::z()
+    };
+    let b1 = h.cross(&axis).normalize();
+    [b1, h.cross(&b1)]
+}
+
+/// The epipole (current image, unit norm): the common point of the lines
+/// l_j = m~_j x D m~*_j (eq. 16-17), least squares over the unit lines, mapped back by M.
+fn epipole_of(
+    frame: &ReferenceFrame,
+    pts: &FramedPoints,
+    h: &Vector3<f64>,
+) -> Result<Vector3<f64>> {
+    let d = Matrix3::from_diagonal(h);
+    let mut lines = NullSpace::<3>::new();
+    for j in 0..pts.len {
+        let l = pts.cur[j].cross(&(d * pts.des[j]));
+        let norm = l.norm();
+        if norm > 0.0 {
+            lines.push_row(&(l / norm));
+        }
+    }
+    let null = lines.solve()?;
+    if !(null.second > 1e-9 * null.largest) {
+        return Err(GeometryError::Degenerate {
+            reason: "the epipolar lines do not meet at one point",
+        });
+    }
+    let e = frame.current_from_frame(&null.vector);
+    let norm = e.norm();
+    if !(norm > 0.0 && norm.is_finite()) {
+        return Err(GeometryError::Numerical {
+            reason: "epipole has no direction",
+        });
+    }
+    Ok(e / norm)
+}
+
+/// The transfer H m* in the current image, or None when it is at infinity.
+fn transfer(h: &Matrix3<f64>, p: &Vector2<f64>) -> Option<Vector3<f64>> {
+    let q = h * Vector3::new(p.x, p.y, 1.0);
+    if q.z.abs() > 1e-12 * (q.x.abs() + q.y.abs()) {
+        Some(q / q.z)
+    } else {
+        None
+    }
+}
+
+/// Sum of squared transfer distances |m_j - H m*_j|^2 over the non-reference points.
+fn transfer_residual(h: &Matrix3<f64>, pts: &FramedPoints) -> f64 {
+    let mut sum = 0.0;
+    for j in 0..pts.len {
+        sum += match transfer(h, &pts.des_raw[j]) {
+            Some(q) => (Vector2::new(q.x, q.y) - pts.cur_raw[j]).norm_squared(),
+            None => f64::INFINITY,
+        };
+    }
+    sum
+}
+
+/// Sum of squared distances from each current point to its epipolar line, the line through
+/// the epipole and H m*_j (eq. 16-17), over the non-reference points.
+fn epipolar_residual(h: &Matrix3<f64>, e: &Vector3<f64>, pts: &FramedPoints) -> f64 {
+    let mut sum = 0.0;
+    for j in 0..pts.len {
+        let Some(q) = transfer(h, &pts.des_raw[j]) else {
+            return f64::INFINITY;
+        };
+        let line = e.cross(&q);
+        let scale = line.x * line.x + line.y * line.y;
+        if scale > 0.0 {
+            let m = pts.cur_raw[j];
+            let r = line.x * m.x + line.y * m.y + line.z;
+            sum += r * r / scale;
+        }
+    }
+    sum
+}

@@ -1,0 +1,215 @@
+//! The cubic concurrency constraint of Malis HL (eq. 26-32, Appendix A), derived again.
+//!
+//! In the reference frame (see `frame.rs`) the epipolar line of point j is
+//! l_j(h) = m~_j x (D m~*_j) with D = diag(h_u, h_v, h_w) (eq. 16 in the new frame), i.e.
+//! l_j = sum_a h_a p_ja (m_j x e_a) with p = m~* and m = m~. Three lines through the epipole
+//! have det[l_j l_k l_l] = 0 (eq. 27): a cubic form in h, trilinear in the three lines:
+//!   det = sum_{a,b,c} h_a h_b h_c p_ja p_kb p_lc D_abc,  D_abc = det[m_j x e_a, m_k x e_b, m_l x e_c].
+//! D_aaa = 0 (three vectors orthogonal to e_a), so the cubes are absent and seven monomials
+//! remain (eq. 31). With P_xy = m_x x m_y and the identities (A x c) x (B x c) = det[A B c] c
+//! and (A x B) x (C x D) = det[A B D] C - det[A B C] D:
+//!   D_aab = (P_jk)_a (m_l . (e_b x e_a)),  D_aba = -(P_jl)_a (m_k . (e_b x e_a)),
+//!   D_baa = (P_kl)_a (m_j . (e_b x e_a)),
+//!   D_abc (a, b, c distinct, s = sign of the permutation) = s [(m_j)_c (P_kl)_c - (P_jk)_a (m_l)_a].
+//! These are the coefficients of Appendix A up to the roles of the two images, which the
+//! extraction garbled; the test `matches_brute_force_determinant` checks them against the
+//! determinant itself.
+
+use nalgebra::{SVector, Vector3};
+
+use crate::error::{GeometryError, Result};
+use crate::linalg::NullSpace;
+
+/// Number of monomials of eq. 31.
+pub(crate) const MONOMIALS: usize = 7;
+
+/// Monomials of eq. 31 as (squared index, linear index); index 6 is h_u h_v h_w.
+/// x = [hu^2 hv, hv^2 hu, hu^2 hw, hv^2 hw, hw^2 hu, hw^2 hv, hu hv hw].
+const SQUARED: [(usize, usize); 6] = [(0, 1), (1, 0), (0, 2), (1, 2), (2, 0), (2, 1)];
+
+/// Sign of the permutation (a, b, c) of (0, 1, 2), and the third index of (a, b).
+#[inline]
+fn third(a: usize, b: usize) -> (usize, f64) {
+    let c = 3 - a - b;
+    let s = if (a + 1) % 3 == b { 1.0 } else { -1.0 };
+    (c, s)
+}
+
+/// One row of C_h (eq. 30): the coefficients of det[l_j l_k l_l] in the monomials x.
+/// `m` are the current points m~ and `p` the desired points m~* of the triple (j, k, l).
+pub(crate) fn triple_row(m: [&Vector3<f64>; 3], p: [&Vector3<f64>; 3]) -> [f64; MONOMIALS] {
+    let [mj, mk, ml] = m;
+    let [pj, pk, pl] = p;
+    let pjk = mj.cross(mk);
+    let pjl = mj.cross(ml);
+    let pkl = mk.cross(ml);
+    let mut row = [0.0; MONOMIALS];
+    for (slot, &(a, b)) in SQUARED.iter().enumerate() {
+        // m . (e_b x e_a) = -s_abc m_c.
+        let (c, s) = third(a, b);
+        let (dl, dk, dj) = (-s * ml[c], -s * mk[c], -s * mj[c]);
+        row[slot] = pj[a] * pk[a] * pl[b] * pjk[a] * dl - pj[a] * pk[b] * pl[a] * pjl[a] * dk
+            + pj[b] * pk[a] * pl[a] * pkl[a] * dj;
+    }
+    let mut mixed = 0.0;
+    for a in 0..3 {
+        for b in 0..3 {
+            if a == b {
+                continue;
+            }
+            let (c, s) = third(a, b);
+            mixed += pj[a] * pk[b] * pl[c] * s * (mj[c] * pkl[c] - pjk[a] * ml[a]);
+        }
+    }
+    row[6] = mixed;
+    row
+}
+
+/// Recovers h from a (noisy) monomial vector x by the homogeneous system of eq. 32, which
+/// the extraction printed with a wrong last column; re-derived here: each row equates two
+/// products that are equal for x = x(h), e.g. x1 h_v = x2 h_u = h_u^2 h_v^2.
+pub(crate) fn diagonal_from_monomials(x: &SVector<f64, MONOMIALS>) -> Result<Vector3<f64>> {
+    let rows: [[f64; 3]; 9] = [
+        [-x[1], x[0], 0.0], // hv^2hu hu = hu^2hv hv
+        [x[4], 0.0, -x[2]], // hw^2hu hu = hu^2hw hw
+        [-x[6], x[2], 0.0], // huhvhw hu = hu^2hw hv
+        [x[6], 0.0, -x[0]], // huhvhw hu = hu^2hv hw
+        [-x[3], x[6], 0.0], // hv^2hw hu = huhvhw hv
+        [x[3], 0.0, -x[1]], // hv^2hw hu = hv^2hu hw
+        [-x[5], x[4], 0.0], // hw^2hv hu = hw^2hu hv
+        [x[5], 0.0, -x[6]], // hw^2hv hu = huhvhw hw
+        [0.0, -x[5], x[3]], // hw^2hv hv = hv^2hw hw
+    ];
+    let mut system = NullSpace::<3>::new();
+    for r in rows {
+        system.push(r);
+    }
+    let null = system.solve()?;
+    if !(null.second > 1e-12 * null.largest) {
+        return Err(GeometryError::Degenerate {
+            reason: "the monomial vector does not determine the homography",
+        });
+    }
+    let h = null.vector;
+    Ok(Vector3::new(h[0], h[1], h[2]))
+}
+
+/// Value and gradient in h of the concurrency cubic f(h) = det[l_j l_k l_l] (eq. 27),
+/// evaluated from the lines themselves, so that near zero parallax (lines of size eps) it
+/// keeps its relative accuracy instead of cancelling O(1) monomial terms down to O(eps^2).
+/// d f / d h_a = sum over the three lines of p_a ((l_k x l_l) x m)_a.
+pub(crate) fn concurrency_with_gradient(
+    m: [&Vector3<f64>; 3],
+    p: [&Vector3<f64>; 3],
+    h: &Vector3<f64>,
+) -> (f64, Vector3<f64>) {
+    let l = [0, 1, 2].map(|i| m[i].cross(&p[i].component_mul(h)));
+    let c = [l[1].cross(&l[2]), l[2].cross(&l[0]), l[0].cross(&l[1])];
+    let value = l[0].dot(&c[0]);
+    let mut grad = Vector3::zeros();
+    for i in 0..3 {
+        grad += p[i].component_mul(&c[i].cross(m[i]));
+    }
+    (value, grad)
+}
+
+/// The monomial vector x(h) of eq. 31 (for tests and for judging the fit).
+#[cfg(test)]
+pub(crate) fn monomials(h: &Vector3<f64>) -> SVector<f64, MONOMIALS> {
+    let (u, v, w) = (h[0], h[1], h[2]);
+    SVector::<f64, MONOMIALS>::from([
+        u * u * v,
+        v * v * u,
+        u * u * w,
+        v * v * w,
+        w * w * u,
+        w * w * v,
+        u * v * w,
+    ])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Matrix3;
+
+    fn lcg(state: &mut u64) -> f64 {
+        *state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((*state >> 11) as f64) / ((1u64 << 53) as f64) * 2.0 - 1.0
+    }
+
+    fn random_vec(state: &mut u64) -> Vector3<f64> {
+        Vector3::new(lcg(state), lcg(state), lcg(state))
+    }
+
+    #[test]
+    fn matches_brute_force_determinant() {
+        let mut s = 7u64;
+        for _ in 0..50 {
+            let m = [random_vec(&mut s), random_vec(&mut s), random_vec(&mut s)];
+            let p = [random_vec(&mut s), random_vec(&mut s), random_vec(&mut s)];
+            let h = random_vec(&mut s);
+            let d = Matrix3::from_diagonal(&h);
+            let lines = Matrix3::from_columns(&[
+                m[0].cross(&(d * p[0])),
+                m[1].cross(&(d * p[1])),
+                m[2].cross(&(d * p[2])),
+            ]);
+            let row = triple_row([&m[0], &m[1], &m[2]], [&p[0], &p[1], &p[2]]);
+            let by_row: f64 = row
+                .iter()
+                .zip(monomials(&h).iter())
+                .map(|(a, b)| a * b)
+                .sum();
+            let det = lines.determinant();
+            assert!(
+                (by_row - det).abs() < 1e-12 * (1.0 + det.abs()),
+                "{by_row} vs {det}"
+            );
+        }
+    }
+
+    #[test]
+    fn recovers_diagonal_from_exact_monomials() {
+        let mut s = 11u64;
+        for _ in 0..50 {
+            let h = random_vec(&mut s) + Vector3::new(2.0, 2.0, 2.0);
+            let got = diagonal_from_monomials(&monomials(&h).normalize()).unwrap();
+            let want = h.normalize();
+            let err = (got - want).norm().min((got + want).norm());
+            assert!(err < 1e-12, "{err}");
+        }
+    }
+    #[test]
+    fn concurrency_gradient_matches_finite_differences() {
+        let mut s = 5u64;
+        for _ in 0..20 {
+            let m = [random_vec(&mut s), random_vec(&mut s), random_vec(&mut s)];
+            let p = [random_vec(&mut s), random_vec(&mut s), random_vec(&mut s)];
+            let h = random_vec(&mut s);
+            let (f, g) =
+                concurrency_with_gradient([&m[0], &m[1], &m[2]], [&p[0], &p[1], &p[2]], &h);
+            let row = triple_row([&m[0], &m[1], &m[2]], [&p[0], &p[1], &p[2]]);
+            let by_row: f64 = row
+                .iter()
+                .zip(monomials(&h).iter())
+                .map(|(a, b)| a * b)
+                .sum();
+            assert!((f - by_row).abs() < 1e-12);
+            for a in 0..3 {
+                let mut hp = h;
+                let step = 1e-6;
+                hp[a] += step;
+                let (fp, _) =
+                    concurrency_with_gradient([&m[0], &m[1], &m[2]], [&p[0], &p[1], &p[2]], &hp);
+                let mut hm = h;
+                hm[a] -= step;
+                let (fm, _) =
+                    concurrency_with_gradient([&m[0], &m[1], &m[2]], [&p[0], &p[1], &p[2]], &hm);
+                assert!(((fp - fm) / (2.0 * step) - g[a]).abs() < 1e-7);
+            }
+        }
+    }
+}

@@ -1,0 +1,288 @@
+//! Homography estimators between the desired and the current image.
+//!
+//! All estimators take NORMALISED image coordinates (m = K-hat^-1 p) of matched points,
+//! `desired[i]` <-> `current[i]`, and return the Euclidean homography H_e with
+//! m_cur ~ H_e m_des, H_e = R + (t/d*) n*^T (Malis eq. 12-15, 36), scaled so that its middle
+//! singular value is 1 and det(H_e) > 0 (so H_e is exactly R + t n^T/d, Malis eq. 36-37).
+//!
+//! Methods: planar DLT (Hartley-normalised), Malis HL (Sec. 2.2.5, three reference points),
+//! VP (Sec. 2.2.4, joint epipole), EL (Sec. 2.2.3 / 2.3.1, essential matrix with the
+//! Huang-Faugeras constraints), and `Auto`.
+
+pub mod dlt;
+pub mod el;
+pub mod hl;
+pub mod vp;
+
+use nalgebra::{Matrix3, Vector2, Vector3};
+
+use crate::error::{GeometryError, Result, MAX_POINTS};
+use crate::linalg::svd3;
+
+/// Fewest points for which `Auto` considers the non-planar estimators (HL needs 3 reference
+/// points and 5 off the plane, Malis Sec. 2.2.5).
+pub const MIN_POINTS_NON_PLANAR: usize = 8;
+
+/// Estimates the Euclidean homography of `current` relative to `desired` (normalised
+/// coordinates) with the method of `options`.
+///
+/// `Auto`: DLT when the target is planar (`options.planar == Some(true)`, or `None` and the DLT
+/// homography fits every point within `options.planar_tolerance`) or when there are fewer than
+/// [`MIN_POINTS_NON_PLANAR`] points; otherwise HL. The returned `method` says which ran.
+pub fn estimate(
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+    options: &HomographyOptions,
+) -> Result<HomographyEstimate> {
+    match options.method {
+        Method::Dlt => dlt::estimate(desired, current),
+        Method::Hl => hl::estimate(desired, current, options.reference_points),
+        Method::Vp => vp::estimate(desired, current, options.reference_points),
+        Method::El => el::estimate(desired, current, options.reference_points),
+        Method::Auto => {
+            let n = desired.len();
+            if options.planar == Some(true) || n < MIN_POINTS_NON_PLANAR {
+                return dlt::estimate(desired, current);
+            }
+            if options.planar.is_none() {
+                // One homography fitting all points is the definition of planar data.
+                if let Ok(est) = dlt::estimate(desired, current) {
+                    if max_transfer_error(&est.h, desired, current) <= options.planar_tolerance {
+                        return Ok(est);
+                    }
+                }
+            }
+            estimate(
+                desired,
+                current,
+                &HomographyOptions {
+                    method: Method::Hl,
+                    ..*options
+                },
+            )
+        }
+    }
+}
+
+/// Largest distance between a current point and the transfer H m_des of its desired match
+/// (normalised units); infinite when some point maps to infinity.
+pub fn max_transfer_error(
+    h: &Matrix3<f64>,
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+) -> f64 {
+    let mut worst = 0.0f64;
+    for (d, c) in desired.iter().zip(current) {
+        let q = h * Vector3::new(d.x, d.y, 1.0);
+        if !(q.z.abs() > f64::EPSILON * (q.x.abs() + q.y.abs())) {
+            return f64::INFINITY;
+        }
+        let e = (Vector2::new(q.x / q.z, q.y / q.z) - c).norm();
+        if !e.is_finite() {
+            return f64::INFINITY;
+        }
+        worst = worst.max(e);
+    }
+    worst
+}
+
+/// Scales a homography known up to scale so that its middle singular value is 1 and its
+/// determinant positive: then H = R + (t/d*) n*^T exactly (Malis eq. 36; the middle singular
+/// value of R + t n^T is 1, Faugeras-Lustman 1988), and det H = r = d/d* > 0 (Malis eq. 37)
+/// expresses that both cameras see the same side of the plane.
+///
+/// Errors: a non-finite entry (`NotFinite`), rank below 3 (`Degenerate`: the plane would pass
+/// through a camera centre).
+pub fn normalize_euclidean(h: &Matrix3<f64>) -> Result<Matrix3<f64>> {
+    let svd = svd3(h)?;
+    let sigma = svd.singular_values;
+    if !(sigma[2] > 1e-12 * sigma[0]) {
+        return Err(GeometryError::Degenerate {
+            reason: "homography is singular",
+        });
+    }
+    let det = h.determinant();
+    let scale = if det > 0.0 {
+        1.0 / sigma[1]
+    } else {
+        -1.0 / sigma[1]
+    };
+    Ok(h * scale)
+}
+
+/// Which estimator to run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Method {
+    /// Planar DLT, N >= 4 (all points on one plane).
+    Dlt,
+    /// Malis HL: linear, three reference points, N >= 8 (non-planar) or planar fallback.
+    Hl,
+    /// Homography jointly estimated with the epipole (Malis Sec. 2.2.4).
+    Vp,
+    /// Essential matrix by the normalised 8-point algorithm with the Huang-Faugeras
+    /// constraints, then the homography of the reference plane.
+    El,
+    /// Pick from the point count and the planarity of the data.
+    Auto,
+}
+
+impl Method {
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Dlt => "dlt",
+            Method::Hl => "hl",
+            Method::Vp => "vp",
+            Method::El => "el",
+            Method::Auto => "auto",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Method> {
+        Some(match s {
+            "dlt" => Method::Dlt,
+            "hl" => Method::Hl,
+            "vp" => Method::Vp,
+            "el" => Method::El,
+            "auto" => Method::Auto,
+            _ => return None,
+        })
+    }
+}
+
+/// Options of [`estimate`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HomographyOptions {
+    pub method: Method,
+    /// Indices of the three reference points that define the plane (HL, VP, EL);
+    /// `None` chooses the triangle of largest area in the desired image (Malis Sec. 6.1).
+    pub reference_points: Option<[usize; 3]>,
+    /// What the caller knows of the target: `Some(true)` planar, `Some(false)` not planar,
+    /// `None` unknown (then `Auto` decides from the data).
+    pub planar: Option<bool>,
+    /// `Auto` with `planar: None`: the data are taken as planar when the DLT homography maps
+    /// every desired point to within this distance of its current match, in normalised
+    /// units (1e-3 is 0.8 px at f = 800 px). Set it at about 3 times the image noise.
+    pub planar_tolerance: f64,
+}
+
+impl Default for HomographyOptions {
+    fn default() -> Self {
+        Self {
+            method: Method::Auto,
+            reference_points: None,
+            planar: None,
+            planar_tolerance: 1e-3,
+        }
+    }
+}
+
+/// The result of an estimator.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HomographyEstimate {
+    /// Euclidean homography in normalised coordinates, middle singular value 1, det > 0.
+    pub h: Matrix3<f64>,
+    /// The method that produced it (never `Auto`).
+    pub method: Method,
+    /// The reference points that define the plane of `h` (None for DLT).
+    pub reference_points: Option<[usize; 3]>,
+    /// The epipole in the current image (homogeneous, unit norm), when the method estimates
+    /// it and the data determine it (None for DLT, pure rotations, planar data).
+    pub epipole: Option<Vector3<f64>>,
+}
+
+/// Checks a correspondence set: equal lengths, at least `needed`, at most [`MAX_POINTS`],
+/// all finite, no duplicate point within either image.
+pub fn validate_correspondences(
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+    needed: usize,
+) -> Result<()> {
+    if desired.len() != current.len() {
+        return Err(GeometryError::LengthMismatch {
+            desired: desired.len(),
+            current: current.len(),
+        });
+    }
+    let n = desired.len();
+    if n > MAX_POINTS {
+        return Err(GeometryError::TooManyPoints {
+            max: MAX_POINTS,
+            got: n,
+        });
+    }
+    if n < needed {
+        return Err(GeometryError::TooFewPoints { needed, got: n });
+    }
+    for (i, (d, c)) in desired.iter().zip(current).enumerate() {
+        if !(d.x.is_finite() && d.y.is_finite() && c.x.is_finite() && c.y.is_finite()) {
+            return Err(GeometryError::NotFinite { index: i });
+        }
+    }
+    let dup = if n <= SMALL_SET {
+        first_duplicate_quadratic(desired, current)
+    } else {
+        // Option's order puts None first, so take the min over the pairs actually found.
+        first_duplicate(desired)
+            .into_iter()
+            .chain(first_duplicate(current))
+            .min()
+    };
+    if let Some((first, second)) = dup {
+        return Err(GeometryError::DuplicatePoints { first, second });
+    }
+    Ok(())
+}
+
+/// Two points closer than this (normalised units, ~1e-9 px) are the same point.
+const DUP_TOL: f64 = 1e-12;
+/// Up to this many points the all-pairs test is faster than sorting.
+const SMALL_SET: usize = 24;
+
+/// The lexicographically first pair (i < j) that coincides in either image, by testing all
+/// pairs (for small sets).
+fn first_duplicate_quadratic(
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+) -> Option<(usize, usize)> {
+    let n = desired.len();
+    for i in 0..n {
+        for j in (i + 1)..n {
+            if (desired[i] - desired[j]).norm_squared() < DUP_TOL * DUP_TOL
+                || (current[i] - current[j]).norm_squared() < DUP_TOL * DUP_TOL
+            {
+                return Some((i, j));
+            }
+        }
+    }
+    None
+}
+
+/// The lexicographically first pair (i < j) of coinciding points of one image, in
+/// O(N log N): indices sorted by x on the stack, then only neighbours within DUP_TOL in x
+/// are compared (the all-pairs loop costs ~10 us at N = 256, more than some estimators).
+/// Points must be finite.
+fn first_duplicate(points: &[Vector2<f64>]) -> Option<(usize, usize)> {
+    let n = points.len().min(MAX_POINTS);
+    let mut order = [0u16; MAX_POINTS];
+    for (i, o) in order[..n].iter_mut().enumerate() {
+        *o = i as u16;
+    }
+    let order = &mut order[..n];
+    // In place (pattern-defeating quicksort): no allocation.
+    order.sort_unstable_by(|&a, &b| points[a as usize].x.total_cmp(&points[b as usize].x));
+    let mut best: Option<(usize, usize)> = None;
+    for (k, &a) in order.iter().enumerate() {
+        let pa = points[a as usize];
+        for &b in &order[k + 1..] {
+            let pb = points[b as usize];
+            if pb.x - pa.x >= DUP_TOL {
+                break;
+            }
+            if (pa - pb).norm_squared() < DUP_TOL * DUP_TOL {
+                let pair = (a.min(b) as usize, a.max(b) as usize);
+                best = Some(best.map_or(pair, |p| p.min(pair)));
+            }
+        }
+    }
+    best
+}

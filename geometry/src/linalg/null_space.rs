@@ -1,0 +1,483 @@
+//! Heap-free incremental least squares: min ||A x|| subject to ||x|| = 1.
+//!
+//! Rows are buffered by blocks of [`BLOCK`] and folded into an upper-triangular C x C factor R
+//! with Householder reflections (A = Q R, Q never formed): the same orthogonal reduction as
+//! Givens rotations row by row, but with C square roots per block instead of C per row, and
+//! contiguous inner loops (about 3x faster on the sizes used here). Memory is O(C^2 + C BLOCK)
+//! whatever N, cost O(N C^2).
+//!
+//! R has the singular values and right singular vectors of A. The null vector is found by
+//! inverse iteration on R^T R done as two triangular solves with R (never forming R^T R, so
+//! the conditioning is that of A, not its square): each step multiplies the error by
+//! (s1/s2)^2, so noise-free data converge in one step and noisy data in a few tens. The second
+//! smallest singular value (for rank tests) comes from the same iteration restricted to the
+//! complement of the null vector, the largest from power iteration.
+
+use nalgebra::SVector;
+
+use super::jacobi_svd;
+use crate::error::{GeometryError, Result};
+
+/// Rows buffered before a Householder fold.
+pub const BLOCK: usize = 16;
+const _: () = assert!(BLOCK / 4 * 4 == BLOCK, "dot_block works in chunks of 4");
+
+/// Inverse-iteration limits: the null vector stops moving (change below STEP_TOL) within
+/// 2 steps on exact data and ~25 at s1/s2 = 0.5. Slower convergence (s1 close to s2, the
+/// near-degenerate case) switches to a one-sided Jacobi SVD of R after MAX_STEPS, so the
+/// answer is always that of an SVD.
+const STEP_TOL: f64 = 1e-15;
+const MAX_STEPS: usize = 30;
+/// Spectrum estimates (second, largest) serve rank tests with thresholds of 1e-9 and below,
+/// so a few percent is plenty; iterating them to full precision would cost more than the
+/// null vector itself when s2 ~ s3.
+const VALUE_TOL: f64 = 1e-3;
+const MAX_VALUE_STEPS: usize = 8;
+
+/// The least-squares null vector of the stacked rows, with the spectrum needed to judge it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NullVector<const C: usize> {
+    /// Unit right singular vector of the smallest singular value (sign: largest entry > 0).
+    pub vector: SVector<f64, C>,
+    /// The smallest singular value of A (the residual ||A x||).
+    pub smallest: f64,
+    /// The second smallest singular value, for rank tests: an upper bound within a few
+    /// percent when s2 is separated from s3 (between s2 and s3 otherwise); `smallest /
+    /// second` near 1 means the null space is not one-dimensional.
+    pub second: f64,
+    /// The largest singular value (a lower bound, same accuracy), to make the two above
+    /// relative: `second / largest` near 0 means the rank of A is below C - 1.
+    pub largest: f64,
+}
+
+/// Heap-free incremental solver of min ||A x||, ||x|| = 1, for A with C columns.
+///
+/// ```
+/// use nalgebra::SVector;
+/// use viservo_geometry::linalg::NullSpace;
+/// let mut ns = NullSpace::<3>::new();
+/// ns.push_row(&SVector::<f64, 3>::new(1.0, 1.0, 0.0));
+/// ns.push_row(&SVector::<f64, 3>::new(0.0, 1.0, 1.0));
+/// let x = ns.solve().unwrap().vector; // orthogonal to both rows
+/// assert!((x - SVector::<f64, 3>::new(1.0, -1.0, 1.0) / 3f64.sqrt()).norm() < 1e-12);
+/// ```
+#[derive(Debug, Clone, Copy)]
+pub struct NullSpace<const C: usize> {
+    /// Upper-triangular factor, row-major: r[i][j] = R_ij, zero below the diagonal.
+    r: [[f64; C]; C],
+    /// Rows not yet folded, column-major: block[j][i] = entry j of buffered row i.
+    block: [[f64; BLOCK]; C],
+    buffered: usize,
+    rows: usize,
+    first_non_finite: Option<usize>,
+}
+
+impl<const C: usize> Default for NullSpace<C> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl<const C: usize> NullSpace<C> {
+    pub const fn new() -> Self {
+        Self {
+            r: [[0.0; C]; C],
+            block: [[0.0; BLOCK]; C],
+            buffered: 0,
+            rows: 0,
+            first_non_finite: None,
+        }
+    }
+
+    /// Forgets every row pushed so far.
+    pub fn clear(&mut self) {
+        *self = Self::new();
+    }
+
+    /// Number of rows pushed so far.
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    /// Adds one row of A. A non-finite row is remembered and reported by [`NullSpace::solve`].
+    pub fn push_row(&mut self, row: &SVector<f64, C>) {
+        self.push(row.data.0[0]);
+    }
+
+    /// Adds one row of A given as an array (callers building rows in place).
+    pub fn push(&mut self, row: [f64; C]) {
+        if self.first_non_finite.is_none() && row.iter().any(|v| !v.is_finite()) {
+            self.first_non_finite = Some(self.rows);
+        }
+        self.rows += 1;
+        let i = self.buffered;
+        for (col, &v) in self.block.iter_mut().zip(&row) {
+            col[i] = v;
+        }
+        self.buffered += 1;
+        if self.buffered == BLOCK {
+            fold(&mut self.r, &mut self.block);
+            self.buffered = 0;
+        }
+    }
+
+    /// The null vector: unit right singular vector of the smallest singular value of A, and
+    /// the singular values that tell whether it is well determined.
+    ///
+    /// Errors: fewer than C - 1 rows (`TooFewPoints`, counted in rows), a non-finite row
+    /// (`NotFinite`, index of the row).
+    pub fn solve(&self) -> Result<NullVector<C>> {
+        if let Some(index) = self.first_non_finite {
+            return Err(GeometryError::NotFinite { index });
+        }
+        if C == 0 || self.rows + 1 < C {
+            return Err(GeometryError::TooFewPoints {
+                needed: C.saturating_sub(1),
+                got: self.rows,
+            });
+        }
+        let mut r = self.r;
+        let mut block = self.block;
+        if self.buffered > 0 {
+            fold(&mut r, &mut block);
+        }
+        Ok(smallest_singular_vector(&r))
+    }
+}
+
+/// Folds the buffered rows into R: Householder QR of [R; B] column by column. Column k of
+/// the stack is (R_kk, 0, .., 0, B_0k, .., B_(BLOCK-1)k) (R is already triangular), so each
+/// reflection touches row k of R and the block only. Unused block rows are zero (the block
+/// is all zero after every fold), so the loops run over the whole fixed-size block, which
+/// the compiler vectorises; a partial block costs the same as a full one.
+fn fold<const C: usize>(r: &mut [[f64; C]; C], block: &mut [[f64; BLOCK]; C]) {
+    for k in 0..C {
+        let (head, tail) = block.split_at_mut(k + 1);
+        let bk = &mut head[k];
+        let tail_sq = dot_block(bk, bk);
+        if tail_sq == 0.0 {
+            continue;
+        }
+        let rkk = r[k][k];
+        let mut norm = (rkk * rkk + tail_sq).sqrt();
+        if !norm.is_finite() {
+            // Squares overflowed (entries above ~1e154): scale, then the same.
+            let s = bk.iter().fold(rkk.abs(), |a, v| a.max(v.abs()));
+            let scaled: f64 = bk.iter().map(|v| (v / s).powi(2)).sum();
+            norm = s * ((rkk / s).powi(2) + scaled).sqrt();
+        }
+        // Reflection I - tau v v^T with v = (1, bk / v0), mapping the column to (alpha, 0..);
+        // alpha takes the sign opposite to R_kk so v0 = R_kk - alpha never cancels, and
+        // v^T v = -2 alpha v0 gives tau = 2 v0^2 / v^T v = -v0 / alpha.
+        let alpha = if rkk >= 0.0 { -norm } else { norm };
+        let v0 = rkk - alpha;
+        let tau = -v0 / alpha;
+        let inv_v0 = 1.0 / v0;
+        for x in bk.iter_mut() {
+            *x *= inv_v0;
+        }
+        r[k][k] = alpha;
+        let rk = &mut r[k];
+        for (bj, rkj) in tail.iter_mut().zip(rk[k + 1..].iter_mut()) {
+            let w = tau * (*rkj + dot_block(bk, bj));
+            *rkj -= w;
+            for (b, a) in bj.iter_mut().zip(bk.iter()) {
+                *b -= w * a;
+            }
+        }
+        *bk = [0.0; BLOCK];
+    }
+}
+
+/// Dot product over a block column with four partial sums (strict floating point would
+/// otherwise serialise the reduction).
+#[inline]
+fn dot_block(a: &[f64; BLOCK], b: &[f64; BLOCK]) -> f64 {
+    let mut s = [0.0f64; 4];
+    for (ca, cb) in a.chunks_exact(4).zip(b.chunks_exact(4)) {
+        for l in 0..4 {
+            s[l] += ca[l] * cb[l];
+        }
+    }
+    (s[0] + s[1]) + (s[2] + s[3])
+}
+
+fn dot<const C: usize>(a: &[f64; C], b: &[f64; C]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+fn normalize<const C: usize>(x: &mut [f64; C]) -> f64 {
+    let n = dot(x, x).sqrt();
+    if n > 0.0 && n.is_finite() {
+        for v in x.iter_mut() {
+            *v /= n;
+        }
+    }
+    n
+}
+
+/// y = R x (R upper triangular, row-major).
+fn mul_r<const C: usize>(r: &[[f64; C]; C], x: &[f64; C]) -> [f64; C] {
+    let mut y = [0.0; C];
+    for (i, yi) in y.iter_mut().enumerate() {
+        *yi = r[i][i..].iter().zip(&x[i..]).map(|(a, b)| a * b).sum();
+    }
+    y
+}
+
+/// Solves R^T y = x then R z = y in place (z = (R^T R)^-1 x), with pivots `d` (the diagonal
+/// of R, floored away from zero).
+fn inverse_step<const C: usize>(r: &[[f64; C]; C], d: &[f64; C], x: &mut [f64; C]) {
+    // Forward: R^T is lower triangular, (R^T)_ij = R_ji.
+    for i in 0..C {
+        let mut s = x[i];
+        for k in 0..i {
+            s -= r[k][i] * x[k];
+        }
+        x[i] = s / d[i];
+    }
+    normalize(x); // keeps the iterate in range when s1 is ~0
+    for i in (0..C).rev() {
+        let s: f64 = x[i]
+            - r[i][i + 1..]
+                .iter()
+                .zip(&x[i + 1..])
+                .map(|(a, b)| a * b)
+                .sum::<f64>();
+        x[i] = s / d[i];
+    }
+    normalize(x);
+}
+
+/// Unit vector from a fixed start with no structure (not orthogonal to any simple vector).
+fn start<const C: usize>(phase: f64) -> [f64; C] {
+    let mut x = [0.0; C];
+    for (i, v) in x.iter_mut().enumerate() {
+        *v = 1.5 + (phase + 1.3 * i as f64).cos();
+    }
+    normalize(&mut x);
+    x
+}
+
+/// The diagonal of R with zero pivots (rank deficiency) floored at eps ||R||: a backward
+/// perturbation of the size of the rounding already in R, which keeps the solves finite.
+fn pivots<const C: usize>(r: &[[f64; C]; C], scale: f64) -> [f64; C] {
+    let floor = f64::EPSILON * scale;
+    let mut d = [0.0; C];
+    for (i, di) in d.iter_mut().enumerate() {
+        let p = r[i][i];
+        *di = if p.abs() >= floor {
+            p
+        } else if p < 0.0 {
+            -floor
+        } else {
+            floor
+        };
+    }
+    d
+}
+
+/// Inverse iteration from `x` until the iterate stops moving (or `max_steps`); the flag says
+/// whether it stopped moving.
+fn inverse_iteration<const C: usize>(
+    r: &[[f64; C]; C],
+    d: &[f64; C],
+    mut x: [f64; C],
+    max_steps: usize,
+    tol: f64,
+) -> ([f64; C], bool) {
+    for _ in 0..max_steps {
+        let mut y = x;
+        inverse_step(r, d, &mut y);
+        if dot(&y, &x) < 0.0 {
+            for v in y.iter_mut() {
+                *v = -*v;
+            }
+        }
+        let change = y
+            .iter()
+            .zip(&x)
+            .map(|(a, b)| (a - b) * (a - b))
+            .sum::<f64>()
+            .sqrt();
+        x = y;
+        if change <= tol {
+            return (x, true);
+        }
+    }
+    (x, false)
+}
+
+fn norm_r<const C: usize>(r: &[[f64; C]; C], x: &[f64; C]) -> f64 {
+    let y = mul_r(r, x);
+    dot(&y, &y).sqrt()
+}
+
+/// Rotates coordinates so that x becomes the last axis, keeping R triangular: R' = Q^T R G
+/// with G^T x = e_(C-1) (column rotations in planes (k, k+1)) and Q the row rotations that
+/// clear the subdiagonal entry each one creates (O(C^2) in all). The singular values of R on
+/// the complement of x are then exactly those of the leading (C-1) x (C-1) block of R'; the
+/// last row and column are replaced by `big` on the diagonal so that block can be iterated
+/// on in place. Deflating this way, instead of iterating on R with x projected out, matters
+/// when s1 ~ 0: there (R^T R)^-1 amplifies the rounding left along x by 1/s1^2 and
+/// projection cannot remove what it has already swamped.
+fn deflate<const C: usize>(r: &[[f64; C]; C], x: &[f64; C], big: f64) -> [[f64; C]; C] {
+    let (mut r, mut x) = (*r, *x);
+    for k in 0..C.saturating_sub(1) {
+        let (a, b) = (x[k], x[k + 1]);
+        let h = a.hypot(b);
+        if h == 0.0 {
+            continue;
+        }
+        let (c, s) = (b / h, a / h);
+        x[k] = 0.0;
+        x[k + 1] = h;
+        for row in r.iter_mut().take(k + 2) {
+            let (p, q) = (row[k], row[k + 1]);
+            row[k] = c * p - s * q;
+            row[k + 1] = s * p + c * q;
+        }
+        let (p, q) = (r[k][k], r[k + 1][k]);
+        let h2 = p.hypot(q);
+        if h2 == 0.0 {
+            continue;
+        }
+        let (c2, s2) = (p / h2, q / h2);
+        let (top, bottom) = r.split_at_mut(k + 1);
+        for (u, v) in top[k][k..].iter_mut().zip(bottom[0][k..].iter_mut()) {
+            let (p, q) = (*u, *v);
+            *u = c2 * p + s2 * q;
+            *v = c2 * q - s2 * p;
+        }
+        bottom[0][k] = 0.0;
+    }
+    if C > 0 {
+        for row in r.iter_mut() {
+            row[C - 1] = 0.0;
+        }
+        r[C - 1][C - 1] = big;
+    }
+    r
+}
+
+fn smallest_singular_vector<const C: usize>(r: &[[f64; C]; C]) -> NullVector<C> {
+    let scale = r
+        .iter()
+        .flat_map(|row| row.iter())
+        .fold(0.0f64, |a, v| a.max(v.abs()));
+    if scale == 0.0 {
+        // A = 0: every vector is a null vector, and the rank test says so.
+        let mut vector = SVector::<f64, C>::zeros();
+        vector[0] = 1.0;
+        return NullVector {
+            vector,
+            smallest: 0.0,
+            second: 0.0,
+            largest: 0.0,
+        };
+    }
+    let d = pivots(r, scale);
+    let (x, converged) = inverse_iteration(r, &d, start(0.0), MAX_STEPS, STEP_TOL);
+    if !converged {
+        if let Some(exact) = jacobi_fallback(r) {
+            return exact;
+        }
+    }
+    let smallest = norm_r(r, &x);
+
+    // Second smallest: min ||R y|| over unit y orthogonal to x (Courant-Fischer), the
+    // smallest singular value of the deflated block.
+    let second = if C < 2 {
+        0.0
+    } else {
+        let big = 1e8 * scale;
+        let r2 = deflate(r, &x, big);
+        let d2 = pivots(&r2, scale);
+        let mut y = start::<C>(0.7);
+        y[C - 1] = 0.0;
+        normalize(&mut y);
+        let mut value = f64::INFINITY;
+        for _ in 0..MAX_VALUE_STEPS {
+            y = inverse_iteration(&r2, &d2, y, 1, 0.0).0;
+            let v = norm_r(&r2, &y);
+            let done = (value - v).abs() <= VALUE_TOL * v;
+            value = v;
+            if done {
+                break;
+            }
+        }
+        value
+    };
+
+    // Largest: power iteration on R^T R.
+    let mut z = start::<C>(1.9);
+    let mut largest = 0.0;
+    for _ in 0..MAX_VALUE_STEPS {
+        let rz = mul_r(r, &z);
+        let v = dot(&rz, &rz).sqrt();
+        let mut next = [0.0; C];
+        for (i, row) in r.iter().enumerate() {
+            for (n, a) in next[i..].iter_mut().zip(&row[i..]) {
+                *n += a * rz[i];
+            }
+        }
+        normalize(&mut next);
+        z = next;
+        let done = (v - largest).abs() <= VALUE_TOL * v;
+        largest = v;
+        if done {
+            break;
+        }
+    }
+
+    NullVector {
+        vector: canonical_sign(x),
+        smallest,
+        second: second.max(smallest),
+        largest: largest.max(second),
+    }
+}
+
+/// The vector with its largest entry positive, so repeated solves of the same data agree.
+fn canonical_sign<const C: usize>(x: [f64; C]) -> SVector<f64, C> {
+    let vector = SVector::<f64, C>::from(x);
+    let big = (0..C).fold(0, |b, j| {
+        if vector[j].abs() > vector[b].abs() {
+            j
+        } else {
+            b
+        }
+    });
+    if vector[big] < 0.0 {
+        -vector
+    } else {
+        vector
+    }
+}
+
+/// The full SVD of R by one-sided Jacobi (slower, exact for close s1, s2); `None` if it does
+/// not converge, then the caller keeps the inverse-iteration answer.
+fn jacobi_fallback<const C: usize>(r: &[[f64; C]; C]) -> Option<NullVector<C>> {
+    let mut cols = [[0.0f64; C]; C];
+    for (i, row) in r.iter().enumerate() {
+        for (j, &x) in row.iter().enumerate() {
+            cols[j][i] = x;
+        }
+    }
+    let mut v = [[0.0f64; C]; C];
+    let norms = jacobi_svd(&mut cols, &mut v).ok()?;
+    let mut order = [0usize; C];
+    for (i, o) in order.iter_mut().enumerate() {
+        *o = i;
+    }
+    order.sort_unstable_by(|&a, &b| norms[a].total_cmp(&norms[b]));
+    let sv = |k: usize| norms[order[k]].max(0.0).sqrt();
+    let mut x = v[order[0]];
+    normalize(&mut x);
+    Some(NullVector {
+        vector: canonical_sign(x),
+        smallest: sv(0),
+        second: if C > 1 { sv(1) } else { 0.0 },
+        largest: sv(C - 1),
+    })
+}

@@ -1,0 +1,253 @@
+//! Hartley normalisation, the Givens/Jacobi null-space solver and the 3x3 Jacobi SVD,
+//! against nalgebra's dynamic SVD of the stacked matrix and against known null vectors.
+
+use nalgebra::{DMatrix, Matrix3, SVector, Vector2};
+use proptest::prelude::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use viservo_geometry::linalg::{
+    apply_similarity, hartley_normalization, invert_similarity, svd3, NullSpace,
+};
+use viservo_geometry::GeometryError;
+
+#[test]
+fn hartley_normalization_centres_and_scales() {
+    let mut rng = ChaCha8Rng::seed_from_u64(21);
+    for n in [1usize, 2, 5, 50, 256] {
+        let pts: Vec<Vector2<f64>> = (0..n)
+            .map(|_| Vector2::new(rng.gen_range(-3.0..5.0), rng.gen_range(100.0..101.0)))
+            .collect();
+        if n == 1 {
+            assert!(matches!(
+                hartley_normalization(&pts),
+                Err(GeometryError::Degenerate { .. })
+            ));
+            continue;
+        }
+        let t = hartley_normalization(&pts).unwrap();
+        let q: Vec<Vector2<f64>> = pts.iter().map(|p| apply_similarity(&t, p)).collect();
+        let c = q.iter().sum::<Vector2<f64>>() / n as f64;
+        let mean = q.iter().map(|p| p.norm()).sum::<f64>() / n as f64;
+        assert!(c.norm() < 1e-12);
+        assert!((mean - 2f64.sqrt()).abs() < 1e-12);
+        assert!((invert_similarity(&t) * t - Matrix3::identity()).norm() < 1e-12);
+    }
+    assert!(matches!(
+        hartley_normalization(&[]),
+        Err(GeometryError::TooFewPoints { .. })
+    ));
+    let same = [Vector2::new(1.0, 2.0); 4];
+    assert!(matches!(
+        hartley_normalization(&same),
+        Err(GeometryError::Degenerate { .. })
+    ));
+    let bad = [Vector2::new(1.0, 2.0), Vector2::new(f64::NAN, 0.0)];
+    assert_eq!(
+        hartley_normalization(&bad),
+        Err(GeometryError::NotFinite { index: 1 })
+    );
+}
+
+/// A rows x C matrix with a planted spectrum: singular values log-spaced from 1 down to 1e-3
+/// and a smallest one a random fraction (at most half) of the next, as in an estimation
+/// problem with a determined solution.
+fn planted<const C: usize>(rng: &mut ChaCha8Rng, rows: usize) -> DMatrix<f64> {
+    let q = |rng: &mut ChaCha8Rng, n: usize, k: usize| {
+        DMatrix::<f64>::from_fn(n, k, |_, _| rng.gen_range(-1.0..1.0))
+            .qr()
+            .q()
+    };
+    let u = q(rng, rows, C);
+    let v = q(rng, C, C);
+    let mut s = DMatrix::<f64>::zeros(C, C);
+    for i in 0..C - 1 {
+        s[(i, i)] = 10f64.powf(-3.0 * i as f64 / (C - 2).max(1) as f64);
+    }
+    s[(C - 1, C - 1)] = 1e-3 * rng.gen_range(0.0..0.5) * if rng.gen_bool(0.2) { 0.0 } else { 1.0 };
+    u * s * v.transpose()
+}
+
+fn compare_with_dynamic_svd<const C: usize>(a: &DMatrix<f64>) {
+    let rows = a.nrows();
+    let mut ns = NullSpace::<C>::new();
+    for i in 0..rows {
+        let row = SVector::<f64, C>::from_fn(|j, _| a[(i, j)]);
+        ns.push_row(&row);
+    }
+    assert_eq!(ns.rows(), rows);
+    let got = ns.solve().unwrap();
+    let svd = a.clone().svd(false, true);
+    let mut sv: Vec<(f64, usize)> = svd.singular_values.iter().copied().zip(0..).collect();
+    sv.sort_by(|x, y| x.0.total_cmp(&y.0));
+    let (smin, imin) = sv[0];
+    let top = sv[C - 1].0;
+    assert!(
+        (got.smallest - smin).abs() < 1e-13 * top,
+        "smallest {} vs {}",
+        got.smallest,
+        smin
+    );
+    // Rank-test estimates: within 5% of s2 and of s_max (planted spectra are separated).
+    assert!(
+        (got.second - sv[1].0).abs() < 5e-2 * sv[1].0,
+        "second {} vs {}",
+        got.second,
+        sv[1].0
+    );
+    assert!((got.largest - top).abs() < 5e-2 * top);
+    let v = svd.v_t.unwrap().row(imin).transpose();
+    let dot = got
+        .vector
+        .iter()
+        .zip(v.iter())
+        .map(|(x, y)| x * y)
+        .sum::<f64>()
+        .abs();
+    // Same direction (sign free), to the conditioning of the smallest singular value.
+    assert!(1.0 - dot < 1e-14, "dot {dot}");
+    assert!((got.vector.norm() - 1.0).abs() < 1e-14);
+}
+
+#[test]
+fn null_space_matches_svd_of_stacked_matrix() {
+    let mut rng = ChaCha8Rng::seed_from_u64(22);
+    for _ in 0..30 {
+        let extra = rng.gen_range(0..200);
+        compare_with_dynamic_svd::<3>(&planted::<3>(&mut rng, 3 + extra));
+        compare_with_dynamic_svd::<6>(&planted::<6>(&mut rng, 6 + extra));
+        compare_with_dynamic_svd::<7>(&planted::<7>(&mut rng, 7 + extra));
+        compare_with_dynamic_svd::<9>(&planted::<9>(&mut rng, 9 + extra));
+        compare_with_dynamic_svd::<12>(&planted::<12>(&mut rng, 12 + extra));
+        compare_with_dynamic_svd::<16>(&planted::<16>(&mut rng, 16 + extra));
+    }
+}
+
+#[test]
+fn null_space_of_unstructured_data_is_a_least_squares_answer() {
+    // Dense random rows: s1 and s2 can be close, where no vector is well determined; the
+    // answer must still be a unit vector whose residual is the smallest singular value.
+    let mut rng = ChaCha8Rng::seed_from_u64(25);
+    for _ in 0..50 {
+        let rows = rng.gen_range(9..100);
+        let a = DMatrix::<f64>::from_fn(rows, 9, |_, _| rng.gen_range(-1.0..1.0));
+        let mut ns = NullSpace::<9>::new();
+        for i in 0..rows {
+            ns.push_row(&SVector::<f64, 9>::from_fn(|j, _| a[(i, j)]));
+        }
+        let got = ns.solve().unwrap();
+        let mut sv: Vec<f64> = a
+            .clone()
+            .svd(false, false)
+            .singular_values
+            .iter()
+            .copied()
+            .collect();
+        sv.sort_by(f64::total_cmp);
+        let residual = (&a * nalgebra::DVector::from_column_slice(got.vector.as_slice())).norm();
+        assert!((residual - got.smallest).abs() < 1e-12 * sv[8]);
+        // Slow inverse iteration hands over to the Jacobi SVD: the residual is s1 exactly.
+        assert!(
+            (residual - sv[0]).abs() <= 1e-12 * sv[8],
+            "residual {residual} vs s1 {}",
+            sv[0]
+        );
+        assert!(got.second >= sv[1] * (1.0 - 1e-9) && got.second <= sv[2] * (1.0 + 5e-2));
+    }
+}
+
+#[test]
+fn null_space_is_accurate_where_normal_equations_fail() {
+    // Rows orthogonal to a known x, with columns scaled over 6 decades: cond(A) ~ 1e6, so
+    // A^T A has cond ~ 1e12 and its eigenvector would carry errors ~1e-4; the QR + Jacobi path
+    // keeps ~eps cond(A).
+    let mut rng = ChaCha8Rng::seed_from_u64(23);
+    let scales = SVector::<f64, 9>::from_fn(|i, _| 10f64.powf(-(i as f64) * 0.75));
+    for _ in 0..20 {
+        let x = SVector::<f64, 9>::from_fn(|_, _| rng.gen_range(-1.0..1.0)).normalize();
+        let mut ns = NullSpace::<9>::new();
+        for _ in 0..40 {
+            let mut r = SVector::<f64, 9>::from_fn(|_, _| rng.gen_range(-1.0..1.0));
+            r -= x * r.dot(&x);
+            ns.push_row(&r.component_mul(&scales.map(|s| 1.0 / s)));
+        }
+        // A diag(1/s) y = 0 has the null vector y = diag(s) x.
+        let expected = x.component_mul(&scales).normalize();
+        let got = ns.solve().unwrap();
+        let err = (got.vector - expected)
+            .norm()
+            .min((got.vector + expected).norm());
+        assert!(err < 1e-9, "null vector error {err}");
+        assert!(got.smallest < 1e-9 * got.largest);
+    }
+}
+
+#[test]
+fn null_space_reports_rank_deficiency_and_bad_rows() {
+    let mut ns = NullSpace::<4>::new();
+    ns.push([1.0, 0.0, 0.0, 0.0]);
+    ns.push([0.0, 1.0, 0.0, 0.0]);
+    assert!(matches!(
+        ns.solve(),
+        Err(GeometryError::TooFewPoints { needed: 3, got: 2 })
+    ));
+    // The same row three times: enough rows, but a 3-dimensional null space.
+    let mut ns = NullSpace::<4>::new();
+    for _ in 0..3 {
+        ns.push([1.0, 2.0, 3.0, 4.0]);
+    }
+    let s = ns.solve().unwrap();
+    assert!(s.second < 1e-14 * s.largest);
+    let mut ns = NullSpace::<4>::new();
+    ns.push([1.0, 0.0, 0.0, 0.0]);
+    ns.push([0.0, f64::NAN, 0.0, 0.0]);
+    ns.push([0.0, 0.0, 1.0, 0.0]);
+    assert_eq!(ns.solve(), Err(GeometryError::NotFinite { index: 1 }));
+    ns.clear();
+    assert_eq!(ns.rows(), 0);
+}
+
+#[test]
+fn svd3_is_exact_on_close_singular_values() {
+    let mut rng = ChaCha8Rng::seed_from_u64(24);
+    for k in 0..200 {
+        let gap = 10f64.powi(-(k % 12));
+        let u = viservo_geometry::so3::exp(&SVector::<f64, 3>::from_fn(|_, _| {
+            rng.gen_range(-2.0..2.0)
+        }));
+        let v = viservo_geometry::so3::exp(&SVector::<f64, 3>::from_fn(|_, _| {
+            rng.gen_range(-2.0..2.0)
+        }));
+        let d = nalgebra::Vector3::new(1.0 + gap, 1.0, 1.0 - 0.5 * gap);
+        let m = u * Matrix3::from_diagonal(&d) * v.transpose();
+        let s = svd3(&m).unwrap();
+        // Singular values to ~eps absolute, so the gaps are exact to ~eps.
+        assert!(
+            (s.singular_values - d).norm() < 1e-14,
+            "gap {gap}: {:?}",
+            s.singular_values - d
+        );
+        let rebuilt = s.u * Matrix3::from_diagonal(&s.singular_values) * s.v.transpose();
+        assert!((rebuilt - m).norm() < 1e-14);
+        assert!((s.u.transpose() * s.u - Matrix3::identity()).norm() < 1e-14);
+        assert!((s.v.transpose() * s.v - Matrix3::identity()).norm() < 1e-14);
+    }
+    assert!(svd3(&Matrix3::zeros()).is_err());
+    let mut nan = Matrix3::identity();
+    nan[(0, 1)] = f64::INFINITY;
+    assert!(matches!(svd3(&nan), Err(GeometryError::NotFinite { .. })));
+}
+
+proptest! {
+    #[test]
+    fn null_space_never_panics_or_returns_nan(rows in proptest::collection::vec(proptest::array::uniform5(-1e6f64..1e6), 0..40)) {
+        let mut ns = NullSpace::<5>::new();
+        for r in &rows {
+            ns.push(*r);
+        }
+        if let Ok(s) = ns.solve() {
+            prop_assert!(s.vector.iter().all(|v| v.is_finite()));
+            prop_assert!((s.vector.norm() - 1.0).abs() < 1e-12);
+            prop_assert!(s.smallest <= s.second && s.second <= s.largest);
+        }
+    }
+}

@@ -1,0 +1,398 @@
+//! The one place every viservo service is built. Whoever creates a service first fixes its
+//! limits and an opener is only checked on the values it sets (iceoryx2.md gotcha 1), so every
+//! process must build its services through these functions, never with its own builder.
+//!
+//! Names: `<prefix>/frames`, `<prefix>/screw`, `<prefix>/goal`, `<prefix>/status`,
+//! `<prefix>/sim/control`, `<prefix>/sim/pose`; each pub-sub / request-response service has an
+//! event service of the same name for wake-ups (subscribers and servers cannot be waited on).
+//! The prefix (default [`DEFAULT_PREFIX`]) lets several robots, or parallel tests, share a host.
+
+use iceoryx2::node::Node;
+use iceoryx2::prelude::{NodeBuilder, NodeName, ServiceName};
+use iceoryx2::service::port_factory::{event, publish_subscribe, request_response};
+use iceoryx2::service::Service;
+
+use crate::error::ProtocolError;
+use crate::frame::FeatureFrame;
+use crate::goal::{GoalRequest, GoalResponse};
+use crate::screw::VelocityScrew;
+use crate::sim::{SimControlRequest, SimControlResponse, SimTruePose};
+use crate::status::DaemonStatus;
+
+/// Service-name prefix when none is configured.
+pub const DEFAULT_PREFIX: &str = "viservo";
+/// Longest accepted prefix (iceoryx2 names are limited; leave room for the suffixes).
+pub const MAX_PREFIX_LEN: usize = 64;
+
+/// Fixed limits of every service. They are part of the protocol: changing one requires
+/// changing [`crate::PROTOCOL_VERSION`] so old and new processes do not meet.
+pub mod limits {
+    /// Frame publishers: the sim (or camera driver) per camera, plus test injectors.
+    pub const FRAME_PUBLISHERS: usize = 4;
+    pub const FRAME_SUBSCRIBERS: usize = 8;
+    /// Two cameras x two frames, overwritten oldest-first: the daemon keeps the newest.
+    pub const FRAME_BUFFER: usize = 4;
+    /// Screw publishers: the daemon, a successor starting before the dead one is cleaned, a
+    /// test injector.
+    pub const SCREW_PUBLISHERS: usize = 4;
+    pub const SCREW_SUBSCRIBERS: usize = 8;
+    /// Subscribers polling slower than the cycle (bench, status tools) still see a window.
+    pub const SCREW_BUFFER: usize = 16;
+    pub const STATUS_PUBLISHERS: usize = 2;
+    pub const STATUS_SUBSCRIBERS: usize = 16;
+    pub const STATUS_BUFFER: usize = 2;
+    /// Goal servers: the daemon and a successor starting before the dead one is cleaned.
+    pub const GOAL_SERVERS: usize = 2;
+    /// Default goal clients (the daemon's config may raise it).
+    pub const GOAL_CLIENTS_DEFAULT: usize = 8;
+    pub const SIM_CONTROL_SERVERS: usize = 2;
+    pub const SIM_CONTROL_CLIENTS: usize = 8;
+    pub const SIM_POSE_PUBLISHERS: usize = 2;
+    pub const SIM_POSE_SUBSCRIBERS: usize = 8;
+    pub const SIM_POSE_BUFFER: usize = 4;
+    /// Outstanding requests per client and buffered responses per request.
+    pub const ACTIVE_REQUESTS_PER_CLIENT: usize = 2;
+    pub const RESPONSE_BUFFER: usize = 2;
+    /// Nodes attached to one service.
+    pub const MAX_NODES: usize = 24;
+    pub const EVENT_NOTIFIERS: usize = 8;
+    pub const EVENT_LISTENERS: usize = 8;
+}
+
+/// Limits a process may choose (only the goal clients, set by the daemon that creates the
+/// goal service).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ServiceLimits {
+    pub goal_max_clients: usize,
+}
+
+impl Default for ServiceLimits {
+    fn default() -> Self {
+        Self {
+            goal_max_clients: limits::GOAL_CLIENTS_DEFAULT,
+        }
+    }
+}
+
+/// Service names under one prefix.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ServiceNames {
+    prefix: String,
+}
+
+impl ServiceNames {
+    /// Checks the prefix: 1..=[`MAX_PREFIX_LEN`] characters of [A-Za-z0-9_.-].
+    pub fn new(prefix: &str) -> Result<Self, ProtocolError> {
+        let bad = |reason| ProtocolError::InvalidPrefix {
+            prefix: prefix.to_owned(),
+            reason,
+        };
+        if prefix.is_empty() {
+            return Err(bad("it is empty"));
+        }
+        if prefix.len() > MAX_PREFIX_LEN {
+            return Err(bad("it is longer than 64 characters"));
+        }
+        if !prefix
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b"_.-".contains(&b))
+        {
+            return Err(bad(
+                "only ASCII letters, digits, '_', '.' and '-' are allowed",
+            ));
+        }
+        Ok(Self {
+            prefix: prefix.to_owned(),
+        })
+    }
+
+    pub fn prefix(&self) -> &str {
+        &self.prefix
+    }
+
+    pub fn frames(&self) -> String {
+        format!("{}/frames", self.prefix)
+    }
+    pub fn screw(&self) -> String {
+        format!("{}/screw", self.prefix)
+    }
+    pub fn goal(&self) -> String {
+        format!("{}/goal", self.prefix)
+    }
+    pub fn status(&self) -> String {
+        format!("{}/status", self.prefix)
+    }
+    pub fn sim_control(&self) -> String {
+        format!("{}/sim/control", self.prefix)
+    }
+    pub fn sim_pose(&self) -> String {
+        format!("{}/sim/pose", self.prefix)
+    }
+    /// Node name of a process role ("daemon", "sim", "client", ...).
+    pub fn node(&self, role: &str) -> String {
+        format!("{}-{}", self.prefix, role)
+    }
+}
+
+impl Default for ServiceNames {
+    fn default() -> Self {
+        Self {
+            prefix: DEFAULT_PREFIX.to_owned(),
+        }
+    }
+}
+
+fn service_name(name: &str) -> Result<ServiceName, ProtocolError> {
+    name.try_into()
+        .map_err(|_| ProtocolError::InvalidServiceName {
+            name: name.to_owned(),
+        })
+}
+
+fn failed(name: &str, e: impl core::fmt::Debug) -> ProtocolError {
+    ProtocolError::Service {
+        name: name.to_owned(),
+        reason: format!("{e:?}"),
+    }
+}
+
+/// Creates the node of a process `role` under the prefix of `names`.
+pub fn create_node<S: Service>(names: &ServiceNames, role: &str) -> Result<Node<S>, ProtocolError> {
+    let node_name = names.node(role);
+    let n: NodeName =
+        node_name
+            .as_str()
+            .try_into()
+            .map_err(|_| ProtocolError::InvalidServiceName {
+                name: node_name.clone(),
+            })?;
+    NodeBuilder::new()
+        .name(&n)
+        .create::<S>()
+        .map_err(|e| failed(&node_name, e))
+}
+
+/// The feature-frame pub-sub (no history: a frame older than the timeout is useless).
+pub fn frames<S: Service>(
+    node: &Node<S>,
+    names: &ServiceNames,
+) -> Result<publish_subscribe::PortFactory<S, FeatureFrame, ()>, ProtocolError> {
+    let name = names.frames();
+    node.service_builder(&service_name(&name)?)
+        .publish_subscribe::<FeatureFrame>()
+        .max_publishers(limits::FRAME_PUBLISHERS)
+        .max_subscribers(limits::FRAME_SUBSCRIBERS)
+        .subscriber_max_buffer_size(limits::FRAME_BUFFER)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .max_nodes(limits::MAX_NODES)
+        .open_or_create()
+        .map_err(|e| failed(&name, e))
+}
+
+/// The velocity-screw pub-sub (history 1: a late subscriber sees the latest command).
+pub fn screws<S: Service>(
+    node: &Node<S>,
+    names: &ServiceNames,
+) -> Result<publish_subscribe::PortFactory<S, VelocityScrew, ()>, ProtocolError> {
+    let name = names.screw();
+    node.service_builder(&service_name(&name)?)
+        .publish_subscribe::<VelocityScrew>()
+        .max_publishers(limits::SCREW_PUBLISHERS)
+        .max_subscribers(limits::SCREW_SUBSCRIBERS)
+        .subscriber_max_buffer_size(limits::SCREW_BUFFER)
+        .history_size(1)
+        .enable_safe_overflow(true)
+        .max_nodes(limits::MAX_NODES)
+        .open_or_create()
+        .map_err(|e| failed(&name, e))
+}
+
+/// The daemon-status pub-sub (history 1).
+pub fn status<S: Service>(
+    node: &Node<S>,
+    names: &ServiceNames,
+) -> Result<publish_subscribe::PortFactory<S, DaemonStatus, ()>, ProtocolError> {
+    let name = names.status();
+    node.service_builder(&service_name(&name)?)
+        .publish_subscribe::<DaemonStatus>()
+        .max_publishers(limits::STATUS_PUBLISHERS)
+        .max_subscribers(limits::STATUS_SUBSCRIBERS)
+        .subscriber_max_buffer_size(limits::STATUS_BUFFER)
+        .history_size(1)
+        .enable_safe_overflow(true)
+        .max_nodes(limits::MAX_NODES)
+        .open_or_create()
+        .map_err(|e| failed(&name, e))
+}
+
+/// The sim's true-pose pub-sub (history 1).
+pub fn sim_pose<S: Service>(
+    node: &Node<S>,
+    names: &ServiceNames,
+) -> Result<publish_subscribe::PortFactory<S, SimTruePose, ()>, ProtocolError> {
+    let name = names.sim_pose();
+    node.service_builder(&service_name(&name)?)
+        .publish_subscribe::<SimTruePose>()
+        .max_publishers(limits::SIM_POSE_PUBLISHERS)
+        .max_subscribers(limits::SIM_POSE_SUBSCRIBERS)
+        .subscriber_max_buffer_size(limits::SIM_POSE_BUFFER)
+        .history_size(1)
+        .enable_safe_overflow(true)
+        .max_nodes(limits::MAX_NODES)
+        .open_or_create()
+        .map_err(|e| failed(&name, e))
+}
+
+/// Goal service as the daemon (server) builds it: open-or-create with every limit set.
+pub fn goal_server_side<S: Service>(
+    node: &Node<S>,
+    names: &ServiceNames,
+    service_limits: ServiceLimits,
+) -> Result<request_response::PortFactory<S, GoalRequest, (), GoalResponse, ()>, ProtocolError> {
+    let name = names.goal();
+    node.service_builder(&service_name(&name)?)
+        .request_response::<GoalRequest, GoalResponse>()
+        .max_servers(limits::GOAL_SERVERS)
+        .max_clients(service_limits.goal_max_clients)
+        .max_active_requests_per_client(limits::ACTIVE_REQUESTS_PER_CLIENT)
+        .max_response_buffer_size(limits::RESPONSE_BUFFER)
+        .max_nodes(limits::MAX_NODES.max(service_limits.goal_max_clients + 4))
+        .open_or_create()
+        .map_err(|e| failed(&name, e))
+}
+
+/// Goal service as a client opens it: open only (an error when no daemon created it), with
+/// no limit requested, so it works whatever client limit the daemon configured.
+pub fn goal_client_side<S: Service>(
+    node: &Node<S>,
+    names: &ServiceNames,
+) -> Result<request_response::PortFactory<S, GoalRequest, (), GoalResponse, ()>, ProtocolError> {
+    let name = names.goal();
+    node.service_builder(&service_name(&name)?)
+        .request_response::<GoalRequest, GoalResponse>()
+        .open()
+        .map_err(|e| failed(&name, e))
+}
+
+/// Sim control as the sim (server) builds it.
+pub fn sim_control_server_side<S: Service>(
+    node: &Node<S>,
+    names: &ServiceNames,
+) -> Result<
+    request_response::PortFactory<S, SimControlRequest, (), SimControlResponse, ()>,
+    ProtocolError,
+> {
+    let name = names.sim_control();
+    node.service_builder(&service_name(&name)?)
+        .request_response::<SimControlRequest, SimControlResponse>()
+        .max_servers(limits::SIM_CONTROL_SERVERS)
+        .max_clients(limits::SIM_CONTROL_CLIENTS)
+        .max_active_requests_per_client(limits::ACTIVE_REQUESTS_PER_CLIENT)
+        .max_response_buffer_size(limits::RESPONSE_BUFFER)
+        .max_nodes(limits::MAX_NODES)
+        .open_or_create()
+        .map_err(|e| failed(&name, e))
+}
+
+/// Sim control as a client opens it (open only: an error when no sim is running).
+pub fn sim_control_client_side<S: Service>(
+    node: &Node<S>,
+    names: &ServiceNames,
+) -> Result<
+    request_response::PortFactory<S, SimControlRequest, (), SimControlResponse, ()>,
+    ProtocolError,
+> {
+    let name = names.sim_control();
+    node.service_builder(&service_name(&name)?)
+        .request_response::<SimControlRequest, SimControlResponse>()
+        .open()
+        .map_err(|e| failed(&name, e))
+}
+
+/// The wake-up event paired with the service called `service` (one of the names above):
+/// senders notify after sending, receivers drain their listener and then poll.
+pub fn wake_event<S: Service>(
+    node: &Node<S>,
+    service: &str,
+) -> Result<event::PortFactory<S>, ProtocolError> {
+    node.service_builder(&service_name(service)?)
+        .event()
+        .max_notifiers(limits::EVENT_NOTIFIERS)
+        .max_listeners(limits::EVENT_LISTENERS)
+        .max_nodes(limits::MAX_NODES)
+        .open_or_create()
+        .map_err(|e| failed(service, e))
+}
+
+/// As [`create_node`], choosing whether iceoryx2 installs its SIGINT/SIGTERM handlers
+/// (a process that handles signals itself, e.g. with signal-hook, passes `Disabled`).
+pub fn create_node_with_signals<S: Service>(
+    names: &ServiceNames,
+    role: &str,
+    mode: iceoryx2::prelude::SignalHandlingMode,
+) -> Result<Node<S>, ProtocolError> {
+    let node_name = names.node(role);
+    let n: NodeName =
+        node_name
+            .as_str()
+            .try_into()
+            .map_err(|_| ProtocolError::InvalidServiceName {
+                name: node_name.clone(),
+            })?;
+    NodeBuilder::new()
+        .name(&n)
+        .signal_handling_mode(mode)
+        .create::<S>()
+        .map_err(|e| failed(&node_name, e))
+}
+
+/// Sends `request` on `client` and waits up to `timeout` for its answer. A request sent
+/// before the server port is connected is never delivered (the server's service may exist a
+/// moment before its port), and after a server was SIGKILLed the client may still count its
+/// dead connection; so the request is re-sent every 250 ms without an answer (every 5 ms
+/// while no server is connected). A request can therefore arrive twice when an answer is
+/// lost: the daemon's requests are safe to repeat (a repeated library add is rejected as a
+/// duplicate name). Not for hot paths (it sleeps).
+pub fn call<S, Req, Resp>(
+    client: &iceoryx2::port::client::Client<S, Req, (), Resp, ()>,
+    request: Req,
+    timeout: core::time::Duration,
+) -> Result<Resp, ProtocolError>
+where
+    S: Service,
+    Req: core::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy,
+    Resp: core::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy,
+{
+    use std::time::Instant;
+    let end = Instant::now() + timeout;
+    let attempt = core::time::Duration::from_millis(250);
+    let fail = |reason: String| ProtocolError::Service {
+        name: "request-response call".into(),
+        reason,
+    };
+    let mut connected = false;
+    while Instant::now() < end {
+        let pending = client
+            .send_copy(request)
+            .map_err(|e| fail(format!("{e:?}")))?;
+        if pending.number_of_server_connections() == 0 {
+            drop(pending);
+            std::thread::sleep(core::time::Duration::from_millis(5));
+            continue;
+        }
+        connected = true;
+        let attempt_end = (Instant::now() + attempt).min(end);
+        while Instant::now() < attempt_end {
+            if let Some(r) = pending.receive().map_err(|e| fail(format!("{e:?}")))? {
+                return Ok(*r);
+            }
+            std::thread::sleep(core::time::Duration::from_micros(200));
+        }
+    }
+    Err(fail(if connected {
+        format!("no answer within {timeout:?}")
+    } else {
+        format!("no server connected within {timeout:?}")
+    }))
+}

@@ -1,0 +1,135 @@
+//! End to end, over IPC with separate processes: the demo converges; SIGTERM to the daemon
+//! makes its last screw zero and its exit code 0.
+
+use std::time::Duration;
+
+use viservo_protocol::{PoseWire, ScrewStatus, SimOp};
+use viservo_tests::*;
+
+#[test]
+fn demo_converges_over_ipc_below_half_a_pixel() {
+    run_demo("demo", &[]);
+}
+
+#[test]
+fn demo_converges_with_the_camera_on_the_arm() {
+    run_demo("demoarm", &["--eye-in-hand"]);
+}
+
+fn run_demo(name: &str, extra: &[&str]) {
+    let world = World::new(name);
+    let root = workspace_root();
+    let out = world.dir.join("out");
+    let mut args = vec![
+        "demo".to_string(),
+        "--json".into(),
+        "--rate".into(),
+        "250".into(),
+        "--out".into(),
+        out.display().to_string(),
+        "--sim-config".into(),
+        root.join("config/sim.toml").display().to_string(),
+    ];
+    let daemon_base = root.join("config/daemon.toml");
+    if daemon_base.is_file() {
+        args.extend(["--daemon-config".into(), daemon_base.display().to_string()]);
+    }
+    args.extend(extra.iter().map(|s| s.to_string()));
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    // `viservo demo` picks its own unique prefix; World's --prefix is appended and used.
+    let output = world.viservo(&args);
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    // --json: stdout is the summary, one JSON object and nothing else.
+    let s: serde_json::Value = serde_json::from_str(stdout.trim())
+        .unwrap_or_else(|e| panic!("{e}: stdout:\n{stdout}\nstderr:\n{stderr}"));
+    assert_eq!(output.status.code(), Some(0), "{stdout}\n{stderr}");
+    assert_eq!(s["converged"], true);
+    for key in ["final_error_px", "true_final_error_px"] {
+        let e = s[key].as_f64().unwrap();
+        assert!(e < 0.5, "{key} = {e}");
+    }
+    assert!(s["iterations"].as_u64().unwrap() > 10);
+    for key in [
+        "seconds",
+        "latency_p50_us",
+        "latency_p99_us",
+        "latency_max_us",
+    ] {
+        assert!(s[key].as_f64().unwrap() > 0.0, "{key}");
+    }
+    assert!(s["deadline_misses"].is_u64());
+    let rot = s["start_rotation_deg"].as_f64().unwrap();
+    let dist = s["start_distance_m"].as_f64().unwrap();
+    assert!(
+        (rot - 50.0).abs() < 1.0 && (dist - 0.3).abs() < 0.01,
+        "start {rot} deg {dist} m"
+    );
+    let plots = s["plots"].as_array().unwrap();
+    assert!(!plots.is_empty());
+    for p in plots {
+        assert!(std::path::Path::new(p.as_str().unwrap()).is_file());
+    }
+}
+
+#[test]
+fn sigterm_to_the_daemon_makes_the_last_screw_zero_and_exits_0() {
+    let world = World::new("sigterm");
+    let bus = Bus::new(&world);
+    let sim = world.spawn_sim("[rates]\ncamera_hz = 250.0\nintegration_hz = 500.0\n");
+    let mut daemon = world.spawn_daemon("");
+    wait_sim_up(&bus, &sim);
+    wait_daemon_up(&bus, &daemon);
+    // A goal rendered by the sim at the taught pose (the sim's start pose), without moving.
+    let at = sim_start_pose();
+    let (t, r) = (at.translation, at.theta_u);
+    let args: Vec<String> = [t[0], t[1], t[2], r[0], r[1], r[2]]
+        .iter()
+        .map(|v| v.to_string())
+        .collect();
+    let mut cmd = vec!["goal", "--at-pose"];
+    cmd.extend(args.iter().map(String::as_str));
+    let set = world.viservo(&cmd);
+    assert_eq!(
+        set.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&set.stderr)
+    );
+    let away = PoseWire {
+        translation: [0.03, -0.02, 0.6],
+        theta_u: [0.05, -0.05, 0.3],
+    };
+    assert_eq!(sim_request(&bus, SimOp::SetPose, away).unwrap().ok, 1);
+    let mut screws = ScrewLog::new(&bus);
+    let moving = screws.wait_until(Duration::from_secs(20), |s| {
+        s.status() == Some(ScrewStatus::Ok) && !s.is_zero()
+    });
+    assert!(
+        moving.is_some(),
+        "the daemon never servoed; log:\n{}",
+        daemon.log_text()
+    );
+    // `viservo status --json` reports the active goal.
+    let status = world.viservo(&["status", "--json"]);
+    assert_eq!(status.status.code(), Some(0));
+    let j: serde_json::Value = serde_json::from_slice(&status.stdout).expect("status JSON");
+    assert_eq!(j["goal_id"].as_u64(), moving.map(|s| s.goal_id));
+    assert!(j["cycles"].as_u64().unwrap() > 0);
+
+    daemon.signal(libc::SIGTERM);
+    let status = daemon
+        .wait_exit(Duration::from_secs(15))
+        .expect("the daemon ignored SIGTERM");
+    assert_eq!(status.code(), Some(0), "log:\n{}", daemon.log_text());
+    std::thread::sleep(Duration::from_millis(50));
+    screws.poll();
+    let last = screws
+        .all
+        .iter()
+        .max_by_key(|s| s.sequence)
+        .copied()
+        .unwrap();
+    assert!(last.is_zero(), "last screw {:?}", last.screw);
+    assert_eq!(last.status(), Some(ScrewStatus::ShuttingDown));
+}
