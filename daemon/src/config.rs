@@ -106,6 +106,9 @@ pub struct CameraSection {
     pub cx: f64,
     pub cy: f64,
     pub skew: f64,
+    /// Image size in pixels (the planners' visibility potential).
+    pub width: f64,
+    pub height: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -116,6 +119,8 @@ pub struct ControlSection {
     pub estimator: Estimator,
     pub convergence_px: f64,
     pub planar_target: Option<bool>,
+    /// Seconds along a planned trajectory when the goal gives none.
+    pub planner_duration_s: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -203,6 +208,8 @@ impl Default for CameraSection {
             cx: 320.0,
             cy: 240.0,
             skew: 0.0,
+            width: 640.0,
+            height: 480.0,
         }
     }
 }
@@ -214,6 +221,7 @@ impl Default for ControlSection {
             estimator: Estimator::Auto,
             convergence_px: 0.5,
             planar_target: None,
+            planner_duration_s: 10.0,
         }
     }
 }
@@ -363,6 +371,14 @@ impl Config {
         }
         if !positive(k.convergence_px) {
             return bad("control.convergence_px", "must be finite and > 0");
+        }
+        if !positive(self.control.planner_duration_s) {
+            return bad("control.planner_duration_s", "must be finite and > 0 s");
+        }
+        for (field, v) in [("camera.width", c.width), ("camera.height", c.height)] {
+            if !positive(v) {
+                return bad(field, "must be finite and > 0 pixels");
+            }
         }
         let f = &self.safety;
         if !positive(f.frame_timeout_ms) {

@@ -191,7 +191,7 @@ impl ServoCycle {
             *slot = task.camera.pixel_to_normalized(&Vector2::new(p.u, p.v));
         }
         let n = task.n;
-        let result = task.step(&self.current[..n], &mut self.law_out);
+        let result = task.step(input.cycle_start_ns, &self.current[..n], &mut self.law_out);
         // The pipeline estimates and runs the law in one call; the law itself is a few
         // microseconds of the cycle, so this stamp closes "estimation".
         self.estimation_done_ns = viservo_protocol::monotonic_ns();
@@ -239,7 +239,7 @@ impl ServoCycle {
         record.n_points = task.n as u32;
         for (i, &id) in task.ids().iter().enumerate() {
             record.ids[i] = id;
-            record.planned[i] = task.goal_px[i];
+            record.planned[i] = task.planned_px(i);
             if let Some(p) = points.iter().find(|p| p.id == id) {
                 record.measured[i] = [p.u, p.v];
                 if p.is_valid() {

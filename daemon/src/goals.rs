@@ -4,11 +4,12 @@
 
 use crossbeam::channel::{Receiver, Sender, TrySendError};
 use viservo_protocol::{
-    text, GoalOp, GoalRequest, GoalResponse, GoalSpec, RejectCode, MAX_LIST_NAMES, PROTOCOL_VERSION,
+    monotonic_ns, text, FeatureFrame, GoalOp, GoalRequest, GoalResponse, GoalSpec, RejectCode,
+    MAX_LIST_NAMES, PROTOCOL_VERSION,
 };
 
 use crate::library::{check_name, Library, LibraryError};
-use crate::task::{build_task, Rejection, Task, TaskDefaults};
+use crate::task::{build_task_from_view, Rejection, Task, TaskDefaults};
 
 /// What the goal side asks the servo thread to do between two cycles.
 pub enum Command {
@@ -22,6 +23,12 @@ pub struct GoalHandler {
     commands: Sender<Command>,
     retired: Receiver<Box<Task>>,
     last_goal_id: u64,
+    /// The newest frame of the served camera seen by the goal thread's own subscriber, and
+    /// when it was received (CLOCK_MONOTONIC ns, 0 = never): the initial image of a plan.
+    view: Box<FeatureFrame>,
+    view_receive_ns: u64,
+    /// A view older than this is not used for planning.
+    view_timeout_ns: u64,
 }
 
 fn unix_ns() -> u64 {
@@ -52,7 +59,32 @@ impl GoalHandler {
             commands,
             retired,
             last_goal_id: 0,
+            view: Box::new(FeatureFrame::EMPTY),
+            view_receive_ns: 0,
+            view_timeout_ns: 100_000_000,
         }
+    }
+
+    /// Frames older than `ns` are not used as the initial image of a plan.
+    pub fn with_view_timeout(mut self, ns: u64) -> Self {
+        self.view_timeout_ns = ns;
+        self
+    }
+
+    /// Keeps `frame` as the current view when it is of the served camera (`receive_ns`:
+    /// CLOCK_MONOTONIC when it was taken).
+    pub fn observe_frame(&mut self, frame: &FeatureFrame, receive_ns: u64) {
+        if frame.camera_id == self.defaults.camera_id {
+            *self.view = *frame;
+            self.view_receive_ns = receive_ns;
+        }
+    }
+
+    /// The current view if it is fresh.
+    fn fresh_view(&self) -> Option<&FeatureFrame> {
+        let fresh = self.view_receive_ns != 0
+            && monotonic_ns().saturating_sub(self.view_receive_ns) <= self.view_timeout_ns;
+        fresh.then_some(&*self.view)
     }
 
     /// Drops the tasks the servo thread handed back (here, off the servo thread).
@@ -152,12 +184,21 @@ impl GoalHandler {
 
     fn activate(&mut self, op: u32, spec: &GoalSpec) -> Result<GoalResponse, Rejection> {
         let goal_id = unix_ns().max(self.last_goal_id + 1);
-        let task = build_task(spec, &self.defaults, goal_id)?;
-        let (n, law) = (task.n, task.law_kind.name());
+        let task = build_task_from_view(spec, &self.defaults, goal_id, self.fresh_view())?;
+        let (n, law, planner) = (task.n, task.law_kind.name(), task.planner);
         self.collect_retired();
         self.send(Command::SetTask(Box::new(task)))?;
         self.last_goal_id = goal_id;
-        let mut r = GoalResponse::accept(op, &format!("servoing to {n} points with the {law} law"));
+        let summary = match planner {
+            viservo_protocol::PlannerKind::None => {
+                format!("servoing to {n} points with the {law} law")
+            }
+            p => format!(
+                "tracking the {} plan to {n} points with the {law} law",
+                p.name()
+            ),
+        };
+        let mut r = GoalResponse::accept(op, &summary);
         r.goal_id = goal_id;
         Ok(r)
     }

@@ -5,6 +5,7 @@
 
 use serde::Serialize;
 use viservo_protocol::monotonic_ns;
+pub use viservo_protocol::sleep_until;
 
 /// One wake-up of the limiter.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -30,24 +31,6 @@ pub struct RateLimiter {
     spin_ns: u64,
     spin: bool,
     next_deadline_ns: u64,
-}
-
-/// Sleeps until CLOCK_MONOTONIC reaches `target_ns` (returns early only on a signal).
-pub fn sleep_until(target_ns: u64) {
-    let ts = libc::timespec {
-        tv_sec: (target_ns / 1_000_000_000) as libc::time_t,
-        tv_nsec: (target_ns % 1_000_000_000) as libc::c_long,
-    };
-    // SAFETY: valid timespec, no remaining-time output with TIMER_ABSTIME. EINTR (a signal)
-    // just ends the sleep early; the caller re-checks the clock.
-    unsafe {
-        libc::clock_nanosleep(
-            libc::CLOCK_MONOTONIC,
-            libc::TIMER_ABSTIME,
-            &ts,
-            std::ptr::null_mut(),
-        );
-    }
 }
 
 impl RateLimiter {
@@ -174,6 +157,9 @@ pub fn bare_loop(
 mod tests {
     use super::*;
 
+    /// Phase property, whatever the scheduler does: every deadline is start + k periods, a tick
+    /// never starts before its deadline, and the next deadline comes right after the skipped
+    /// ones (no burst of catch-up cycles, no drift).
     #[test]
     fn deadlines_advance_by_whole_periods_and_skip_when_overrun() {
         let period = 2_000_000;
@@ -182,18 +168,23 @@ mod tests {
         let a = l.wait();
         assert_eq!(a.deadline_ns, start + period);
         assert!(a.start_ns >= a.deadline_ns);
-        // Overrun to 2.5 periods past `a`: the next tick is the (late) deadline after `a`, and
-        // the deadlines that passed meanwhile are skipped and counted, keeping the phase.
+        // Overrun to 2.5 periods past `a`'s deadline: the deadlines that passed meanwhile are
+        // skipped and counted, keeping the phase.
         sleep_until(a.deadline_ns + 2 * period + period / 2);
         let b = l.wait();
-        assert_eq!(b.deadline_ns, a.deadline_ns + period);
-        assert!(b.lateness_ns() > period, "{b:?}");
+        assert_eq!(
+            b.deadline_ns,
+            a.deadline_ns + (a.skipped_deadlines + 1) * period
+        );
+        assert!(b.start_ns >= a.deadline_ns + 2 * period + period / 2);
+        assert_eq!(b.skipped_deadlines, (b.start_ns - b.deadline_ns) / period);
         assert!(b.skipped_deadlines >= 1, "{b:?}");
         let c = l.wait();
         assert_eq!(
             c.deadline_ns,
             b.deadline_ns + (b.skipped_deadlines + 1) * period
         );
+        assert_eq!((c.deadline_ns - start) % period, 0);
         assert!(c.start_ns >= c.deadline_ns);
     }
 }

@@ -135,7 +135,8 @@ pub fn run(
             })
             .map_err(RuntimeError::Spawn)?
     };
-    let handler = GoalHandler::new(defaults, library, cmd_tx, retired_rx);
+    let handler = GoalHandler::new(defaults, library, cmd_tx, retired_rx)
+        .with_view_timeout(cfg.frame_timeout_ns());
     let goal_result = goal_loop(cfg, &names, &shutdown, handler);
     // Whatever ended the goal loop, the servo thread publishes its zero screw and stops.
     shutdown.store(true, Relaxed);
@@ -173,7 +174,17 @@ fn goal_loop(
         .server_builder()
         .create()
         .map_err(|e| ipc("goal server")(&e))?;
+    // The goal thread's own frame subscriber: the initial image of a plan, read without
+    // touching the servo thread.
+    let frames = services::frames(&node, names)?;
+    let view = frames
+        .subscriber_builder()
+        .create()
+        .map_err(|e| ipc("goal-thread frame subscriber")(&e))?;
     while !shutdown.load(Relaxed) {
+        while let Ok(Some(frame)) = view.receive() {
+            handler.observe_frame(&frame, monotonic_ns());
+        }
         while let Some(active) = server.receive().map_err(|e| ipc("goal receive")(&e))? {
             let response = handler.handle(&active);
             if let Err(e) = active.send_copy(response) {

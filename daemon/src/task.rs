@@ -3,18 +3,22 @@
 
 use nalgebra::{Vector2, Vector3};
 use viservo_control::law::ibvs::{Ibvs, IbvsConfig, IbvsDepth, InteractionAt, IBVS_MIN_POINTS};
+use viservo_control::law::pbvs::{Pbvs, PbvsConfig};
 use viservo_control::law::saturation::Saturation;
+use viservo_control::law::tracking::{Tracking, TrackingConfig};
 use viservo_control::pipeline::{self, Pipeline25d, PipelineConfig};
 use viservo_control::ControlError;
 use viservo_geometry::homography::Method;
 use viservo_geometry::CameraIntrinsics;
 use viservo_protocol::goal::INDEX_DEFAULT;
 use viservo_protocol::{
-    EstimatorKind, GoalSpec, InteractionKind, LawKind, MezouarCriterion, PlannerKind, RejectCode,
-    MAX_FRAME_POINTS,
+    EstimatorKind, FeatureFrame, GoalSpec, InteractionKind, LawKind, MezouarCriterion, PlannerKind,
+    RejectCode, MAX_FRAME_POINTS,
 };
 
 use crate::config::{Config, Estimator};
+use crate::laws::{GoalImage, IbvsServo, PbvsServo, TrackingServo};
+use crate::plan::{plan_from_view, PlanRequest};
 
 /// What one law step produced (filled in place by [`ServoLaw::step`]).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -38,14 +42,30 @@ pub struct LawOutput {
 
 /// A control law as the servo cycle sees it. `step` must not allocate, lock, log or block.
 pub trait ServoLaw: Send {
-    /// One step from the current points (normalised with K-hat, in the goal's order).
-    fn step(&mut self, current: &[Vector2<f64>], out: &mut LawOutput) -> Result<(), ControlError>;
+    /// One step at `now_ns` (CLOCK_MONOTONIC, the cycle's start) from the current points
+    /// (normalised with K-hat, in the goal's order).
+    fn step(
+        &mut self,
+        now_ns: u64,
+        current: &[Vector2<f64>],
+        out: &mut LawOutput,
+    ) -> Result<(), ControlError>;
+
+    /// The set-points s*(t) of the last step when they differ from the goal (a plan).
+    fn planned(&self) -> Option<&viservo_control::planner::PlannedSample> {
+        None
+    }
 }
 
 impl ServoLaw for Pipeline25d {
     // Homography -> decomposition (Malis eq. 36-38) -> 2.5D law (Malis eq. 59-63) ->
     // saturation, all inside the control crate's pipeline.
-    fn step(&mut self, current: &[Vector2<f64>], out: &mut LawOutput) -> Result<(), ControlError> {
+    fn step(
+        &mut self,
+        _now_ns: u64,
+        current: &[Vector2<f64>],
+        out: &mut LawOutput,
+    ) -> Result<(), ControlError> {
         let s = Pipeline25d::step(self, current)?;
         out.screw = s.screw.into();
         out.saturated = s.screw != s.screw_unsaturated;
@@ -89,6 +109,10 @@ pub struct TaskDefaults {
     pub convergence_px: f64,
     pub max_linear: f64,
     pub max_angular: f64,
+    /// Image size (pixels), for the potential-field planner's visibility barrier.
+    pub image_size: (f64, f64),
+    /// Seconds along a plan when the goal gives none.
+    pub planner_duration_s: f64,
 }
 
 impl TaskDefaults {
@@ -112,6 +136,8 @@ impl TaskDefaults {
             convergence_px: cfg.control.convergence_px,
             max_linear: cfg.safety.max_linear,
             max_angular: cfg.safety.max_angular,
+            image_size: (c.width, c.height),
+            planner_duration_s: cfg.control.planner_duration_s,
         })
     }
 }
@@ -172,14 +198,24 @@ impl Task {
     /// One law step (see [`ServoLaw::step`]).
     pub fn step(
         &mut self,
+        now_ns: u64,
         current: &[Vector2<f64>],
         out: &mut LawOutput,
     ) -> Result<(), ControlError> {
-        self.law.step(current, out)
+        self.law.step(now_ns, current, out)
     }
 
     pub fn ids(&self) -> &[u32] {
         &self.ids[..self.n]
+    }
+
+    /// Set-point `i` of the last step in pixels (through K-hat): the plan's s*(t) when the
+    /// task tracks one, the goal otherwise.
+    pub fn planned_px(&self, i: usize) -> [f64; 2] {
+        match self.law.planned() {
+            Some(s) if i < s.n => self.camera.normalized_to_pixel(&s.s[i]).into(),
+            _ => self.goal_px[i],
+        }
     }
 }
 
@@ -212,12 +248,24 @@ fn largest_triangle(points: &[Vector2<f64>]) -> Option<[usize; 3]> {
     best.1
 }
 
-/// Validates a goal against the daemon's defaults and builds its task. Every refusal says
-/// which value is wrong and why.
+/// [`build_task_from_view`] without a current image: goals with a planner are then refused
+/// (a plan starts from the current image).
 pub fn build_task(
     spec: &GoalSpec,
     defaults: &TaskDefaults,
     goal_id: u64,
+) -> Result<Task, Rejection> {
+    build_task_from_view(spec, defaults, goal_id, None)
+}
+
+/// Validates a goal against the daemon's defaults and builds its task; `view` is the newest
+/// frame of the goal's camera (the initial image of a plan). Every refusal says which value is
+/// wrong and why. Planning happens here, on the goal thread.
+pub fn build_task_from_view(
+    spec: &GoalSpec,
+    defaults: &TaskDefaults,
+    goal_id: u64,
+    view: Option<&FeatureFrame>,
 ) -> Result<Task, Rejection> {
     use RejectCode as R;
     if spec.camera_id != defaults.camera_id {
@@ -252,21 +300,31 @@ pub fn build_task(
             format!("unknown criterion {}", o.criterion),
         ));
     }
-    if law == LawKind::Pbvs || planner != PlannerKind::None {
+    if planner != PlannerKind::None && law != LawKind::Ibvs {
         return Err(Rejection::new(
             R::Unsupported,
             format!(
-                "law {} with planner {} is not served by the daemon (it runs the image-fed 2.5D \
-                 law or IBVS, without planner; PBVS and the planners run in `viservo simulate`)",
+                "law {} with planner {}: a plan is tracked by the image-based law of Mezouar \
+                 eq. 35 (law ibvs)",
                 law.name(),
                 planner.name()
             ),
         ));
     }
-    if spec.n_relays != 0 {
+    if spec.n_relays != 0 && planner != PlannerKind::Relay {
         return Err(Rejection::new(
             R::Unsupported,
             "relay images need the relay planner",
+        ));
+    }
+    if spec.n_relays as usize > viservo_protocol::MAX_RELAY_IMAGES {
+        return Err(Rejection::new(
+            R::InvalidValue,
+            format!(
+                "{} relay images: at most {} fit a goal",
+                spec.n_relays,
+                viservo_protocol::MAX_RELAY_IMAGES
+            ),
         ));
     }
     let n = spec.goal.n_points as usize;
@@ -321,63 +379,47 @@ pub fn build_task(
         };
         Rejection::new(code, format!("the {what} refused the goal: {e}"))
     };
-    let law_impl: Box<dyn ServoLaw> = match law {
-        LawKind::Law25d => {
-            let method = match estimator {
-                EstimatorKind::Auto => defaults.method,
-                EstimatorKind::Hl => Method::Hl,
-                EstimatorKind::Dlt => Method::Dlt,
-                EstimatorKind::Vp => Method::Vp,
-                EstimatorKind::El => Method::El,
-            };
-            let needed = pipeline::min_points(method, defaults.planar);
-            if n < needed {
-                return Err(Rejection::new(
-                    R::PointCount,
-                    format!(
-                        "the 2.5D law with the {} estimator needs at least {needed} points, got {n}",
-                        method.name()
-                    ),
-                ));
-            }
-            let reference_points = if o.reference_points == [INDEX_DEFAULT; 3] {
-                largest_triangle(&goal_norm[..n]).ok_or_else(|| {
-                    Rejection::new(R::InvalidValue, "the goal points are all collinear")
-                })?
-            } else if o.reference_points.iter().all(|&r| (r as usize) < n) {
-                o.reference_points.map(|r| r as usize)
-            } else {
-                return Err(Rejection::new(
-                    R::InvalidValue,
-                    format!("reference points {:?} out of 0..{n}", o.reference_points),
-                ));
-            };
-            let control_point = match o.control_point {
-                INDEX_DEFAULT => reference_points[0],
-                c if (c as usize) < n => c as usize,
-                c => {
-                    return Err(Rejection::new(
-                        R::InvalidValue,
-                        format!("control point {c} out of 0..{n}"),
-                    ))
-                }
-            };
-            let cfg = PipelineConfig {
-                camera: defaults.camera,
-                reference_points,
-                control_point,
-                d_hat_star: depth,
+    let goal_image = GoalImage::new(defaults.camera, &goal_norm[..n]);
+    let law_impl: Box<dyn ServoLaw> = match (law, planner) {
+        (LawKind::Law25d, _) => {
+            let cfg = pipeline_config(
+                spec,
+                defaults,
+                estimator,
+                &goal_norm[..n],
+                depth,
                 gain,
-                method,
-                planar: defaults.planar,
+                "2.5D law",
+            )?;
+            let cfg = PipelineConfig {
                 saturation: Some(saturation),
-                normal_prior: Some(Vector3::z()),
+                ..cfg
             };
             Box::new(
                 Pipeline25d::new(cfg, &goal_norm[..n]).map_err(|e| refused("2.5D pipeline", e))?,
             )
         }
-        LawKind::Ibvs => {
+        (LawKind::Pbvs, _) => {
+            // The pose comes from the same image-fed front end as the 2.5D law.
+            let cfg = pipeline_config(
+                spec,
+                defaults,
+                estimator,
+                &goal_norm[..n],
+                depth,
+                gain,
+                "PBVS law",
+            )?;
+            Box::new(PbvsServo {
+                front: Pipeline25d::new(cfg, &goal_norm[..n])
+                    .map_err(|e| refused("PBVS pose estimation", e))?,
+                law: Pbvs::new(PbvsConfig { gain }).map_err(|e| refused("PBVS law", e))?,
+                d_hat_star: depth,
+                saturation,
+                goal: goal_image,
+            })
+        }
+        (LawKind::Ibvs, PlannerKind::None) => {
             if n < IBVS_MIN_POINTS {
                 return Err(Rejection::new(
                     R::PointCount,
@@ -394,17 +436,33 @@ pub fn build_task(
                 depth: IbvsDepth::Constant(depth),
             };
             let ibvs = Ibvs::new(cfg, &goal_norm[..n], None).map_err(|e| refused("IBVS law", e))?;
-            let mut goal = [Vector2::zeros(); MAX_FRAME_POINTS];
-            goal[..n].copy_from_slice(&goal_norm[..n]);
             Box::new(IbvsServo {
                 law: ibvs,
                 saturation,
-                camera: defaults.camera,
-                goal,
-                n,
+                goal: goal_image,
             })
         }
-        LawKind::Pbvs => unreachable_pbvs()?,
+        (LawKind::Ibvs, planner) => {
+            let request = PlanRequest {
+                spec,
+                defaults,
+                planner,
+                goal_px: &goal_px[..n],
+                depth,
+                duration_s: option_or(
+                    o.planner_duration_s,
+                    defaults.planner_duration_s,
+                    "planner_duration_s",
+                )?,
+            };
+            let plan = plan_from_view(&request, view)?;
+            let law = Tracking::new(TrackingConfig {
+                gain,
+                feedforward: true,
+            })
+            .map_err(|e| refused("tracking law", e))?;
+            Box::new(TrackingServo::new(law, plan, saturation, goal_image))
+        }
     };
     let mut task = Task::with_law(
         goal_id,
@@ -419,36 +477,68 @@ pub fn build_task(
     Ok(task)
 }
 
-/// PBVS is refused before the law is built (it needs a pose estimate the daemon does not
-/// have); this keeps the match exhaustive without a panic.
-fn unreachable_pbvs() -> Result<Box<dyn ServoLaw>, Rejection> {
-    Err(Rejection::new(
-        RejectCode::Unsupported,
-        "law pbvs is not served by the daemon",
-    ))
-}
-
-/// IBVS (Malis eq. 46-49) with a constant depth estimate, saturated like the 2.5D pipeline.
-struct IbvsServo {
-    law: Ibvs,
-    saturation: Saturation,
-    camera: CameraIntrinsics,
-    goal: [Vector2<f64>; MAX_FRAME_POINTS],
-    n: usize,
-}
-
-impl ServoLaw for IbvsServo {
-    fn step(&mut self, current: &[Vector2<f64>], out: &mut LawOutput) -> Result<(), ControlError> {
-        // T = -lambda L^+ (s - s*) (Malis eq. 49), then ViSP's whole-screw saturation.
-        let o = self.law.compute(current, None)?;
-        let screw = self.saturation.apply(&o.screw);
-        out.screw = screw.into();
-        out.saturated = screw != o.screw;
-        // The 2N-dimensional image error is not stored (it is measured - goal, per point).
-        out.error_dim = 0;
-        out.error_norm = o.error_norm;
-        out.image_error_px = pipeline::pixel_errors(&self.camera, &self.goal[..self.n], current).0;
-        out.pose_valid = false;
-        Ok(())
+/// The homography front end's configuration from a goal's options (2.5D and PBVS): the
+/// estimator's minimum point count, the reference triangle (the largest one by default, Malis
+/// Sec. 6.1) and the control point. No saturation: the caller adds its own.
+fn pipeline_config(
+    spec: &GoalSpec,
+    defaults: &TaskDefaults,
+    estimator: EstimatorKind,
+    goal_norm: &[Vector2<f64>],
+    depth: f64,
+    gain: f64,
+    what: &str,
+) -> Result<PipelineConfig, Rejection> {
+    use RejectCode as R;
+    let o = &spec.options;
+    let n = goal_norm.len();
+    let method = match estimator {
+        EstimatorKind::Auto => defaults.method,
+        EstimatorKind::Hl => Method::Hl,
+        EstimatorKind::Dlt => Method::Dlt,
+        EstimatorKind::Vp => Method::Vp,
+        EstimatorKind::El => Method::El,
+    };
+    let needed = pipeline::min_points(method, defaults.planar);
+    if n < needed {
+        return Err(Rejection::new(
+            R::PointCount,
+            format!(
+                "the {what} with the {} estimator needs at least {needed} points, got {n}",
+                method.name()
+            ),
+        ));
     }
+    let reference_points = if o.reference_points == [INDEX_DEFAULT; 3] {
+        largest_triangle(goal_norm)
+            .ok_or_else(|| Rejection::new(R::InvalidValue, "the goal points are all collinear"))?
+    } else if o.reference_points.iter().all(|&r| (r as usize) < n) {
+        o.reference_points.map(|r| r as usize)
+    } else {
+        return Err(Rejection::new(
+            R::InvalidValue,
+            format!("reference points {:?} out of 0..{n}", o.reference_points),
+        ));
+    };
+    let control_point = match o.control_point {
+        INDEX_DEFAULT => reference_points[0],
+        c if (c as usize) < n => c as usize,
+        c => {
+            return Err(Rejection::new(
+                R::InvalidValue,
+                format!("control point {c} out of 0..{n}"),
+            ))
+        }
+    };
+    Ok(PipelineConfig {
+        camera: defaults.camera,
+        reference_points,
+        control_point,
+        d_hat_star: depth,
+        gain,
+        method,
+        planar: defaults.planar,
+        saturation: None,
+        normal_prior: Some(Vector3::z()),
+    })
 }

@@ -106,9 +106,12 @@ fn malformed_and_impossible_goals_are_rejected_with_a_reason() {
             "law",
         ),
         (
-            with(&|s| s.options.law = LawKind::Pbvs as u32),
-            RejectCode::Unsupported,
-            "pbvs",
+            with(&|s| {
+                s.options.law = LawKind::Pbvs as u32;
+                s.goal = three;
+            }),
+            RejectCode::PointCount,
+            "PBVS",
         ),
         (
             with(&|s| s.options.interaction = 9),
@@ -124,9 +127,25 @@ fn malformed_and_impossible_goals_are_rejected_with_a_reason() {
             "IBVS",
         ),
         (
+            // A plan is tracked by the image-based law only.
             with(&|s| s.options.planner = PlannerKind::Mezouar as u32),
             RejectCode::Unsupported,
             "mezouar",
+        ),
+        (
+            // No frame seen yet: no initial image to plan from.
+            with(&|s| {
+                s.options.law = LawKind::Ibvs as u32;
+                s.options.planner = PlannerKind::Mezouar as u32;
+            }),
+            RejectCode::TaskFailed,
+            "current image",
+        ),
+        (with(&|s| s.n_relays = 1), RejectCode::Unsupported, "relay"),
+        (
+            with(&|s| s.options.planner = 7),
+            RejectCode::UnknownValue,
+            "planner",
         ),
         (
             with(&|s| s.options.gain = f64::NAN),
@@ -234,4 +253,110 @@ fn library_ops_and_persistence_byte_for_byte() {
     assert!(act.is_accepted(), "{}", act.reason());
     assert!(matches!(rx.try_recv(), Ok(Command::SetTask(_))));
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Goals with a planner: planned from the goal thread's current view (its own subscriber's
+/// newest frame), rejected with a reason when the view or the relay images do not allow it.
+#[test]
+fn planner_goals_are_planned_from_the_current_view_or_rejected_with_a_reason() {
+    use viservo_protocol::monotonic_ns;
+    let cfg = Config::default();
+    let cam = camera(&cfg);
+    let (mut h, rx) = handler(Library::in_memory().unwrap());
+    let planned = |planner: PlannerKind| {
+        let mut s = good_spec();
+        s.options.law = LawKind::Ibvs as u32;
+        s.options.planner = planner as u32;
+        s
+    };
+    let view = render(&cam, &start_pose(), 3, 1);
+    // A frame of another camera is not a view of this daemon's camera.
+    let mut other = view;
+    other.camera_id = 1;
+    h.observe_frame(&other, monotonic_ns());
+    let r = h.handle(&GoalRequest::set_goal(planned(PlannerKind::Mezouar)));
+    assert_eq!(
+        r.reject_code(),
+        Some(RejectCode::TaskFailed),
+        "{}",
+        r.reason()
+    );
+    // A stale view (older than the frame timeout) is not used either.
+    h.observe_frame(&view, monotonic_ns().saturating_sub(5_000_000_000));
+    let r = h.handle(&GoalRequest::set_goal(planned(PlannerKind::Mezouar)));
+    assert_eq!(
+        r.reject_code(),
+        Some(RejectCode::TaskFailed),
+        "{}",
+        r.reason()
+    );
+    assert!(r.reason().contains("current image"), "{}", r.reason());
+    assert!(rx.try_recv().is_err(), "no task for a rejected goal");
+
+    h.observe_frame(&view, monotonic_ns());
+    let mut relay_spec = planned(PlannerKind::Relay);
+    let relay = render(&cam, &halfway_pose(), 0, 1);
+    relay_spec.relays[0] = ImagePoints::from_points(relay.points()).unwrap();
+    relay_spec.n_relays = 1;
+    for spec in [
+        planned(PlannerKind::Mezouar),
+        planned(PlannerKind::Potential),
+        relay_spec,
+    ] {
+        let r = h.handle(&GoalRequest::set_goal(spec));
+        assert!(r.is_accepted(), "{}", r.reason());
+        assert!(r.reason().contains("plan"), "{}", r.reason());
+        match rx.try_recv() {
+            Ok(Command::SetTask(t)) => {
+                assert_eq!(t.law_kind, LawKind::Ibvs);
+                assert_eq!(t.planner.as_u32(), spec.options.planner);
+            }
+            _ => panic!("no task was sent"),
+        }
+    }
+
+    let mut hidden = view;
+    hidden.points[2].valid = 0;
+    let mut no_id = relay_spec;
+    no_id.relays[0].points[4].id = 99;
+    let mut nan_duration = planned(PlannerKind::Mezouar);
+    nan_duration.options.planner_duration_s = f64::NAN;
+    let cases: Vec<(GoalSpec, RejectCode, &str)> = vec![
+        (
+            planned(PlannerKind::Relay),
+            RejectCode::InvalidValue,
+            "relay image",
+        ),
+        (no_id, RejectCode::InvalidValue, "relay image 0"),
+        (nan_duration, RejectCode::InvalidValue, "planner_duration_s"),
+        (
+            {
+                let mut s = planned(PlannerKind::Potential);
+                s.options.law = LawKind::Law25d as u32;
+                s
+            },
+            RejectCode::Unsupported,
+            "eq. 35",
+        ),
+    ];
+    for (spec, code, needle) in cases {
+        let r = h.handle(&GoalRequest::set_goal(spec));
+        assert_eq!(r.reject_code(), Some(code), "{needle}: {}", r.reason());
+        assert!(
+            r.reason().contains(needle),
+            "`{}` lacks `{needle}`",
+            r.reason()
+        );
+    }
+    // A goal point hidden in the current view: no initial image for it.
+    h.observe_frame(&hidden, monotonic_ns());
+    let r = h.handle(&GoalRequest::set_goal(planned(PlannerKind::Mezouar)));
+    assert_eq!(
+        r.reject_code(),
+        Some(RejectCode::TaskFailed),
+        "{}",
+        r.reason()
+    );
+    assert!(r.reason().contains("id 12"), "{}", r.reason());
+    assert!(rx.try_recv().is_err(), "no task for a rejected goal");
 }

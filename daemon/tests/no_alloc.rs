@@ -76,3 +76,68 @@ fn thousands_of_cycles_allocate_nothing() {
         "{statuses:?}"
     );
 }
+
+/// Every other task kind — PBVS, IBVS with each interaction matrix, and the tracking of each
+/// plan (sampled every cycle) — runs its cycles without an allocation too.
+#[test]
+fn every_law_and_planner_cycle_allocates_nothing() {
+    use viservo_protocol::{
+        GoalSpec, ImagePoints, InteractionKind, LawKind, MezouarCriterion, PlannerKind,
+    };
+    let cfg = Config::default();
+    let cam = camera(&cfg);
+    let base = goal_spec(&cam, &desired_pose());
+    let with = |law: LawKind, planner: PlannerKind, f: &dyn Fn(&mut GoalSpec)| {
+        let mut s = base;
+        s.options.law = law as u32;
+        s.options.planner = planner as u32;
+        s.options.planner_duration_s = 2.0;
+        f(&mut s);
+        (format!("{law:?}/{planner:?}"), s)
+    };
+    let relay = render(&cam, &halfway_pose(), 0, 1);
+    let kinds = [
+        with(LawKind::Pbvs, PlannerKind::None, &|_| {}),
+        with(LawKind::Ibvs, PlannerKind::None, &|s| {
+            s.options.interaction = InteractionKind::Desired as u32
+        }),
+        with(LawKind::Ibvs, PlannerKind::None, &|s| {
+            s.options.interaction = InteractionKind::Mean as u32
+        }),
+        with(LawKind::Ibvs, PlannerKind::Mezouar, &|s| {
+            s.options.criterion = MezouarCriterion::Acceleration as u32
+        }),
+        with(LawKind::Ibvs, PlannerKind::Potential, &|_| {}),
+        with(LawKind::Ibvs, PlannerKind::Relay, &|s| {
+            s.relays[0] = ImagePoints::from_points(relay.points()).unwrap();
+            s.n_relays = 1;
+        }),
+    ];
+    for (name, spec) in kinds {
+        let mut cycle = new_cycle();
+        cycle.set_task(task_from_view(&cfg, &spec, &start_pose()));
+        let mut pose = start_pose();
+        let mut now = 1_000_000_000u64;
+        let mut moving = 0;
+        let before = on_this_thread();
+        // 400 cycles of 10 ms: through the whole 2 s plan and past its end.
+        for k in 0..400u64 {
+            now += 10_000_000;
+            let frame = render(&cam, &pose, k, now);
+            let screw: VelocityScrew = counted(|| step(&mut cycle, now, Some(&frame)));
+            if matches!(
+                screw.status(),
+                Some(ScrewStatus::Ok | ScrewStatus::Converged)
+            ) {
+                moving += 1;
+            }
+            pose = integrate(&pose, &screw.screw, 0.01);
+        }
+        let allocations = on_this_thread() - before;
+        assert_eq!(
+            allocations, 0,
+            "{name}: {allocations} allocations in cycles"
+        );
+        assert_eq!(moving, 400, "{name}: the law ran on every cycle");
+    }
+}

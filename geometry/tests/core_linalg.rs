@@ -251,3 +251,27 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn solve_vector_is_the_null_vector_of_solve() {
+    let mut rng = ChaCha8Rng::seed_from_u64(41);
+    for rows in [6usize, 16, 17, 40] {
+        let mut ns = NullSpace::<7>::new();
+        // Rows orthogonal to a known vector plus a little noise: a well-separated null space.
+        let truth = SVector::<f64, 7>::from_fn(|i, _| 1.0 + i as f64).normalize();
+        for _ in 0..rows {
+            let mut row = SVector::<f64, 7>::from_fn(|_, _| rng.gen_range(-1.0..1.0));
+            row -= truth * row.dot(&truth);
+            row[0] += rng.gen_range(-1e-6..1e-6);
+            ns.push_row(&row);
+        }
+        let full = ns.solve().unwrap();
+        let alone = ns.solve_vector().unwrap();
+        assert_eq!(alone, full.vector, "rows = {rows}");
+        assert!((alone - truth).norm().min((alone + truth).norm()) < 1e-5);
+    }
+    assert_eq!(
+        NullSpace::<7>::new().solve_vector(),
+        Err(GeometryError::TooFewPoints { needed: 6, got: 0 })
+    );
+}

@@ -27,6 +27,19 @@ fn euclidean_form(scene: &Scene, h: &Matrix4<f64>) -> Matrix4<f64> {
     e / e[(3, 3)]
 }
 
+/// sigma2 / sigma1 of the 4n x 4 stack of H0_k = H_k / (trace H_k / 4) - I (Ruf-Horaud
+/// eq. 16, 22), by an SVD of the stack (no squaring of the condition number).
+fn stacked_sigma_ratio(hs: &[Matrix4<f64>]) -> f64 {
+    let mut stack = nalgebra::DMatrix::<f64>::zeros(4 * hs.len(), 4);
+    for (k, h) in hs.iter().enumerate() {
+        let h0 = h / (h.trace() / 4.0) - Matrix4::identity();
+        stack.view_mut((4 * k, 0), (4, 4)).copy_from(&h0);
+    }
+    let mut sv: Vec<f64> = stack.singular_values().iter().copied().collect();
+    sv.sort_by(|a, b| b.total_cmp(a));
+    sv[1] / sv[0]
+}
+
 #[test]
 fn plane_at_infinity_from_one_two_three_translations_is_exact() {
     let scene = Scene::new(21, 15);
@@ -43,8 +56,16 @@ fn plane_at_infinity_from_one_two_three_translations_is_exact() {
         let cal = calibrate_plane_at_infinity(&hs).unwrap();
         assert_eq!(cal.count, n);
         assert!(parallelism(&cal.plane_at_infinity, &scene.true_plane_at_infinity()) > 1.0 - 1e-12);
+        // The data are rank one to rounding: sigma2/sigma1 of the stacked H0_k by an SVD of
+        // the stack itself.
+        let stack_ratio = stacked_sigma_ratio(&hs);
+        assert!(stack_ratio < 1e-12, "stacked sigma2/sigma1 = {stack_ratio}");
+        // `rank_one_residual` is sqrt(l2 / l1) of the Gram matrix sum H0^T H0, whose
+        // eigenvalue l2 carries a rounding error ~eps l1: its floor is sqrt(eps) = 1.5e-8
+        // whatever the data (1.46e-8 measured here), so 1e-8 was below what the Gram form can
+        // report. Limit: a few times that floor.
         assert!(
-            cal.rank_one_residual < 1e-8,
+            cal.rank_one_residual < 5.0 * f64::EPSILON.sqrt(),
             "sigma2/sigma1 = {}",
             cal.rank_one_residual
         );

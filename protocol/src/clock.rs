@@ -12,3 +12,23 @@ pub fn monotonic_ns() -> u64 {
     unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
     (ts.tv_sec as u64) * 1_000_000_000 + ts.tv_nsec as u64
 }
+
+/// Sleeps until CLOCK_MONOTONIC reaches the absolute time `target_ns`
+/// (clock_nanosleep with TIMER_ABSTIME, so the wake-up does not drift with the time spent
+/// computing). A signal ends the sleep early: callers re-check the clock.
+pub fn sleep_until(target_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (target_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (target_ns % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: a valid timespec; with TIMER_ABSTIME the remaining-time pointer may be null.
+    // EINTR just ends the sleep early, which the doc above hands to the caller.
+    unsafe {
+        libc::clock_nanosleep(
+            libc::CLOCK_MONOTONIC,
+            libc::TIMER_ABSTIME,
+            &ts,
+            std::ptr::null_mut(),
+        );
+    }
+}

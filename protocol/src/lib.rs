@@ -24,7 +24,7 @@ pub mod sim;
 pub mod status;
 pub mod text;
 
-pub use clock::monotonic_ns;
+pub use clock::{monotonic_ns, sleep_until};
 pub use error::ProtocolError;
 pub use frame::{FeatureFrame, FeaturePoint};
 pub use goal::{

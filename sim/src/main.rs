@@ -14,8 +14,8 @@ use iceoryx2::prelude::*;
 use nalgebra::Vector6;
 use viservo_protocol::services;
 use viservo_protocol::{
-    monotonic_ns, ServiceNames, SimControlRequest, SimControlResponse, SimOp, SimTruePose,
-    VelocityScrew, PROTOCOL_VERSION,
+    monotonic_ns, sleep_until, ServiceNames, SimControlRequest, SimControlResponse, SimOp,
+    SimTruePose, VelocityScrew, PROTOCOL_VERSION,
 };
 use viservo_sim::robot::WatchdogState;
 use viservo_sim::wire::{image_to_frame, pose_from_wire, pose_to_wire};
@@ -75,24 +75,6 @@ fn main() {
             eprintln!("viservo-sim: {e:#}");
             std::process::exit(1);
         }
-    }
-}
-
-/// Sleeps until the absolute CLOCK_MONOTONIC time `deadline_ns`.
-fn sleep_until(deadline_ns: u64) {
-    let ts = libc::timespec {
-        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
-        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
-    };
-    // SAFETY: `ts` is a valid timespec and the remaining-time pointer may be null with
-    // TIMER_ABSTIME. An EINTR (a signal) just ends the sleep early; the loop re-checks.
-    unsafe {
-        libc::clock_nanosleep(
-            libc::CLOCK_MONOTONIC,
-            libc::TIMER_ABSTIME,
-            &ts,
-            std::ptr::null_mut(),
-        );
     }
 }
 

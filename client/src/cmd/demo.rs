@@ -17,7 +17,8 @@ use nalgebra::Vector3;
 use viservo_geometry::{so3, Pose};
 use viservo_protocol::services;
 use viservo_protocol::{
-    monotonic_ns, FeatureFrame, GoalRequest, GoalSpec, PoseWire, ScrewStatus, SimOp, VelocityScrew,
+    monotonic_ns, FeatureFrame, GoalRequest, GoalSpec, ImagePoints, LawKind, PlannerKind, PoseWire,
+    ScrewStatus, SimOp, VelocityScrew,
 };
 
 use crate::cmd::goal::{apply_options, print_response, spec_from_frame, GoalOptionArgs};
@@ -94,6 +95,9 @@ pub struct Summary {
     pub prefix: String,
     pub plots: Vec<PathBuf>,
     pub reason: String,
+    /// The law and planner the daemon ran (FORMAT.md spellings).
+    pub law: String,
+    pub planner: String,
 }
 
 pub fn run(args: Args) -> Result<i32> {
@@ -141,13 +145,15 @@ pub fn run(args: Args) -> Result<i32> {
 
 fn print_summary(s: &Summary) {
     println!(
-        "viservo demo: {} ({})",
+        "viservo demo: {} ({}), {} law, planner {}",
         if s.converged {
             "converged"
         } else {
             "NOT converged"
         },
-        s.reason
+        s.reason,
+        s.law,
+        s.planner
     );
     println!(
         "  start: {:.1} deg, {:.3} m from the goal   prefix {}",
@@ -239,9 +245,16 @@ fn write_daemon_config(
         .and_then(|c| c.as_table())
         .context("sim config has no [camera]")?;
     let dcam = section(&mut t, "camera")?;
-    for key in ["fx", "fy", "cx", "cy", "skew"] {
-        if let Some(v) = cam.get(key) {
-            dcam.insert(key.into(), v.clone());
+    for key in ["fx", "fy", "cx", "cy", "skew", "width", "height"] {
+        match cam.get(key) {
+            // The sim writes the image size as integers; the daemon reads floats.
+            Some(toml::Value::Integer(i)) => {
+                dcam.insert(key.into(), (*i as f64).into());
+            }
+            Some(v) => {
+                dcam.insert(key.into(), v.clone());
+            }
+            None => {}
         }
     }
     let lib = args.out.join("demo-goals.sqlite");
@@ -402,6 +415,7 @@ fn servo(args: &Args, prefix: &str) -> Result<Summary> {
     spec.options.depth_estimate = goal_pose.translation.z;
     spec.options.convergence_px = 0.5;
     apply_options(&mut spec.options, &args.options)?;
+    let planner = PlannerKind::from_u32(spec.options.planner).unwrap_or(PlannerKind::None);
     let threshold = spec.options.convergence_px;
 
     // Move away: the start pose, checked to show every goal point.
@@ -421,8 +435,30 @@ fn servo(args: &Args, prefix: &str) -> Result<Summary> {
         "a goal point is not visible from the start pose"
     );
     let displacement = goal_pose.compose(&start.inverse()); // c*Mc
+    if planner == PlannerKind::Relay {
+        // One relay image, taken half-way (half the translation and half the rotation of the
+        // displacement), as a relay library would provide it.
+        let half = Pose::from_translation_theta_u(
+            &(displacement.translation * 0.5),
+            &(displacement.theta_u() * 0.5),
+        );
+        let relay_pose = half.inverse().compose(&goal_pose);
+        let relay = ipc.sim_request(SimOp::RenderAtPose, pose_to_wire(&relay_pose))?;
+        anyhow::ensure!(
+            relay.ok != 0,
+            "the sim refused the relay pose: {}",
+            relay.reason()
+        );
+        anyhow::ensure!(
+            max_pixel_error(&relay.frames[0], &spec).is_finite(),
+            "a goal point is not visible from the relay pose"
+        );
+        spec.relays[0] = ImagePoints::from_points(relay.frames[0].points())?;
+        spec.n_relays = 1;
+    }
     let moved = ipc.sim_request(SimOp::SetPose, pose_to_wire(&start))?;
     anyhow::ensure!(moved.ok != 0, "the sim refused to move: {}", moved.reason());
+    let moved_ns = monotonic_ns();
 
     // Subscribe before the goal is set so the whole run is seen.
     let screws = services::screws(ipc.node(), ipc.names())?;
@@ -441,6 +477,20 @@ fn servo(args: &Args, prefix: &str) -> Result<Summary> {
         .create()
         .context("pose subscriber")?;
 
+    if planner != PlannerKind::None {
+        // The daemon plans from the newest frame it has seen: wait for one taken at the start.
+        let until = Instant::now() + Duration::from_secs(5);
+        let mut seen = false;
+        while !seen && Instant::now() < until {
+            while let Some(f) = frame_sub.receive()? {
+                seen |= f.publish_ns > moved_ns;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        anyhow::ensure!(seen, "no frame from the start pose within 5 s");
+        // Past the daemon's 2 ms frame poll.
+        std::thread::sleep(Duration::from_millis(10));
+    }
     let response = ipc.goal_request(GoalRequest::set_goal(spec))?;
     if !response.is_accepted() {
         bail!("the daemon rejected the demo goal: {}", response.reason());
@@ -451,10 +501,11 @@ fn servo(args: &Args, prefix: &str) -> Result<Summary> {
     let goal_id = response.goal_id;
 
     let mut series = RunSeries::new(format!(
-        "viservo demo: {} law, {} points",
-        viservo_protocol::LawKind::from_u32(spec.options.law)
+        "viservo demo: {} law, planner {}, {} points",
+        LawKind::from_u32(spec.options.law)
             .map(|l| l.name())
             .unwrap_or("?"),
+        planner.name(),
         spec.goal.n_points
     ));
     series.latency_label = "daemon cycle receive -> publish (us)".into();
@@ -562,6 +613,10 @@ fn servo(args: &Args, prefix: &str) -> Result<Summary> {
         prefix: prefix.to_string(),
         plots,
         reason,
+        law: LawKind::from_u32(spec.options.law)
+            .map_or("?", |l| l.name())
+            .into(),
+        planner: planner.name().into(),
     })
 }
 

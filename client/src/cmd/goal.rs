@@ -18,7 +18,7 @@ use crate::ipc::{exit_code, pose_wire_from_args, Ipc};
 /// Law and planner options shared by `goal`, `library add` and `demo`.
 #[derive(clap::Args, Debug, Clone, Default)]
 pub struct GoalOptionArgs {
-    /// Control law: ibvs, pbvs or 2.5d [2.5d].
+    /// Control law: ibvs, pbvs or 2.5d [2.5d; ibvs with a planner, which only it tracks].
     #[arg(long)]
     pub law: Option<String>,
     /// Planner: none, mezouar, potential or relay [none].
@@ -299,6 +299,10 @@ pub fn apply_options(o: &mut GoalOptions, a: &GoalOptionArgs) -> Result<()> {
             ("relay", PlannerKind::Relay),
         ];
         o.planner = parse_name("planner", v, &t)?.as_u32();
+        if a.law.is_none() && o.planner != PlannerKind::None as u32 {
+            // A plan is tracked by the image-based law (Mezouar eq. 35): the default then.
+            o.law = LawKind::Ibvs as u32;
+        }
     }
     if let Some(v) = &a.estimator {
         let t = [
@@ -364,6 +368,26 @@ mod tests {
         assert_eq!(spec.options.planner, PlannerKind::Mezouar.as_u32());
         assert_eq!((spec.options.gain, spec.options.convergence_px), (0.7, 0.3));
         assert_eq!(spec.metadata().unwrap(), "hand-made");
+    }
+
+    #[test]
+    fn a_planner_without_a_law_is_tracked_by_ibvs() {
+        let mut o = GoalOptions::DEFAULT;
+        let planned = GoalOptionArgs {
+            planner: Some("mezouar".into()),
+            ..Default::default()
+        };
+        apply_options(&mut o, &planned).unwrap();
+        assert_eq!(o.law, LawKind::Ibvs as u32);
+        assert_eq!(o.planner, PlannerKind::Mezouar as u32);
+        // An explicit law is kept (the daemon then says why it refuses the combination).
+        let mut o = GoalOptions::DEFAULT;
+        let explicit = GoalOptionArgs {
+            law: Some("2.5d".into()),
+            ..planned
+        };
+        apply_options(&mut o, &explicit).unwrap();
+        assert_eq!(o.law, LawKind::Law25d as u32);
     }
 
     #[test]

@@ -219,15 +219,34 @@ fn estimate_collineation(
 /// l_i = x_i x (H m_i*) (in K-hat-normalised coordinates, for conditioning); the epipole is the
 /// least-squares common point of these lines. `None` when fewer than two independent lines
 /// (a planar target, or a pure rotation).
+///
+/// A point whose parallax (distance of x_i to its plane transfer) is under `min_parallax`
+/// (normalised units; the planner passes one pixel through K-hat) gives no line: on a planar
+/// target measured with noise, those "lines" are noise and would pick the decomposition
+/// candidate at random.
 fn image_epipole(
     h: &Matrix3<f64>,
     md: &[Vector2<f64>],
     mc: &[Vector2<f64>],
+    min_parallax: f64,
 ) -> Option<Vector3<f64>> {
     let mut scatter = Matrix3::zeros();
+    let mut lines = 0usize;
     for (d, c) in md.iter().zip(mc) {
-        let l = Vector3::new(c.x, c.y, 1.0).cross(&(h * Vector3::new(d.x, d.y, 1.0)));
+        let transfer = h * Vector3::new(d.x, d.y, 1.0);
+        if transfer.z.abs() < f64::EPSILON {
+            continue;
+        }
+        let parallax = (Vector2::new(transfer.x, transfer.y) / transfer.z - c).norm();
+        if parallax.is_nan() || parallax < min_parallax {
+            continue;
+        }
+        let l = Vector3::new(c.x, c.y, 1.0).cross(&transfer);
         scatter += l * l.transpose();
+        lines += 1;
+    }
+    if lines < 2 {
+        return None;
     }
     let eig = SymmetricEigen::new(scatter);
     let mut idx = [0usize, 1, 2];
@@ -278,7 +297,9 @@ pub fn image_setup(ctx: &PlanContext, ginf: GinfSource) -> Result<ImageSetup, Co
         ctx.reference_points,
     )?;
     let h = khinv * g0 * kh;
-    let lines_epipole = image_epipole(&h, &md, &mc).map(|e| kh * e);
+    // One pixel of parallax through K-hat: less is within the noise of measured images.
+    let one_pixel = 1.0 / cam.fx.max(cam.fy);
+    let lines_epipole = image_epipole(&h, &md, &mc, one_pixel).map(|e| kh * e);
     // Prop. 2 and 3 need no G_inf: a pure rotation is recognised from the images by G0 being
     // similar to a rotation with no parallax, a pure translation by G0 - alpha0 I being of rank
     // one (both tests hold for any K-hat, unlike the decomposition's own flag).
@@ -412,7 +433,7 @@ pub fn image_setup(ctx: &PlanContext, ginf: GinfSource) -> Result<ImageSetup, Co
 /// The decomposition candidate to use: the chosen one, else (two candidates in front, pitfall 4)
 /// the one whose t/d* points along the image epipole, else the one whose normal is closest to
 /// the optical axis.
-fn choose_candidate(
+pub(crate) fn choose_candidate(
     dec: &decompose::Decomposition,
     epipole_normalised: Option<Vector3<f64>>,
 ) -> Result<decompose::PartialPose, ControlError> {

@@ -186,11 +186,7 @@ pub fn build(
     ginf: GinfSource,
     duration: f64,
 ) -> Result<CollineationPlan, ControlError> {
-    let cam = &ctx.camera_estimate;
-    let (kh, khinv) = (cam.matrix(), cam.inverse_matrix());
-    // Images 0..=N: initial, relays, desired.
-    let mut images: Vec<Vec<Vector2<f64>>> = vec![ctx.initial_pixels.clone()];
-    let mut poses = vec![ctx.initial_pose];
+    let mut relay_images = Vec::with_capacity(relay_poses.len());
     for pose in relay_poses {
         let mut px = Vec::with_capacity(ctx.target_points.len());
         for p in &ctx.target_points {
@@ -201,10 +197,78 @@ pub fn build(
                 },
             )?);
         }
-        images.push(px);
-        poses.push(*pose);
+        relay_images.push(px);
     }
+    plan_through_images(
+        ctx,
+        &relay_images,
+        Some(relay_poses),
+        criterion,
+        form,
+        ginf,
+        duration,
+    )
+}
+
+/// The same piecewise plan from relay IMAGES alone (pixels of each relay, in the order of the
+/// desired image's points), as a daemon has them: only `GinfSource::Estimated` is possible
+/// (G_inf,i from the decomposition of H_{i,N}, Sec. 7), since the poses are unknown.
+pub fn build_from_images(
+    ctx: &PlanContext,
+    relay_images: &[Vec<Vector2<f64>>],
+    criterion: Criterion,
+    form: PathForm,
+    duration: f64,
+) -> Result<CollineationPlan, ControlError> {
+    plan_through_images(
+        ctx,
+        relay_images,
+        None,
+        criterion,
+        form,
+        GinfSource::Estimated,
+        duration,
+    )
+}
+
+/// Eq. 37-39 through `relay_images`; `relay_poses` (same length) only for `GinfSource::True`.
+fn plan_through_images(
+    ctx: &PlanContext,
+    relay_images: &[Vec<Vector2<f64>>],
+    relay_poses: Option<&[Pose]>,
+    criterion: Criterion,
+    form: PathForm,
+    ginf: GinfSource,
+    duration: f64,
+) -> Result<CollineationPlan, ControlError> {
+    let cam = &ctx.camera_estimate;
+    let (kh, khinv) = (cam.matrix(), cam.inverse_matrix());
+    let n_points = ctx.desired_pixels.len();
+    if relay_images.iter().any(|r| r.len() != n_points) {
+        return Err(ControlError::InvalidParameter {
+            name: "planner.relays",
+            reason: "a relay image does not have as many points as the desired image",
+        });
+    }
+    if relay_images
+        .iter()
+        .flatten()
+        .any(|p| !(p.x.is_finite() && p.y.is_finite()))
+    {
+        return Err(ControlError::InvalidParameter {
+            name: "planner.relays",
+            reason: "a relay image point is not finite",
+        });
+    }
+    // Images 0..=N: initial, relays, desired (poses only when known).
+    let mut images: Vec<Vec<Vector2<f64>>> = vec![ctx.initial_pixels.clone()];
+    images.extend(relay_images.iter().cloned());
     images.push(ctx.desired_pixels.clone());
+    let poses: Option<Vec<Pose>> = relay_poses.map(|r| {
+        let mut p = vec![ctx.initial_pose];
+        p.extend_from_slice(r);
+        p
+    });
     let last = images.len() - 1;
     // Eq. 37, from the desired image backwards.
     let mut h_to_goal = vec![Matrix3::identity(); last + 1];
@@ -223,7 +287,13 @@ pub fn build(
         let gi = match ginf {
             GinfSource::True => {
                 let k = &ctx.camera;
-                let r = poses[i].rotation * ctx.desired_pose.rotation.transpose();
+                let pose_i = poses.as_ref().and_then(|p| p.get(i)).ok_or(
+                    ControlError::InvalidParameter {
+                        name: "planner.ginf",
+                        reason: "\"true\" needs the relay poses; relay images alone allow \"estimated\" only",
+                    },
+                )?;
+                let r = pose_i.rotation * ctx.desired_pose.rotation.transpose();
                 let gi = k.matrix() * r * k.inverse_matrix();
                 let inv = gi.try_inverse().ok_or(ControlError::Planner {
                     reason: "singular G_inf",
@@ -241,14 +311,9 @@ pub fn build(
                     g = unit_determinant(&g)?;
                     g
                 } else {
-                    let pose = dec.chosen_pose().or_else(|| {
-                        (0..dec.count)
-                            .find(|&j| dec.in_front[j])
-                            .map(|j| &dec.candidates[j])
-                    });
-                    let pose = pose.ok_or(ControlError::Geometry(
-                        viservo_geometry::GeometryError::NoValidDecomposition,
-                    ))?;
+                    // Two candidates in front (a planar target, pitfall 4): the same rule as
+                    // the single-segment plan, so every waypoint picks the same plane.
+                    let pose = super::mezouar::choose_candidate(&dec, None)?;
                     kh * pose.rotation * khinv
                 }
             }

@@ -223,6 +223,32 @@ pub struct PlanContext {
 }
 
 impl PlanContext {
+    /// A context from images only (what a servo daemon knows): K-hat stands for the true
+    /// camera too, there is no target model and the poses are unknown (identity placeholders
+    /// that only `ginf: "true"` and relay poses would read; [`super::build_plan_from_images`]
+    /// refuses both).
+    pub fn from_images(
+        camera_estimate: CameraIntrinsics,
+        image_size: (f64, f64),
+        initial_pixels: Vec<Vector2<f64>>,
+        desired_pixels: Vec<Vector2<f64>>,
+        depth_estimate: f64,
+        reference_points: Option<[usize; 3]>,
+    ) -> Self {
+        Self {
+            camera: camera_estimate,
+            camera_estimate,
+            image_size,
+            target_points: Vec::new(),
+            initial_pose: Pose::identity(),
+            desired_pose: Pose::identity(),
+            desired_pixels,
+            initial_pixels,
+            depth_estimate,
+            reference_points,
+        }
+    }
+
     /// Checks sizes and finiteness (named errors).
     pub fn validate(&self) -> Result<(), ControlError> {
         let n = self.desired_pixels.len();

@@ -110,3 +110,30 @@ pub fn max_px_error(a: &FeatureFrame, b: &FeatureFrame) -> f64 {
         .map(|(p, q)| (Vector2::new(p.u, p.v) - Vector2::new(q.u, q.v)).norm())
         .fold(0.0, f64::max)
 }
+
+/// A task built with the frame the camera sees at `view` as the current image (planners).
+pub fn task_from_view(cfg: &Config, spec: &GoalSpec, view: &Pose) -> Box<Task> {
+    let defaults = TaskDefaults::from_config(cfg).unwrap();
+    let frame = render(&camera(cfg), view, 0, 1);
+    Box::new(viservo_daemon::task::build_task_from_view(spec, &defaults, 1, Some(&frame)).unwrap())
+}
+
+/// Roughly half-way between `start_pose()` and `desired_pose()` (a relay view).
+pub fn halfway_pose() -> Pose {
+    Pose::from_translation_theta_u(
+        &Vector3::new(0.04, -0.025, 0.675),
+        &Vector3::new(0.1, -0.125, 0.225),
+    )
+}
+
+/// The optical centre of the camera at cMo = `pose`, in the object frame.
+pub fn centre(pose: &Pose) -> Vector3<f64> {
+    -(pose.rotation.transpose() * pose.translation)
+}
+
+/// Distance of `p` from the segment a-b.
+pub fn distance_to_segment(p: &Vector3<f64>, a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
+    let ab = b - a;
+    let s = ((p - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0);
+    (p - (a + ab * s)).norm()
+}

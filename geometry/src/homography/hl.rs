@@ -24,17 +24,20 @@
 //!    epipole is consistent), so eq. 30 alone cannot give h; near it (t -> 0) it loses
 //!    accuracy. Detect and fall back: the same frame also gives the 3-unknown linear fit of
 //!    the zero-parallax model m~_j x D m~*_j = 0 (a DLT constrained to the reference points).
-//!    When its transfer residual, per degree of freedom, is no larger than twice the epipolar
-//!    residual of the HL solution (parallax below about twice the noise; exactly zero on
-//!    noise-free planar or pure-rotation data), the data are explained by one homography and
-//!    the Hartley-normalised DLT of all points is returned instead (exact for planar targets
-//!    and pure rotations, where every plane induces H = R). This is a detect-and-fall-back,
-//!    not a reformulation; the epipole is then reported as undetermined.
+//!    When a nested F-test (`hl/zero_parallax.rs`) finds its transfer residual no worse than
+//!    the epipolar residual of the HL solution (exactly zero on noise-free planar or
+//!    pure-rotation data), the data are explained by one homography and the Hartley-normalised
+//!    DLT of all points is returned instead (exact for planar targets and pure rotations,
+//!    where every plane induces H = R); Torr's GRIC then chooses between that H and the best
+//!    pure rotation (H = R exactly), which under noise is far more accurate than decomposing a
+//!    noisy H ~ R. This is a detect-and-fall-back, not a reformulation; the epipole is then
+//!    reported as undetermined.
 
 mod cubic;
 pub(crate) mod frame;
 mod reference;
 mod triples;
+mod zero_parallax;
 
 use nalgebra::{Matrix2, Matrix3, SVector, Vector2, Vector3};
 
@@ -53,10 +56,6 @@ pub use triples::TripleSet;
 
 /// HL needs three reference points and five points off their plane (Malis Sec. 2.2.5).
 pub const MIN_POINTS: usize = 8;
-
-/// Zero-parallax test: the one-homography model is kept when its residual variance per
-/// degree of freedom is at most this multiple of the epipolar model's (see module doc).
-const ZERO_PARALLAX_RATIO: f64 = 2.0;
 
 /// Below this RMS residual (normalised units, ~1e-7 px at f = 800 px) both models fit to
 /// rounding error and the exact one-homography model is taken.
@@ -161,7 +160,7 @@ fn estimate_with(
         flat.push([m.z * p.x, 0.0, -m.x * p.z]);
         flat.push([-m.y * p.x, m.x * p.y, 0.0]);
     }
-    let h_flat = flat.solve()?.vector;
+    let h_flat = flat.solve_vector()?;
     let homography_flat = frame.homography(&h_flat);
 
     // HL: eq. 30 over the chosen triples, then eq. 32.
@@ -190,13 +189,12 @@ fn estimate_with(
         Ok((homography, epipole))
     });
 
-    let flat_residual = transfer_residual(&homography_flat, &pts) / (2 * n - 2) as f64;
+    let flat_residual = transfer_residual(&homography_flat, &pts);
     let hl_choice = match hl {
         Ok((homography, epipole)) => {
-            let epi = epipolar_residual(&homography, &epipole, &pts)
-                / (n.saturating_sub(4).max(1)) as f64;
+            let epi = epipolar_residual(&homography, &epipole, &pts);
             let floor = RESIDUAL_FLOOR * RESIDUAL_FLOOR;
-            if flat_residual <= ZERO_PARALLAX_RATIO * epi || flat_residual <= floor {
+            if zero_parallax::one_homography_explains(flat_residual, epi, n, floor) {
                 None
             } else {
                 Some((homography, epipole))
@@ -216,7 +214,7 @@ fn estimate_with(
         None => {
             let flat = dlt::estimate(desired, current)?;
             Ok(HomographyEstimate {
-                h: flat.h,
+                h: zero_parallax::rotation_or_homography(desired, current, &flat.h)?,
                 method: Method::Hl,
                 reference_points: Some(refs),
                 epipole: None,

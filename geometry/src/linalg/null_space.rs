@@ -127,6 +127,20 @@ impl<const C: usize> NullSpace<C> {
     /// Errors: fewer than C - 1 rows (`TooFewPoints`, counted in rows), a non-finite row
     /// (`NotFinite`, index of the row).
     pub fn solve(&self) -> Result<NullVector<C>> {
+        Ok(smallest_singular_vector(&self.factor()?, true))
+    }
+
+    /// The null vector alone, as [`NullSpace::solve`] but without the spectrum estimates
+    /// (`second` and `largest` are returned as 0): for callers that make no rank test, which
+    /// saves the deflation and the two extra iterations.
+    ///
+    /// Errors: as [`NullSpace::solve`].
+    pub fn solve_vector(&self) -> Result<SVector<f64, C>> {
+        Ok(smallest_singular_vector(&self.factor()?, false).vector)
+    }
+
+    /// R with the buffered rows folded in, after the checks of [`NullSpace::solve`].
+    fn factor(&self) -> Result<[[f64; C]; C]> {
         if let Some(index) = self.first_non_finite {
             return Err(GeometryError::NotFinite { index });
         }
@@ -141,7 +155,7 @@ impl<const C: usize> NullSpace<C> {
         if self.buffered > 0 {
             fold(&mut r, &mut block);
         }
-        Ok(smallest_singular_vector(&r))
+        Ok(r)
     }
 }
 
@@ -360,7 +374,8 @@ fn deflate<const C: usize>(r: &[[f64; C]; C], x: &[f64; C], big: f64) -> [[f64; 
     r
 }
 
-fn smallest_singular_vector<const C: usize>(r: &[[f64; C]; C]) -> NullVector<C> {
+/// With `spectrum` false, `second` and `largest` are not estimated (returned as 0).
+fn smallest_singular_vector<const C: usize>(r: &[[f64; C]; C], spectrum: bool) -> NullVector<C> {
     let scale = r
         .iter()
         .flat_map(|row| row.iter())
@@ -384,6 +399,14 @@ fn smallest_singular_vector<const C: usize>(r: &[[f64; C]; C]) -> NullVector<C> 
         }
     }
     let smallest = norm_r(r, &x);
+    if !spectrum {
+        return NullVector {
+            vector: canonical_sign(x),
+            smallest,
+            second: 0.0,
+            largest: 0.0,
+        };
+    }
 
     // Second smallest: min ||R y|| over unit y orthogonal to x (Courant-Fischer), the
     // smallest singular value of the deflated block.

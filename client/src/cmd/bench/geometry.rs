@@ -9,6 +9,7 @@
 //! Timing is measured and printed here, never asserted anywhere.
 
 use std::hint::black_box;
+use std::io::Write;
 use std::time::Instant;
 
 use anyhow::Context;
@@ -209,29 +210,36 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             );
         }
     }
+    let mut out = String::new();
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&rows)?);
+        out = serde_json::to_string_pretty(&rows)? + "\n";
         for s in &skipped {
             eprintln!("{s}");
         }
     } else {
-        println!(
-            "per-call time ({} samples each, after warm-up; {} scenes per N)",
-            args.samples, SCENES
+        out += &format!(
+            "per-call time ({} samples each, after warm-up; {SCENES} scenes per N)\n",
+            args.samples
         );
-        println!(
-            "{:<14} {:>4} {:>12} {:>12}",
+        out += &format!(
+            "{:<14} {:>4} {:>12} {:>12}\n",
             "estimator", "N", "median_us", "p99_us"
         );
         for r in &rows {
-            println!(
-                "{:<14} {:>4} {:>12.3} {:>12.3}",
+            out += &format!(
+                "{:<14} {:>4} {:>12.3} {:>12.3}\n",
                 r.estimator, r.n, r.median_us, r.p99_us
             );
         }
         for s in &skipped {
-            println!("{s}");
+            out += &format!("{s}\n");
         }
     }
-    Ok(0)
+    // A closed pipe (`| head`) is the reader's choice, not a failure of the benchmark.
+    match std::io::stdout().lock().write_all(out.as_bytes()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => {
+            Err(e).context("writing the results")
+        }
+        _ => Ok(0),
+    }
 }

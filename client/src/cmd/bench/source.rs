@@ -18,7 +18,9 @@ use nalgebra::{Rotation3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use viservo_protocol::services::{self, ServiceNames};
-use viservo_protocol::{monotonic_ns, FeatureFrame, FeaturePoint, ScrewStatus, VelocityScrew};
+use viservo_protocol::{
+    monotonic_ns, sleep_until, FeatureFrame, FeaturePoint, ScrewStatus, VelocityScrew,
+};
 
 /// Intrinsics of the synthetic camera; the bench writes the same values into the daemon's
 /// configuration.
@@ -136,23 +138,6 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         echo(&node, &names, &args)
     } else {
         generate(&node, &names, &args)
-    }
-}
-
-/// Sleeps until CLOCK_MONOTONIC reaches `target_ns` (early on a signal; callers re-check).
-pub fn sleep_until(target_ns: u64) {
-    let ts = libc::timespec {
-        tv_sec: (target_ns / 1_000_000_000) as libc::time_t,
-        tv_nsec: (target_ns % 1_000_000_000) as libc::c_long,
-    };
-    // SAFETY: a valid timespec and no remaining-time output (TIMER_ABSTIME).
-    unsafe {
-        libc::clock_nanosleep(
-            libc::CLOCK_MONOTONIC,
-            libc::TIMER_ABSTIME,
-            &ts,
-            std::ptr::null_mut(),
-        );
     }
 }
 

@@ -22,7 +22,7 @@ use iceoryx2::prelude::ipc;
 use viservo_protocol::{monotonic_ns, FeatureFrame, ScrewStatus, VelocityScrew};
 
 use super::stats::Latency;
-use crate::cmd::bench::source::sleep_until;
+use viservo_protocol::sleep_until;
 
 /// What the daemon's screws say about one run.
 pub struct ScrewSamples {
@@ -301,7 +301,9 @@ pub fn ping_pong(
                 }
             }
             if listener.is_none() {
-                spin_politely();
+                // The raw baseline has no third process to let through: a plain spin, as the
+                // transport's best case.
+                std::hint::spin_loop();
             }
         }
         if !answered {

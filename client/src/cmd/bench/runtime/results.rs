@@ -163,6 +163,13 @@ pub fn build_json(
         .map(|m| per_mode[m.mode.slug()].clone())
         .unwrap_or(Value::Null);
     let lat = main.map(|m| m.lateness).unwrap_or(Summary::UNMEASURED);
+    // The bare loop is the clock-mode rate limiter alone: compare it with clock mode's
+    // lateness (cycle start - deadline) when that mode ran.
+    let clock_lat = modes
+        .iter()
+        .find(|m| m.mode == Mode::Clock)
+        .map(|m| m.lateness)
+        .unwrap_or(lat);
     let (cpus, load) = machine();
     json!({
         "config": {
@@ -185,7 +192,7 @@ pub fn build_json(
         "bare_loop_lateness_us": bare.lateness,
         "bare_loop_deadline_misses": bare.deadline_misses,
         "bare_loop_cycles": bare.cycles,
-        "daemon_lateness_p99_over_bare_loop_p99": ratio(lat.p99, bare.lateness.p99),
+        "clock_lateness_p99_over_bare_loop_p99": ratio(clock_lat.p99, bare.lateness.p99),
         "modes": per_mode,
     })
 }
@@ -322,8 +329,8 @@ pub fn print_tables(
     }
     writeln!(
         o,
-        "\ndaemon lateness p99 / bare loop p99 = {:.2}",
-        summary["daemon_lateness_p99_over_bare_loop_p99"]
+        "\nclock-mode lateness p99 / bare loop p99 = {:.2}",
+        summary["clock_lateness_p99_over_bare_loop_p99"]
             .as_f64()
             .unwrap_or(f64::NAN)
     )?;

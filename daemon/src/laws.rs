@@ -1,0 +1,174 @@
+//! The laws the servo cycle runs besides the 2.5D pipeline (whose [`ServoLaw`] impl is in
+//! `task.rs`): IBVS, PBVS fed by the homography pipeline's partial pose, and image-based
+//! tracking of a planned trajectory. Each is built on the goal thread and stepped on the servo
+//! thread with fixed-size state only: no allocation, lock, log or blocking call in `step`.
+
+use nalgebra::Vector2;
+use viservo_control::law::ibvs::Ibvs;
+use viservo_control::law::pbvs::Pbvs;
+use viservo_control::law::saturation::Saturation;
+use viservo_control::law::tracking::Tracking;
+use viservo_control::pipeline::{self, Pipeline25d};
+use viservo_control::planner::{Plan, PlannedSample};
+use viservo_control::ControlError;
+use viservo_geometry::{CameraIntrinsics, Pose};
+use viservo_protocol::MAX_FRAME_POINTS;
+
+use crate::task::{LawOutput, ServoLaw};
+
+/// The goal points (normalised with K-hat) every law reports its pixel error against.
+#[derive(Clone, Copy)]
+pub struct GoalImage {
+    pub camera: CameraIntrinsics,
+    pub points: [Vector2<f64>; MAX_FRAME_POINTS],
+    pub n: usize,
+}
+
+impl GoalImage {
+    pub fn new(camera: CameraIntrinsics, goal: &[Vector2<f64>]) -> Self {
+        let mut points = [Vector2::zeros(); MAX_FRAME_POINTS];
+        let n = goal.len().min(MAX_FRAME_POINTS);
+        points[..n].copy_from_slice(&goal[..n]);
+        Self { camera, points, n }
+    }
+
+    /// Largest goal-to-current distance in pixels (through K-hat).
+    fn error_px(&self, current: &[Vector2<f64>]) -> f64 {
+        pipeline::pixel_errors(&self.camera, &self.points[..self.n], current).0
+    }
+}
+
+/// IBVS (Malis eq. 46-49) with a constant depth estimate, saturated like the 2.5D pipeline.
+pub struct IbvsServo {
+    pub law: Ibvs,
+    pub saturation: Saturation,
+    pub goal: GoalImage,
+}
+
+impl ServoLaw for IbvsServo {
+    fn step(
+        &mut self,
+        _now_ns: u64,
+        current: &[Vector2<f64>],
+        out: &mut LawOutput,
+    ) -> Result<(), ControlError> {
+        // T = -lambda L^+ (s - s*) (Malis eq. 49), then ViSP's whole-screw saturation.
+        let o = self.law.compute(current, None)?;
+        let screw = self.saturation.apply(&o.screw);
+        out.screw = screw.into();
+        out.saturated = screw != o.screw;
+        // The 2N-dimensional image error is not stored (it is measured - goal, per point).
+        out.error_dim = 0;
+        out.error_norm = o.error_norm;
+        out.image_error_px = self.goal.error_px(current);
+        out.pose_valid = false;
+        Ok(())
+    }
+}
+
+/// PBVS (Malis Sec. 3.1) on the pose the daemon can estimate from images: the homography
+/// pipeline's partial pose cR_c*, t/d* (Malis eq. 36-38), scaled by d-hat*. With
+/// X_c = R X_c* + t (R = cR_c*, t = c t_c*): c*R_c = R^T and c*t_c = -R^T t, t = d-hat* (t/d*).
+/// The translation is therefore known up to the error of d-hat*, which only scales the
+/// straight-line approach of the optical centre (it still ends at the goal).
+pub struct PbvsServo {
+    /// The 2.5D pipeline is used as the estimation front end (homography, decomposition,
+    /// normal tracking across cycles); its 2.5D screw is not used.
+    pub front: Pipeline25d,
+    pub law: Pbvs,
+    pub d_hat_star: f64,
+    pub saturation: Saturation,
+    pub goal: GoalImage,
+}
+
+impl ServoLaw for PbvsServo {
+    fn step(
+        &mut self,
+        _now_ns: u64,
+        current: &[Vector2<f64>],
+        out: &mut LawOutput,
+    ) -> Result<(), ControlError> {
+        let est = self.front.step(current)?;
+        let r_t = est.pose.rotation.transpose(); // c*R_c
+        let t = est.pose.t_over_d * self.d_hat_star; // c t_c*
+        let cdmc = Pose::new(r_t, -(r_t * t));
+        // v = -lambda c*R_c^T c*t_c, w = -lambda theta-u (Malis Sec. 3.1).
+        let o = self.law.compute(&cdmc)?;
+        let screw = self.saturation.apply(&o.screw);
+        out.screw = screw.into();
+        out.saturated = screw != o.screw;
+        let tu = cdmc.theta_u();
+        let tc = cdmc.translation;
+        out.error = [tc.x, tc.y, tc.z, tu.x, tu.y, tu.z];
+        out.error_dim = 6;
+        out.error_norm = o.error_norm;
+        out.image_error_px = self.goal.error_px(current);
+        out.theta_u = viservo_geometry::so3::log(&est.pose.rotation).into();
+        out.t_over_d = est.pose.t_over_d.into();
+        out.normal = est.pose.normal.into();
+        out.pose_valid = true;
+        Ok(())
+    }
+}
+
+/// Image-based tracking of a plan (Mezouar eq. 35): the plan is sampled at the time since the
+/// task's first cycle; after its end the sample is the goal (s_dot = 0), so the law finishes
+/// as IBVS at the desired features with the planned depths.
+pub struct TrackingServo {
+    pub law: Tracking,
+    pub plan: Box<dyn Plan>,
+    pub saturation: Saturation,
+    pub goal: GoalImage,
+    /// CLOCK_MONOTONIC ns of the first cycle (0 = not started).
+    pub start_ns: u64,
+    /// Reused every cycle (boxed with the task: it is ~10 KB).
+    pub sample: PlannedSample,
+}
+
+impl TrackingServo {
+    pub fn new(
+        law: Tracking,
+        plan: Box<dyn Plan>,
+        saturation: Saturation,
+        goal: GoalImage,
+    ) -> Self {
+        Self {
+            law,
+            plan,
+            saturation,
+            goal,
+            start_ns: 0,
+            sample: PlannedSample::default(),
+        }
+    }
+}
+
+impl ServoLaw for TrackingServo {
+    fn step(
+        &mut self,
+        now_ns: u64,
+        current: &[Vector2<f64>],
+        out: &mut LawOutput,
+    ) -> Result<(), ControlError> {
+        if self.start_ns == 0 {
+            self.start_ns = now_ns;
+        }
+        let t = now_ns.saturating_sub(self.start_ns) as f64 * 1e-9;
+        self.plan.sample(t, &mut self.sample)?;
+        // T = L-hat^+ (-lambda (s - s*(t)) + ds*/dt), L-hat at s*(t), Z*(t) (Mezouar eq. 35).
+        let o = self.law.compute(current, &self.sample)?;
+        let screw = self.saturation.apply(&o.screw);
+        out.screw = screw.into();
+        out.saturated = screw != o.screw;
+        out.error_dim = 0;
+        out.error_norm = o.error_norm;
+        // Against the final goal: `Converged` only once the plan has been followed to its end.
+        out.image_error_px = self.goal.error_px(current);
+        out.pose_valid = false;
+        Ok(())
+    }
+
+    fn planned(&self) -> Option<&PlannedSample> {
+        (self.start_ns != 0).then_some(&self.sample)
+    }
+}

@@ -1,0 +1,172 @@
+//! Zero-parallax model choices of HL (module doc of `hl.rs`, step 4).
+//!
+//! 1. One homography or epipolar geometry? [`one_homography_explains`]: a nested F-test.
+//!    The one-homography model constrained to the reference points (h, 2 dof) predicts
+//!    m_j = H m*_j; the HL model adds the epipole (2 dof) and only predicts m_j on the line
+//!    through e and H m*_j. Over the n non-reference points the residual degrees of freedom
+//!    are 2 n - 2 and n - 4, so under zero parallax
+//!    F = ((res_flat - res_epi) / (n + 2)) / (res_epi / (n - 4)) ~ F(n + 2, n - 4).
+//!    The one-homography model is kept unless F exceeds its 95% quantile (and the variance
+//!    ratio exceeds 2, see the function). A fixed ratio alone (the earlier rule) rejects
+//!    zero parallax far too often at small n, where
+//!    res_epi has one to five degrees of freedom and F(n + 2, n - 4) has a long tail
+//!    (its 95% point is 19 at N = 9, 4.8 at N = 12, 1.9 at N = 35).
+//! 2. Pure rotation or one plane? [`rotation_or_homography`].
+//!
+//! When the data are explained by one homography, two displacements fit: a pure rotation,
+//! where every plane induces H = R (Malis eq. 36 with t = 0), and a planar target seen
+//! after any motion. The 8-dof DLT fits both, but under noise
+//! a pure rotation then receives a spurious t n*^T of the size of the noise, and decomposing
+//! it (Faugeras, `decompose.rs`) turns that into degrees of rotation error: the singular values
+//! of H are all ~1 and the split of H into R and t n*^T is ill conditioned. The rotation model
+//! is chosen by Torr's GRIC (Torr 1998, "Geometric motion segmentation and model selection"):
+//! both models are manifolds of dimension 2 in the 4-D space of correspondences, so only the
+//! parameter penalty differs, lambda2 k with lambda2 = ln(4 N) (4 N: the measurements),
+//! k = 8 (H) or 3 (R); the noise variance sigma^2 comes from the DLT residual, which is
+//! unbiased for both models when the rotation model holds (2 N - 8 degrees of freedom).
+//! Rotation wins when res_R - res_H <= (8 - 3) ln(4 N) sigma^2.
+
+use nalgebra::{Matrix3, Vector2, Vector3};
+
+use crate::error::Result;
+use crate::linalg::svd3;
+
+/// One-sided standard normal quantile of the test level (95%).
+const Z_95: f64 = 1.6449;
+
+/// 95% quantile of the F(nu1, nu2) distribution, by Paulson's normal approximation of the
+/// cube root of F (Abramowitz-Stegun 26.6.16; within a few percent for nu2 >= 3, an
+/// underestimate for nu2 = 1, 2, where the exact values 236.8 and 19.4 are used).
+fn f_quantile_95(nu1: f64, nu2: f64) -> f64 {
+    if nu2 < 1.5 {
+        return 236.8;
+    }
+    if nu2 < 2.5 {
+        return 19.4;
+    }
+    let (c, d) = (2.0 / (9.0 * nu2), 2.0 / (9.0 * nu1));
+    let (a, b) = (1.0 - c, 1.0 - d);
+    let z2 = Z_95 * Z_95;
+    // (a y - b)^2 = z^2 (c y^2 + d), y = F^(1/3) > b / a: the larger root.
+    let qa = a * a - z2 * c;
+    let qb = -2.0 * a * b;
+    let qc = b * b - z2 * d;
+    let disc = (qb * qb - 4.0 * qa * qc).max(0.0);
+    let y = (-qb + disc.sqrt()) / (2.0 * qa);
+    y * y * y
+}
+
+/// Whether the one-homography model (sum of squared transfer distances `res_flat` over the
+/// `n` non-reference points) explains the data as well as the HL epipolar model (sum of
+/// squared distances to the epipolar lines `res_epi`), by the F-test of the module doc.
+/// `floor`: below this mean squared residual both fit to rounding and one homography is
+/// taken (noise-free planar or pure-rotation data).
+pub(crate) fn one_homography_explains(res_flat: f64, res_epi: f64, n: usize, floor: f64) -> bool {
+    if res_flat <= floor * n as f64 {
+        return true;
+    }
+    if n <= 4 || !(res_epi >= 0.0) {
+        return false;
+    }
+    let (nu1, nu2) = ((n + 2) as f64, (n - 4) as f64);
+    let f = ((res_flat - res_epi) / nu1) / (res_epi / nu2);
+    // The flat model passes exactly through the three noisy reference points, which
+    // inflates res_flat beyond sigma^2 chi^2(2 n - 2); at large n the F-test alone then
+    // rejects zero parallax too often (planar target, N = 28: 2.58 instead of 2.38 deg
+    // median rotation error in `viservo compare-estimators`), so the per-degree-of-freedom
+    // ratio test (variance ratio at most FLAT_VARIANCE_RATIO) is kept as a second way in.
+    let variance_ratio = (res_flat / (2 * n - 2) as f64) / (res_epi / nu2);
+    f <= f_quantile_95(nu1, nu2) || variance_ratio <= FLAT_VARIANCE_RATIO
+}
+
+/// Per-degree-of-freedom variance ratio below which one homography is kept whatever the
+/// F-test says (the earlier rule of HL).
+const FLAT_VARIANCE_RATIO: f64 = 2.0;
+
+/// Sum of squared transfer distances |m_j - proj(H m*_j)|^2 over all points (infinite when a
+/// point maps to infinity).
+fn transfer_sum(h: &Matrix3<f64>, desired: &[Vector2<f64>], current: &[Vector2<f64>]) -> f64 {
+    let mut sum = 0.0;
+    for (d, c) in desired.iter().zip(current) {
+        let q = h * Vector3::new(d.x, d.y, 1.0);
+        if !(q.z.abs() > 1e-12 * (q.x.abs() + q.y.abs())) {
+            return f64::INFINITY;
+        }
+        sum += (Vector2::new(q.x / q.z, q.y / q.z) - c).norm_squared();
+    }
+    sum
+}
+
+/// The rotation that best aligns the desired bearings with the current ones (orthogonal
+/// Procrustes / Kabsch on unit vectors: R = U diag(1, 1, det U V^T) V^T of sum b_j b*_j^T).
+fn fit_rotation(desired: &[Vector2<f64>], current: &[Vector2<f64>]) -> Result<Matrix3<f64>> {
+    let mut b = Matrix3::zeros();
+    for (d, c) in desired.iter().zip(current) {
+        let bd = Vector3::new(d.x, d.y, 1.0).normalize();
+        let bc = Vector3::new(c.x, c.y, 1.0).normalize();
+        b += bc * bd.transpose();
+    }
+    let svd = svd3(&b)?;
+    let mut u = svd.u;
+    if (svd.u * svd.v.transpose()).determinant() < 0.0 {
+        u.column_mut(2).neg_mut();
+    }
+    Ok(u * svd.v.transpose())
+}
+
+/// `h_flat` (the all-points DLT, Euclidean-normalised) or, when GRIC prefers it, the fitted
+/// rotation (an exactly orthogonal H, which `decompose` reports as a pure rotation).
+pub(crate) fn rotation_or_homography(
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+    h_flat: &Matrix3<f64>,
+) -> Result<Matrix3<f64>> {
+    let n = desired.len();
+    if n <= 4 {
+        return Ok(*h_flat);
+    }
+    let rotation = fit_rotation(desired, current)?;
+    let res_h = transfer_sum(h_flat, desired, current);
+    let res_r = transfer_sum(&rotation, desired, current);
+    let sigma2 = res_h / (2 * n - 8) as f64;
+    let penalty = 5.0 * (4.0 * n as f64).ln() * sigma2;
+    if res_r.is_finite() && res_r - res_h <= penalty {
+        Ok(rotation)
+    } else {
+        Ok(*h_flat)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn f_quantile_matches_tables() {
+        // 95% points of F(nu1, nu2) from standard tables.
+        for (nu1, nu2, want) in [
+            (10.0, 5.0, 4.74),
+            (12.0, 8.0, 3.28),
+            (20.0, 10.0, 2.77),
+            (24.0, 20.0, 2.08),
+            (30.0, 30.0, 1.84),
+            (8.0, 2.0, 19.37),
+        ] {
+            let got = f_quantile_95(nu1, nu2);
+            assert!(
+                (got / want - 1.0).abs() < 0.03,
+                "F({nu1}, {nu2}): {got} vs {want}"
+            );
+        }
+    }
+
+    #[test]
+    fn f_test_keeps_one_homography_only_when_the_epipolar_fit_is_not_much_better() {
+        // n = 20: F(22, 16) has its 95% point near 2.2.
+        assert!(one_homography_explains(2.0, 1.0, 20, 0.0));
+        assert!(!one_homography_explains(20.0, 1.0, 20, 0.0));
+        // Below the floor both fit to rounding.
+        assert!(one_homography_explains(1e-25, 0.0, 20, 1e-20));
+        assert!(!one_homography_explains(1.0, f64::NAN, 20, 0.0));
+    }
+}
