@@ -8,7 +8,11 @@ mod plots;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "viservo", version, about = "viservo: real-time visual servoing client and tools")]
+#[command(
+    name = "viservo",
+    version,
+    about = "viservo: real-time visual servoing client and tools"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

@@ -11,7 +11,10 @@ pub enum ControlError {
     Geometry(#[from] GeometryError),
     /// A configuration value is out of its domain (named).
     #[error("invalid parameter `{name}`: {reason}")]
-    InvalidParameter { name: &'static str, reason: &'static str },
+    InvalidParameter {
+        name: &'static str,
+        reason: &'static str,
+    },
     /// The law needs more valid features than it was given.
     #[error("too few features: the law needs {needed}, got {got}")]
     TooFewFeatures { needed: usize, got: usize },
