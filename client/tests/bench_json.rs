@@ -34,10 +34,12 @@ fn assert_distribution(v: &Value, name: &str) {
 
 #[test]
 fn bench_json_carries_every_figure() {
-    let Some(daemon) = daemon_binary() else {
-        eprintln!("viservo-daemon is not built next to viservo: build it (cargo build -p viservo-daemon) to run this test");
-        return;
-    };
+    // `cargo test --workspace` builds every binary of the workspace before any test runs; a
+    // missing daemon is a set-up error, not a reason to pass.
+    let daemon = daemon_binary().expect(
+        "viservo-daemon is not built next to viservo: run `cargo test --workspace` \
+         (or `cargo build -p viservo-daemon` first)",
+    );
     let out = std::env::temp_dir().join(format!("viservo-bench-test-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
     let result = Command::new(env!("CARGO_BIN_EXE_viservo"))
