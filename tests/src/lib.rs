@@ -173,6 +173,42 @@ impl World {
             .output()
             .expect("running viservo")
     }
+
+    /// Runs `viservo demo --json` at 250 Hz with the repository's configs and `extra` flags,
+    /// asserts it exited 0 with a converged summary, and returns that summary.
+    pub fn demo_json(&self, extra: &[&str]) -> serde_json::Value {
+        let root = workspace_root();
+        let out = self.dir.join("out");
+        let sim_cfg = root.join("config/sim.toml");
+        let mut args = vec![
+            "demo".to_string(),
+            "--json".into(),
+            "--rate".into(),
+            "250".into(),
+        ];
+        args.extend(["--out".into(), out.display().to_string()]);
+        args.extend(["--sim-config".into(), sim_cfg.display().to_string()]);
+        let daemon_base = root.join("config/daemon.toml");
+        if daemon_base.is_file() {
+            args.extend(["--daemon-config".into(), daemon_base.display().to_string()]);
+        }
+        args.extend(extra.iter().map(|s| s.to_string()));
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        // `viservo demo` picks its own unique prefix; World's --prefix is appended and used.
+        let output = self.viservo(&args);
+        let stdout = String::from_utf8_lossy(&output.stdout);
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        // --json: stdout is the summary, one JSON object and nothing else.
+        let s: serde_json::Value = serde_json::from_str(stdout.trim())
+            .unwrap_or_else(|e| panic!("{e}: stdout:\n{stdout}\nstderr:\n{stderr}"));
+        assert_eq!(output.status.code(), Some(0), "{stdout}\n{stderr}");
+        assert_eq!(s["converged"], true, "{stdout}");
+        for key in ["final_error_px", "true_final_error_px"] {
+            let e = s[key].as_f64().unwrap();
+            assert!(e < 0.5, "{key} = {e}");
+        }
+        s
+    }
 }
 
 fn read_toml(path: &Path) -> toml::Table {

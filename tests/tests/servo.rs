@@ -18,37 +18,7 @@ fn demo_converges_with_the_camera_on_the_arm() {
 
 fn run_demo(name: &str, extra: &[&str]) {
     let world = World::new(name);
-    let root = workspace_root();
-    let out = world.dir.join("out");
-    let mut args = vec![
-        "demo".to_string(),
-        "--json".into(),
-        "--rate".into(),
-        "250".into(),
-        "--out".into(),
-        out.display().to_string(),
-        "--sim-config".into(),
-        root.join("config/sim.toml").display().to_string(),
-    ];
-    let daemon_base = root.join("config/daemon.toml");
-    if daemon_base.is_file() {
-        args.extend(["--daemon-config".into(), daemon_base.display().to_string()]);
-    }
-    args.extend(extra.iter().map(|s| s.to_string()));
-    let args: Vec<&str> = args.iter().map(String::as_str).collect();
-    // `viservo demo` picks its own unique prefix; World's --prefix is appended and used.
-    let output = world.viservo(&args);
-    let stdout = String::from_utf8_lossy(&output.stdout);
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    // --json: stdout is the summary, one JSON object and nothing else.
-    let s: serde_json::Value = serde_json::from_str(stdout.trim())
-        .unwrap_or_else(|e| panic!("{e}: stdout:\n{stdout}\nstderr:\n{stderr}"));
-    assert_eq!(output.status.code(), Some(0), "{stdout}\n{stderr}");
-    assert_eq!(s["converged"], true);
-    for key in ["final_error_px", "true_final_error_px"] {
-        let e = s[key].as_f64().unwrap();
-        assert!(e < 0.5, "{key} = {e}");
-    }
+    let s = world.demo_json(extra);
     assert!(s["iterations"].as_u64().unwrap() > 10);
     for key in [
         "seconds",
