@@ -54,14 +54,7 @@ impl ServoLaw for IbvsServo {
     ) -> Result<(), ControlError> {
         // T = -lambda L^+ (s - s*) (Malis eq. 49), then ViSP's whole-screw saturation.
         let o = self.law.compute(current, None)?;
-        let screw = self.saturation.apply(&o.screw);
-        out.screw = screw.into();
-        out.saturated = screw != o.screw;
-        // The 2N-dimensional image error is not stored (it is measured - goal, per point).
-        out.error_dim = 0;
-        out.error_norm = o.error_norm;
-        out.image_error_px = self.goal.error_px(current);
-        out.pose_valid = false;
+        write_image_based(out, &self.saturation, &o, self.goal.error_px(current));
         Ok(())
     }
 }
@@ -94,15 +87,11 @@ impl ServoLaw for PbvsServo {
         let cdmc = Pose::new(r_t, -(r_t * t));
         // v = -lambda c*R_c^T c*t_c, w = -lambda theta-u (Malis Sec. 3.1).
         let o = self.law.compute(&cdmc)?;
-        let screw = self.saturation.apply(&o.screw);
-        out.screw = screw.into();
-        out.saturated = screw != o.screw;
+        write_saturated(out, &self.saturation, &o, self.goal.error_px(current));
         let tu = cdmc.theta_u();
         let tc = cdmc.translation;
         out.error = [tc.x, tc.y, tc.z, tu.x, tu.y, tu.z];
         out.error_dim = 6;
-        out.error_norm = o.error_norm;
-        out.image_error_px = self.goal.error_px(current);
         out.theta_u = viservo_geometry::so3::log(&est.pose.rotation).into();
         out.t_over_d = est.pose.t_over_d.into();
         out.normal = est.pose.normal.into();
@@ -157,18 +146,40 @@ impl ServoLaw for TrackingServo {
         self.plan.sample(t, &mut self.sample)?;
         // T = L-hat^+ (-lambda (s - s*(t)) + ds*/dt), L-hat at s*(t), Z*(t) (Mezouar eq. 35).
         let o = self.law.compute(current, &self.sample)?;
-        let screw = self.saturation.apply(&o.screw);
-        out.screw = screw.into();
-        out.saturated = screw != o.screw;
-        out.error_dim = 0;
-        out.error_norm = o.error_norm;
         // Against the final goal: `Converged` only once the plan has been followed to its end.
-        out.image_error_px = self.goal.error_px(current);
-        out.pose_valid = false;
+        write_image_based(out, &self.saturation, &o, self.goal.error_px(current));
         Ok(())
     }
 
     fn planned(&self) -> Option<&PlannedSample> {
         (self.start_ns != 0).then_some(&self.sample)
     }
+}
+
+/// ViSP's whole-screw saturation of a law's screw, then the fields every law reports:
+/// the screw sent, whether it was scaled, ||e|| and the image error against the goal.
+fn write_saturated(
+    out: &mut LawOutput,
+    saturation: &Saturation,
+    law: &viservo_control::law::LawOutput,
+    image_error_px: f64,
+) {
+    let screw = saturation.apply(&law.screw);
+    out.screw = screw.into();
+    out.saturated = screw != law.screw;
+    out.error_norm = law.error_norm;
+    out.image_error_px = image_error_px;
+}
+
+/// [`write_saturated`] for an image-based law: its 2N-dimensional image error is not stored
+/// (it is measured - goal, per point) and it estimates no pose.
+fn write_image_based(
+    out: &mut LawOutput,
+    saturation: &Saturation,
+    law: &viservo_control::law::LawOutput,
+    image_error_px: f64,
+) {
+    write_saturated(out, saturation, law, image_error_px);
+    out.error_dim = 0;
+    out.pose_valid = false;
 }
