@@ -151,6 +151,37 @@ pub struct TelemetrySection {
 #[serde(deny_unknown_fields, default)]
 pub struct LibrarySection {
     pub path: PathBuf,
+    /// Relays from the library (Mezouar Sec. 7.1): two images are joined in the match graph
+    /// when they share at least this many feature ids.
+    pub relay_min_shared: usize,
+}
+
+/// The arm model of an eye-in-hand camera (the joint-limit force of the potential planner).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ArmModel {
+    /// No arm known: goals asking for joint limits are refused.
+    None,
+    /// The PUMA 560 of `viservo_control::arm` (Corke's DH table and joint limits).
+    Puma560,
+}
+
+/// A rigid transform as translation (m) + theta-u (rad).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MountPose {
+    pub t: [f64; 3],
+    pub theta_u: [f64; 3],
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ArmSection {
+    pub model: ArmModel,
+    /// eMc: the camera in the end-effector frame (the hand-eye calibration).
+    pub e_m_c: MountPose,
+    /// A joint state older than this (ms) is not used for planning.
+    pub joint_state_timeout_ms: f64,
 }
 
 /// The whole configuration; every section and field is optional (defaults below, the same
@@ -167,6 +198,7 @@ pub struct Config {
     pub status: StatusSection,
     pub telemetry: TelemetrySection,
     pub library: LibrarySection,
+    pub arm: ArmSection,
 }
 
 impl Default for ServiceSection {
@@ -254,6 +286,19 @@ impl Default for LibrarySection {
     fn default() -> Self {
         Self {
             path: PathBuf::from("viservo-goals.sqlite"),
+            relay_min_shared: 8,
+        }
+    }
+}
+impl Default for ArmSection {
+    fn default() -> Self {
+        Self {
+            model: ArmModel::None,
+            e_m_c: MountPose {
+                t: [0.0, 0.0, 0.05],
+                theta_u: [0.0; 3],
+            },
+            joint_state_timeout_ms: 500.0,
         }
     }
 }
@@ -412,6 +457,22 @@ impl Config {
         if self.library.path.as_os_str().is_empty() {
             return bad("library.path", "must not be empty");
         }
+        if self.library.relay_min_shared == 0 {
+            return bad("library.relay_min_shared", "must be at least 1");
+        }
+        let a = &self.arm;
+        if !a
+            .e_m_c
+            .t
+            .iter()
+            .chain(&a.e_m_c.theta_u)
+            .all(|v| v.is_finite())
+        {
+            return bad("arm.e_m_c", "every component must be finite");
+        }
+        if !positive(a.joint_state_timeout_ms) {
+            return bad("arm.joint_state_timeout_ms", "must be finite and > 0");
+        }
         Ok(())
     }
 }
@@ -462,6 +523,18 @@ mod tests {
             ("[camera]\nfx = -1\n", "camera.fx"),
             ("[safety]\nmax_linear = nan\n", "safety.max_linear"),
             ("[service]\nprefix = \"a b\"\n", "service.prefix"),
+            (
+                "[library]\nrelay_min_shared = 0\n",
+                "library.relay_min_shared",
+            ),
+            (
+                "[arm]\ne_m_c = { t = [0, 0, nan], theta_u = [0, 0, 0] }\n",
+                "arm.e_m_c",
+            ),
+            (
+                "[arm]\njoint_state_timeout_ms = 0\n",
+                "arm.joint_state_timeout_ms",
+            ),
         ];
         for (text, field) in cases {
             match parse(text) {
@@ -482,5 +555,17 @@ mod tests {
         assert!(err.contains("ratee") && err.contains("test.toml"), "{err}");
         let err = parse("[bogus]\n").unwrap_err().to_string();
         assert!(err.contains("bogus"), "{err}");
+    }
+
+    #[test]
+    fn arm_section_names_the_model_and_the_mount() {
+        let cfg =
+            parse("[arm]\nmodel = \"puma560\"\ne_m_c = { t = [0, 0, 0.1], theta_u = [0, 0, 0] }\n")
+                .unwrap();
+        assert_eq!(cfg.arm.model, ArmModel::Puma560);
+        assert_eq!(cfg.arm.e_m_c.t, [0.0, 0.0, 0.1]);
+        assert_eq!(parse("").unwrap().arm.model, ArmModel::None);
+        let err = parse("[arm]\nmodel = \"ur5\"\n").unwrap_err().to_string();
+        assert!(err.contains("ur5") || err.contains("model"), "{err}");
     }
 }

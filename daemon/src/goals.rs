@@ -8,8 +8,12 @@ use viservo_protocol::{
     MAX_LIST_NAMES, PROTOCOL_VERSION,
 };
 
+use viservo_protocol::goal::planner_flags;
+use viservo_protocol::PlannerKind;
+
 use crate::library::{check_name, Library, LibraryError};
-use crate::task::{build_task_from_view, Rejection, Task, TaskDefaults};
+use crate::library_relays;
+use crate::task::{build_task_with_joints, Rejection, Task, TaskDefaults};
 
 /// What the goal side asks the servo thread to do between two cycles.
 pub enum Command {
@@ -29,6 +33,11 @@ pub struct GoalHandler {
     view_receive_ns: u64,
     /// A view older than this is not used for planning.
     view_timeout_ns: u64,
+    /// The arm's newest joint state (its `stamp_ns` decides its age) and the oldest age used.
+    joints: Option<viservo_protocol::ArmJointState>,
+    joint_timeout_ns: u64,
+    /// Match-graph threshold of relays from the library (`library.relay_min_shared`).
+    relay_min_shared: usize,
 }
 
 fn unix_ns() -> u64 {
@@ -62,7 +71,35 @@ impl GoalHandler {
             view: Box::new(FeatureFrame::EMPTY),
             view_receive_ns: 0,
             view_timeout_ns: 100_000_000,
+            joints: None,
+            joint_timeout_ns: 500_000_000,
+            relay_min_shared: 8,
         }
+    }
+
+    /// Joint states older than `ns` are not used for planning.
+    pub fn with_joint_timeout(mut self, ns: u64) -> Self {
+        self.joint_timeout_ns = ns;
+        self
+    }
+
+    /// Two library images are joined in the relay graph when they share >= `n` feature ids.
+    pub fn with_relay_min_shared(mut self, n: usize) -> Self {
+        self.relay_min_shared = n;
+        self
+    }
+
+    /// Keeps the arm's joint state (from the `<prefix>/joints` service) when it is usable.
+    pub fn observe_joints(&mut self, state: &viservo_protocol::ArmJointState) {
+        if state.is_usable() {
+            self.joints = Some(*state);
+        }
+    }
+
+    /// The joint angles if they are fresh (stamped at most the joint timeout ago).
+    fn fresh_joints(&self) -> Option<[f64; 6]> {
+        let s = self.joints.as_ref()?;
+        (monotonic_ns().saturating_sub(s.stamp_ns) <= self.joint_timeout_ns).then_some(s.joints)
     }
 
     /// Frames older than `ns` are not used as the initial image of a plan.
@@ -184,7 +221,31 @@ impl GoalHandler {
 
     fn activate(&mut self, op: u32, spec: &GoalSpec) -> Result<GoalResponse, Rejection> {
         let goal_id = unix_ns().max(self.last_goal_id + 1);
-        let task = build_task_from_view(spec, &self.defaults, goal_id, self.fresh_view())?;
+        let relays = if spec.options.planner_flags & planner_flags::RELAYS_FROM_LIBRARY != 0
+            && spec.options.planner == PlannerKind::Relay as u32
+        {
+            let stored = self
+                .library
+                .goals_of_camera(spec.camera_id)
+                .map_err(library_rejection)?;
+            Some(library_relays::resolve(
+                spec,
+                self.fresh_view(),
+                &stored,
+                self.relay_min_shared,
+            )?)
+        } else {
+            None
+        };
+        let spec = relays.as_ref().map_or(spec, |r| &r.spec);
+        let joints = self.fresh_joints();
+        let task = build_task_with_joints(
+            spec,
+            &self.defaults,
+            goal_id,
+            self.fresh_view(),
+            joints.as_ref(),
+        )?;
         let (n, law, planner) = (task.n, task.law_kind.name(), task.planner);
         self.collect_retired();
         self.send(Command::SetTask(Box::new(task)))?;
@@ -198,8 +259,31 @@ impl GoalHandler {
                 p.name()
             ),
         };
+        let summary = match &relays {
+            None => summary,
+            Some(r) => format!(
+                "{summary} via library relays {}{}",
+                r.names.join(", "),
+                if r.dropped_points > 0 {
+                    format!(
+                        " ({} goal points unseen by a relay left out)",
+                        r.dropped_points
+                    )
+                } else {
+                    String::new()
+                }
+            ),
+        };
         let mut r = GoalResponse::accept(op, &summary);
         r.goal_id = goal_id;
+        if let Some(relays) = &relays {
+            // The relays used, in visiting order (at most MAX_RELAY_IMAGES < MAX_LIST_NAMES).
+            for (slot, name) in r.names.iter_mut().zip(&relays.names) {
+                *slot = text::encode_lossy(name);
+            }
+            r.n_names = relays.names.len().min(MAX_LIST_NAMES) as u32;
+            r.total_names = r.n_names;
+        }
         Ok(r)
     }
 

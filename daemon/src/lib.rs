@@ -13,6 +13,7 @@ pub mod cycle;
 pub mod goals;
 pub mod laws;
 pub mod library;
+pub mod library_relays;
 pub mod plan;
 pub mod rate;
 pub mod rt;

@@ -138,6 +138,26 @@ impl Library {
         Ok(n > 0)
     }
 
+    /// Every stored goal of camera `camera_id` with its name, in name order (the relay
+    /// images of Mezouar Sec. 7.1 are retrieved among them). Goals of another protocol
+    /// version or corrupt ones are skipped: they cannot be relays.
+    pub fn goals_of_camera(&self, camera_id: u32) -> Result<Vec<(String, GoalSpec)>, LibraryError> {
+        let mut stmt = self.conn.prepare(
+            "SELECT name, spec FROM goals WHERE camera_id = ?1 AND protocol_version = ?2 ORDER BY name",
+        )?;
+        let rows = stmt.query_map(params![camera_id, PROTOCOL_VERSION], |r| {
+            Ok((r.get::<_, String>(0)?, r.get::<_, Vec<u8>>(1)?))
+        })?;
+        let mut out = Vec::new();
+        for row in rows {
+            let (name, bytes) = row?;
+            if let Some(spec) = GoalSpec::from_bytes(&bytes) {
+                out.push((name, spec));
+            }
+        }
+        Ok(out)
+    }
+
     /// Names in order from `offset` (at most `limit`), and the total count.
     pub fn list(&self, offset: usize, limit: usize) -> Result<(Vec<String>, usize), LibraryError> {
         let total: i64 = self

@@ -6,14 +6,88 @@
 
 use nalgebra::Vector2;
 use viservo_control::planner::{
-    build_plan_from_images, Criterion, GinfSource, PathForm, Plan, PlanContext, PlannerKind,
-    PlannerSpec, PotentialSpec,
+    build_plan_from_images, ArmSpec, Criterion, GinfSource, PathForm, Plan, PlanContext,
+    PlannerKind, PlannerSpec, PoseSpec, PotentialSpec,
 };
 use viservo_control::ControlError;
 use viservo_protocol::goal::INDEX_DEFAULT;
 use viservo_protocol::{FeatureFrame, GoalSpec, ImagePoints, MezouarCriterion, RejectCode};
 
 use crate::task::{Rejection, TaskDefaults};
+
+/// The arm the daemon's `[arm]` section names (model and hand-eye mount): with a joint state,
+/// the potential planner adds the joint-limit force (Mezouar eq. 41).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArmDefaults {
+    /// A model name of `viservo_control::arm::Arm::by_name`.
+    pub model: &'static str,
+    /// eMc.
+    pub hand_eye: PoseSpec,
+}
+
+/// The arm's joint angles the goal thread last received, with their age check done.
+pub type JointAngles = viservo_control::arm::Joints;
+
+/// Checks `options.planner_flags` against the planner (unknown bits, and a flag meant for
+/// another planner, are refused).
+pub fn check_planner_flags(
+    flags: u32,
+    planner: viservo_protocol::PlannerKind,
+) -> Result<(), Rejection> {
+    use viservo_protocol::goal::planner_flags as F;
+    use viservo_protocol::PlannerKind as P;
+    if flags & !F::ALL != 0 {
+        return Err(Rejection::new(
+            RejectCode::UnknownValue,
+            format!("unknown planner flags {:#x}", flags & !F::ALL),
+        ));
+    }
+    if flags & F::JOINT_LIMITS != 0 && planner != P::Potential {
+        return Err(Rejection::new(
+            RejectCode::Unsupported,
+            "joint limits are a force of the potential planner (Mezouar Sec. 8)",
+        ));
+    }
+    if flags & F::RELAYS_FROM_LIBRARY != 0 {
+        let reason = if planner == P::Relay {
+            "relays from the library are retrieved by the goal service (with its library)"
+        } else {
+            "relays from the library need the relay planner"
+        };
+        return Err(Rejection::new(RejectCode::Unsupported, reason));
+    }
+    Ok(())
+}
+
+/// The potential planner's arm: `None` when the goal does not ask for joint limits; a
+/// `NoJointState` rejection when it asks and the daemon has no arm model or no joint state.
+fn potential_arm(
+    flags: u32,
+    arm: Option<&ArmDefaults>,
+    joints: Option<&JointAngles>,
+) -> Result<Option<ArmSpec>, Rejection> {
+    if flags & viservo_protocol::goal::planner_flags::JOINT_LIMITS == 0 {
+        return Ok(None);
+    }
+    let arm = arm.ok_or_else(|| {
+        Rejection::new(
+            RejectCode::NoJointState,
+            "joint limits asked, but the daemon knows no arm (config [arm] model = \"none\")",
+        )
+    })?;
+    let joints = joints.ok_or_else(|| {
+        Rejection::new(
+            RejectCode::NoJointState,
+            "joint limits asked, but no recent joint state of the arm was received \
+             (a free-flying camera publishes none)",
+        )
+    })?;
+    Ok(Some(ArmSpec {
+        model: arm.model.to_owned(),
+        initial_joints: *joints,
+        hand_eye: Some(arm.hand_eye),
+    }))
+}
 
 /// A validated goal's planning inputs (the goal's own points are already checked).
 pub struct PlanRequest<'a> {
@@ -26,6 +100,8 @@ pub struct PlanRequest<'a> {
     /// d-hat* (m).
     pub depth: f64,
     pub duration_s: f64,
+    /// The newest joint state of the arm (potential planner with joint limits).
+    pub joints: Option<&'a JointAngles>,
 }
 
 /// The pixels of `image` in the order of `goal_px` (by feature id); `what` names the image.
@@ -116,8 +192,15 @@ pub fn plan_from_view(
         duration: req.duration_s,
         path: PathForm::Straight,
         ginf: GinfSource::Estimated,
-        // No arm model in a goal: the potential field keeps the points in the image only.
-        potential: (kind == PlannerKind::Potential).then(PotentialSpec::default),
+        // Without joint limits the potential field keeps the points in the image only.
+        potential: if kind == PlannerKind::Potential {
+            Some(PotentialSpec {
+                arm: potential_arm(o.planner_flags, req.defaults.arm.as_ref(), req.joints)?,
+                ..PotentialSpec::default()
+            })
+        } else {
+            None
+        },
         relays: Vec::new(),
     };
     let reference_points = if o.reference_points == [INDEX_DEFAULT; 3] {

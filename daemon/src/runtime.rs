@@ -136,7 +136,9 @@ pub fn run(
             .map_err(RuntimeError::Spawn)?
     };
     let handler = GoalHandler::new(defaults, library, cmd_tx, retired_rx)
-        .with_view_timeout(cfg.frame_timeout_ns());
+        .with_view_timeout(cfg.frame_timeout_ns())
+        .with_joint_timeout((cfg.arm.joint_state_timeout_ms * 1e6) as u64)
+        .with_relay_min_shared(cfg.library.relay_min_shared);
     let goal_result = goal_loop(cfg, &names, &shutdown, handler);
     // Whatever ended the goal loop, the servo thread publishes its zero screw and stops.
     shutdown.store(true, Relaxed);
@@ -181,9 +183,17 @@ fn goal_loop(
         .subscriber_builder()
         .create()
         .map_err(|e| ipc("goal-thread frame subscriber")(&e))?;
+    // The arm's joint state (eye-in-hand): read here for planning, never by the servo thread.
+    let joints = services::joint_state(&node, names)?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| ipc("goal-thread joint-state subscriber")(&e))?;
     while !shutdown.load(Relaxed) {
         while let Ok(Some(frame)) = view.receive() {
             handler.observe_frame(&frame, monotonic_ns());
+        }
+        while let Ok(Some(state)) = joints.receive() {
+            handler.observe_joints(&state);
         }
         while let Some(active) = server.receive().map_err(|e| ipc("goal receive")(&e))? {
             let response = handler.handle(&active);

@@ -7,6 +7,7 @@ use viservo_control::law::pbvs::{Pbvs, PbvsConfig};
 use viservo_control::law::saturation::Saturation;
 use viservo_control::law::tracking::{Tracking, TrackingConfig};
 use viservo_control::pipeline::{self, Pipeline25d, PipelineConfig};
+use viservo_control::planner::PoseSpec;
 use viservo_control::ControlError;
 use viservo_geometry::homography::Method;
 use viservo_geometry::CameraIntrinsics;
@@ -16,9 +17,9 @@ use viservo_protocol::{
     RejectCode, MAX_FRAME_POINTS,
 };
 
-use crate::config::{Config, Estimator};
+use crate::config::{ArmModel, Config, Estimator};
 use crate::laws::{GoalImage, IbvsServo, PbvsServo, TrackingServo};
-use crate::plan::{plan_from_view, PlanRequest};
+use crate::plan::{check_planner_flags, plan_from_view, ArmDefaults, JointAngles, PlanRequest};
 
 /// What one law step produced (filled in place by [`ServoLaw::step`]).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -113,6 +114,8 @@ pub struct TaskDefaults {
     pub image_size: (f64, f64),
     /// Seconds along a plan when the goal gives none.
     pub planner_duration_s: f64,
+    /// The eye-in-hand arm of `[arm]` (None: `model = "none"`).
+    pub arm: Option<ArmDefaults>,
 }
 
 impl TaskDefaults {
@@ -138,6 +141,16 @@ impl TaskDefaults {
             max_angular: cfg.safety.max_angular,
             image_size: (c.width, c.height),
             planner_duration_s: cfg.control.planner_duration_s,
+            arm: match cfg.arm.model {
+                ArmModel::None => None,
+                ArmModel::Puma560 => Some(ArmDefaults {
+                    model: "puma560",
+                    hand_eye: PoseSpec {
+                        t: cfg.arm.e_m_c.t,
+                        theta_u: cfg.arm.e_m_c.theta_u,
+                    },
+                }),
+            },
         })
     }
 }
@@ -267,6 +280,18 @@ pub fn build_task_from_view(
     goal_id: u64,
     view: Option<&FeatureFrame>,
 ) -> Result<Task, Rejection> {
+    build_task_with_joints(spec, defaults, goal_id, view, None)
+}
+
+/// [`build_task_from_view`] with the arm's newest joint angles (`None`: no recent joint
+/// state), which the potential planner needs for its joint-limit force.
+pub fn build_task_with_joints(
+    spec: &GoalSpec,
+    defaults: &TaskDefaults,
+    goal_id: u64,
+    view: Option<&FeatureFrame>,
+    joints: Option<&JointAngles>,
+) -> Result<Task, Rejection> {
     use RejectCode as R;
     if spec.camera_id != defaults.camera_id {
         return Err(Rejection::new(
@@ -311,6 +336,7 @@ pub fn build_task_from_view(
             ),
         ));
     }
+    check_planner_flags(o.planner_flags, planner)?;
     if spec.n_relays != 0 && planner != PlannerKind::Relay {
         return Err(Rejection::new(
             R::Unsupported,
@@ -454,6 +480,7 @@ pub fn build_task_from_view(
                     defaults.planner_duration_s,
                     "planner_duration_s",
                 )?,
+                joints,
             };
             let plan = plan_from_view(&request, view)?;
             let law = Tracking::new(TrackingConfig {

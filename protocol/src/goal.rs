@@ -157,6 +157,12 @@ pub enum RejectCode {
     Busy = 11,
     /// The goal's camera id is not one the daemon serves.
     UnknownCamera = 12,
+    /// The goal asks for joint limits but the daemon has no recent joint state of the arm
+    /// (e.g. a free-flying sim) or no arm model.
+    NoJointState = 13,
+    /// The goal asks for relays from the library and no relay sequence joins the current
+    /// image to the goal image.
+    NoRelayPath = 14,
 }
 
 wire_enum!(RejectCode {
@@ -173,6 +179,8 @@ wire_enum!(RejectCode {
     TaskFailed = 10,
     Busy = 11,
     UnknownCamera = 12,
+    NoJointState = 13,
+    NoRelayPath = 14,
 });
 
 /// The points of one image (goal or relay), in pixels, identified by feature id.
@@ -215,6 +223,20 @@ impl ImagePoints {
 /// Sentinel of an index option meaning "the daemon's default".
 pub const INDEX_DEFAULT: u32 = u32::MAX;
 
+/// Bits of [`GoalOptions::planner_flags`]; unknown bits are rejected (`UnknownValue`).
+pub mod planner_flags {
+    /// Potential planner: add the joint-limit force of the eye-in-hand arm (Mezouar eq. 41),
+    /// from the newest joint state and the daemon's `[arm]` model; refused with
+    /// `NoJointState` when the daemon has no recent joint state.
+    pub const JOINT_LIMITS: u32 = 1 << 0;
+    /// Relay planner: the relay images are retrieved from the goal library (Mezouar Sec. 7.1:
+    /// match graph, Dijkstra) instead of the goal's own `relays`; refused with `NoRelayPath`
+    /// when no sequence joins the current and the goal image.
+    pub const RELAYS_FROM_LIBRARY: u32 = 1 << 1;
+    /// Every defined bit.
+    pub const ALL: u32 = JOINT_LIMITS | RELAYS_FROM_LIBRARY;
+}
+
 /// Law and planner parameters of a goal. Enums travel as u32; a zero or negative value of an
 /// optional float means "the daemon's configured default" (documented per field).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
@@ -237,7 +259,9 @@ pub struct GoalOptions {
     /// Indices into the goal points of the three reference-plane points (HL homography);
     /// all [`INDEX_DEFAULT`] = chosen by the daemon.
     pub reference_points: [u32; 3],
-    pub _reserved: u32,
+    /// Planner constraints and sources, a set of [`planner_flags`] bits (0 = none: what older
+    /// clients send in this formerly reserved word).
+    pub planner_flags: u32,
     /// lambda; <= 0 = the daemon's default gain.
     pub gain: f64,
     /// d-hat* (2.5D) or the constant IBVS depth Z (m); <= 0 = the daemon's default.
@@ -262,7 +286,7 @@ impl GoalOptions {
         criterion: MezouarCriterion::Energy as u32,
         control_point: INDEX_DEFAULT,
         reference_points: [INDEX_DEFAULT; 3],
-        _reserved: 0,
+        planner_flags: 0,
         gain: 0.0,
         depth_estimate: 0.0,
         planner_duration_s: 0.0,
@@ -434,7 +458,8 @@ pub struct GoalResponse {
     pub goal_id: u64,
     /// The name the op was about, echoed.
     pub name: [u8; NAME_LEN],
-    /// Used slots of `names` (LibraryList).
+    /// Used slots of `names` (LibraryList; SetGoal/LibraryActivate with relays from the
+    /// library: the relays used, in visiting order).
     pub n_names: u32,
     /// Names in the whole library (LibraryList), to page with `list_offset`.
     pub total_names: u32,

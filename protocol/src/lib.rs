@@ -18,6 +18,7 @@ pub mod clock;
 pub mod error;
 pub mod frame;
 pub mod goal;
+pub mod joints;
 pub mod screw;
 pub mod services;
 pub mod sim;
@@ -31,6 +32,7 @@ pub use goal::{
     EstimatorKind, GoalOp, GoalOptions, GoalRequest, GoalResponse, GoalSpec, ImagePoints,
     InteractionKind, LawKind, MezouarCriterion, PlannerKind, RejectCode,
 };
+pub use joints::{ArmJointState, ARM_JOINTS};
 pub use screw::{ScrewStatus, VelocityScrew};
 pub use services::{ServiceLimits, ServiceNames, DEFAULT_PREFIX};
 pub use sim::{PoseWire, SimControlRequest, SimControlResponse, SimOp, SimTruePose};

@@ -3,7 +3,7 @@
 //! process must build its services through these functions, never with its own builder.
 //!
 //! Names: `<prefix>/frames`, `<prefix>/screw`, `<prefix>/goal`, `<prefix>/status`,
-//! `<prefix>/sim/control`, `<prefix>/sim/pose`; each pub-sub / request-response service has an
+//! `<prefix>/sim/control`, `<prefix>/sim/pose`, `<prefix>/joints`; each pub-sub / request-response service has an
 //! event service of the same name for wake-ups (subscribers and servers cannot be waited on).
 //! The prefix (default [`DEFAULT_PREFIX`]) lets several robots, or parallel tests, share a host.
 
@@ -15,6 +15,7 @@ use iceoryx2::service::Service;
 use crate::error::ProtocolError;
 use crate::frame::FeatureFrame;
 use crate::goal::{GoalRequest, GoalResponse};
+use crate::joints::{joint_state_limits, ArmJointState};
 use crate::screw::VelocityScrew;
 use crate::sim::{SimControlRequest, SimControlResponse, SimTruePose};
 use crate::status::DaemonStatus;
@@ -128,6 +129,9 @@ impl ServiceNames {
     pub fn sim_pose(&self) -> String {
         format!("{}/sim/pose", self.prefix)
     }
+    pub fn joint_state(&self) -> String {
+        format!("{}/joints", self.prefix)
+    }
     /// Node name of a process role ("daemon", "sim", "client", ...).
     pub fn node(&self, role: &str) -> String {
         format!("{}-{}", self.prefix, role)
@@ -237,6 +241,25 @@ pub fn sim_pose<S: Service>(
         .max_publishers(limits::SIM_POSE_PUBLISHERS)
         .max_subscribers(limits::SIM_POSE_SUBSCRIBERS)
         .subscriber_max_buffer_size(limits::SIM_POSE_BUFFER)
+        .history_size(1)
+        .enable_safe_overflow(true)
+        .max_nodes(limits::MAX_NODES)
+        .open_or_create()
+        .map_err(|e| failed(&name, e))
+}
+
+/// The arm's joint-state pub-sub (history 1: the daemon's goal thread reads the newest when it
+/// plans; see [`crate::joints`]).
+pub fn joint_state<S: Service>(
+    node: &Node<S>,
+    names: &ServiceNames,
+) -> Result<publish_subscribe::PortFactory<S, ArmJointState, ()>, ProtocolError> {
+    let name = names.joint_state();
+    node.service_builder(&service_name(&name)?)
+        .publish_subscribe::<ArmJointState>()
+        .max_publishers(joint_state_limits::PUBLISHERS)
+        .max_subscribers(joint_state_limits::SUBSCRIBERS)
+        .subscriber_max_buffer_size(joint_state_limits::BUFFER)
         .history_size(1)
         .enable_safe_overflow(true)
         .max_nodes(limits::MAX_NODES)

@@ -14,8 +14,8 @@ use iceoryx2::prelude::*;
 use nalgebra::Vector6;
 use viservo_protocol::services;
 use viservo_protocol::{
-    monotonic_ns, sleep_until, ServiceNames, SimControlRequest, SimControlResponse, SimOp,
-    SimTruePose, VelocityScrew, PROTOCOL_VERSION,
+    monotonic_ns, sleep_until, ArmJointState, ServiceNames, SimControlRequest, SimControlResponse,
+    SimOp, SimTruePose, VelocityScrew, PROTOCOL_VERSION,
 };
 use viservo_sim::robot::WatchdogState;
 use viservo_sim::wire::{image_to_frame, pose_from_wire, pose_to_wire};
@@ -104,6 +104,7 @@ fn run(cfg: &SimConfig) -> Result<()> {
     // A previous sim or daemon killed with SIGKILL leaves its node behind (iceoryx2.md, 5).
     node.try_cleanup_dead_nodes();
 
+    let mut sim = Simulator::new(cfg)?;
     let frames = services::frames(&node, &names)?;
     let frame_pub = frames
         .publisher_builder()
@@ -124,13 +125,23 @@ fn run(cfg: &SimConfig) -> Result<()> {
         .publisher_builder()
         .create()
         .context("pose publisher")?;
+    // Eye-in-hand: the arm's joints, read by the daemon when it plans with joint limits.
+    let joint_pub = if sim.joints().is_some() {
+        let svc = services::joint_state(&node, &names)?;
+        Some(
+            svc.publisher_builder()
+                .create()
+                .context("joint-state publisher")?,
+        )
+    } else {
+        None
+    };
     let control = services::sim_control_server_side(&node, &names)?;
     let server = control
         .server_builder()
         .create()
         .context("sim control server")?;
 
-    let mut sim = Simulator::new(cfg)?;
     let mut recorder = PoseRecorder::start(cfg)?;
     let step_ns = (1e9 / cfg.rates.integration_hz) as u64;
     let frame_ns = (1e9 / cfg.rates.camera_hz) as u64;
@@ -215,6 +226,13 @@ fn run(cfg: &SimConfig) -> Result<()> {
             msg.applied_screw = applied.into();
             if let Some(r) = recorder.as_mut() {
                 r.record(&msg);
+            }
+            if let (Some(publisher), Some((q, stops))) = (&joint_pub, sim.joints()) {
+                let mut joints = ArmJointState::new(pose_seq, now, q);
+                joints.limit_stops = stops;
+                publisher
+                    .send_copy(joints)
+                    .context("sending the joint state")?;
             }
             pose_seq += 1;
             pose_pub.send_copy(msg).context("sending the true pose")?;

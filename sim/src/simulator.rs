@@ -164,6 +164,15 @@ impl Simulator {
         Ok(())
     }
 
+    /// The arm's joint angles and how many integration steps stopped a joint at a limit, in
+    /// eye-in-hand mode; `None` for a free-flying camera (it has no joints to publish).
+    pub fn joints(&self) -> Option<(viservo_control::arm::Joints, u64)> {
+        match &self.robot {
+            Robot::FreeFlying(_) => None,
+            Robot::EyeInHand(arm) => Some((arm.joints(), arm.limit_stops)),
+        }
+    }
+
     /// The current watchdog decision without stepping.
     pub fn watchdog(&self, now_ns: u64) -> WatchdogState {
         self.command.effective(now_ns).1
@@ -189,6 +198,21 @@ mod tests {
     }
 
     const MS: u64 = 1_000_000;
+
+    #[test]
+    fn joints_exist_only_on_the_arm() {
+        assert!(
+            sim().joints().is_none(),
+            "a free-flying camera has no joints"
+        );
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/sim.toml");
+        let mut cfg = SimConfig::load(&path).unwrap();
+        cfg.robot.mode = RobotMode::EyeInHand;
+        let s = Simulator::new(&cfg).unwrap();
+        let (q, stops) = s.joints().unwrap();
+        assert_eq!(q, cfg.robot.arm.q_start);
+        assert_eq!(stops, 0);
+    }
 
     #[test]
     fn robot_moves_only_while_commands_are_fresh() {

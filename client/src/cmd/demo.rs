@@ -46,6 +46,11 @@ pub struct Args {
     /// displacement from the goal.
     #[arg(long, num_args = 6, value_names = ["TX", "TY", "TZ", "RX", "RY", "RZ"], allow_negative_numbers = true)]
     pub start: Option<Vec<f64>>,
+    /// Teach the goal as the view from cMo = (tx ty tz, theta-u) instead of the sim's start
+    /// view; the servo then starts where the sim is (or at --start). On the arm this keeps the
+    /// sim's configured joints at the start (robot.arm.q_start).
+    #[arg(long, num_args = 6, value_names = ["TX", "TY", "TZ", "RX", "RY", "RZ"], allow_negative_numbers = true)]
+    pub goal_pose: Option<Vec<f64>>,
     /// Daemon cycle rate (Hz) [the daemon config's].
     #[arg(long)]
     pub rate: Option<f64>,
@@ -98,6 +103,16 @@ pub struct Summary {
     /// The law and planner the daemon ran (FORMAT.md spellings).
     pub law: String,
     pub planner: String,
+    /// Relays the daemon retrieved from its library (`--relays library`), in visiting order.
+    pub relays: Vec<String>,
+    /// Smallest distance (px) of a goal point to the image border over the run's frames;
+    /// negative when a goal point was missing from a frame (it left the image).
+    pub min_border_px: Option<f64>,
+    /// Eye-in-hand: the largest joint excursion over the run, max over joints and time of
+    /// |2 (q - lo) / (hi - lo) - 1| (1 = at a limit), from the sim's joint state.
+    pub max_joint_excursion: Option<f64>,
+    /// Eye-in-hand: integration steps in which the sim stopped a joint at a limit.
+    pub joint_limit_stops: Option<u64>,
 }
 
 pub fn run(args: Args) -> Result<i32> {
@@ -257,6 +272,22 @@ fn write_daemon_config(
             None => {}
         }
     }
+    // An arm-carried camera: the daemon gets the sim's arm model and hand-eye mount.
+    let robot = sim_t.get("robot").and_then(|r| r.as_table());
+    let eye_in_hand = args.eye_in_hand
+        || robot.and_then(|r| r.get("mode")).and_then(|m| m.as_str()) == Some("eye-in-hand");
+    if eye_in_hand {
+        let sim_arm = robot.and_then(|r| r.get("arm")).and_then(|a| a.as_table());
+        let arm = section(&mut t, "arm")?;
+        let model = sim_arm
+            .and_then(|a| a.get("model"))
+            .cloned()
+            .unwrap_or_else(|| "puma560".into());
+        arm.insert("model".into(), model);
+        if let Some(m) = sim_arm.and_then(|a| a.get("e_m_c")) {
+            arm.insert("e_m_c".into(), m.clone());
+        }
+    }
     let lib = args.out.join("demo-goals.sqlite");
     // A fresh library per run: the demo must not depend on an earlier one.
     let _ = std::fs::remove_file(&lib);
@@ -400,14 +431,21 @@ fn servo(args: &Args, prefix: &str) -> Result<Summary> {
     let first_status = retry(startup, || ipc.status(Duration::from_millis(500)))?;
     ipc.wait_goal_service(startup)?;
 
-    // Teach: the sim's current (start-up) view is the goal.
-    let taught = ipc.sim_request(SimOp::RenderCurrent, PoseWire::default())?;
+    // Teach: the sim's current (start-up) view is the goal, or the view at --goal-pose.
+    let taught = match &args.goal_pose {
+        None => ipc.sim_request(SimOp::RenderCurrent, PoseWire::default())?,
+        Some(v) => ipc.sim_request(SimOp::RenderAtPose, pose_wire_from_args(v)?)?,
+    };
     anyhow::ensure!(
         taught.ok != 0 && taught.n_frames > 0,
         "the sim refused to render: {}",
         taught.reason()
     );
-    let goal_pose = pose_from_wire(&taught.pose);
+    // The sim answers with its own pose; a view rendered at --goal-pose was taken there.
+    let goal_pose = match &args.goal_pose {
+        Some(v) => pose_from_wire(&pose_wire_from_args(v)?),
+        None => pose_from_wire(&taught.pose),
+    };
     let mut spec = spec_from_frame(&taught.frames[0], "demo: taught at the sim's start pose")?;
     // Defaults of the demo: 2.5D, gain 1 (the daemon saturates the screw), d-hat* = the taught
     // depth of the target origin, 0.5 px threshold; each overridable by a flag.
@@ -418,10 +456,13 @@ fn servo(args: &Args, prefix: &str) -> Result<Summary> {
     let planner = PlannerKind::from_u32(spec.options.planner).unwrap_or(PlannerKind::None);
     let threshold = spec.options.convergence_px;
 
-    // Move away: the start pose, checked to show every goal point.
-    let start = match &args.start {
-        Some(v) => pose_from_wire(&pose_wire_from_args(v)?),
-        None => start_pose(&goal_pose, &default_displacement()),
+    // Move away: the start pose, checked to show every goal point (with --goal-pose and no
+    // --start, where the sim is).
+    let current = ipc.sim_request(SimOp::GetPose, PoseWire::default())?;
+    let start = match (&args.start, &args.goal_pose) {
+        (Some(v), _) => pose_from_wire(&pose_wire_from_args(v)?),
+        (None, Some(_)) => pose_from_wire(&current.pose),
+        (None, None) => start_pose(&goal_pose, &default_displacement()),
     };
     let shown = ipc.sim_request(SimOp::RenderAtPose, pose_to_wire(&start))?;
     anyhow::ensure!(
@@ -435,7 +476,12 @@ fn servo(args: &Args, prefix: &str) -> Result<Summary> {
         "a goal point is not visible from the start pose"
     );
     let displacement = goal_pose.compose(&start.inverse()); // c*Mc
-    if planner == PlannerKind::Relay {
+    let library_relays = spec.options.planner_flags
+        & viservo_protocol::goal::planner_flags::RELAYS_FROM_LIBRARY
+        != 0;
+    if planner == PlannerKind::Relay && library_relays {
+        store_library_relays(&ipc, &spec, &goal_pose, &displacement)?;
+    } else if planner == PlannerKind::Relay {
         // One relay image, taken half-way (half the translation and half the rotation of the
         // displacement), as a relay library would provide it.
         let half = Pose::from_translation_theta_u(
@@ -456,8 +502,10 @@ fn servo(args: &Args, prefix: &str) -> Result<Summary> {
         spec.relays[0] = ImagePoints::from_points(relay.frames[0].points())?;
         spec.n_relays = 1;
     }
-    let moved = ipc.sim_request(SimOp::SetPose, pose_to_wire(&start))?;
-    anyhow::ensure!(moved.ok != 0, "the sim refused to move: {}", moved.reason());
+    if args.start.is_some() || args.goal_pose.is_none() {
+        let moved = ipc.sim_request(SimOp::SetPose, pose_to_wire(&start))?;
+        anyhow::ensure!(moved.ok != 0, "the sim refused to move: {}", moved.reason());
+    }
     let moved_ns = monotonic_ns();
 
     // Subscribe before the goal is set so the whole run is seen.
@@ -476,6 +524,14 @@ fn servo(args: &Args, prefix: &str) -> Result<Summary> {
         .subscriber_builder()
         .create()
         .context("pose subscriber")?;
+    let joint_states = services::joint_state(ipc.node(), ipc.names())?;
+    let joint_sub = joint_states
+        .subscriber_builder()
+        .create()
+        .context("joint-state subscriber")?;
+    let mut joints = JointWatch::default();
+    let (width, height) = image_size(args)?;
+    let mut min_border = None::<f64>;
 
     if planner != PlannerKind::None {
         // The daemon plans from the newest frame it has seen: wait for one taken at the start.
@@ -499,6 +555,7 @@ fn servo(args: &Args, prefix: &str) -> Result<Summary> {
         print_response("demo goal", &response);
     }
     let goal_id = response.goal_id;
+    let relays: Vec<String> = response.names().map(str::to_owned).collect();
 
     let mut series = RunSeries::new(format!(
         "viservo demo: {} law, planner {}, {} points",
@@ -521,7 +578,14 @@ fn servo(args: &Args, prefix: &str) -> Result<Summary> {
     let mut reason = String::from("timed out");
     let converged = loop {
         while let Some(f) = frame_sub.receive()? {
+            if f.camera_id == spec.camera_id {
+                let d = border_distance(&f, &spec, width, height);
+                min_border = Some(min_border.map_or(d, |m| m.min(d)));
+            }
             latest_frame = Some(*f);
+        }
+        while let Some(q) = joint_sub.receive()? {
+            joints.observe(&q);
         }
         while let Some(p) = pose_sub.receive()? {
             let pose = pose_from_wire(&p.pose);
@@ -617,7 +681,104 @@ fn servo(args: &Args, prefix: &str) -> Result<Summary> {
             .map_or("?", |l| l.name())
             .into(),
         planner: planner.name().into(),
+        relays,
+        min_border_px: min_border,
+        max_joint_excursion: joints.max_excursion,
+        joint_limit_stops: joints.limit_stops,
     })
+}
+
+/// The image size of the sim's camera (the demo's sim config).
+fn image_size(args: &Args) -> Result<(f64, f64)> {
+    let path = args.out.join("sim.toml");
+    let t = read_toml(&path)?;
+    let cam = t.get("camera").and_then(|c| c.as_table());
+    let get = |k: &str, d: f64| {
+        cam.and_then(|c| c.get(k))
+            .and_then(|v| v.as_integer().map(|i| i as f64).or_else(|| v.as_float()))
+            .unwrap_or(d)
+    };
+    Ok((get("width", 640.0), get("height", 480.0)))
+}
+
+/// Smallest distance (px) of a goal point of `view` to the image border; -1 when a goal point
+/// is missing or flagged invalid (outside the image).
+pub fn border_distance(view: &FeatureFrame, goal: &GoalSpec, width: f64, height: f64) -> f64 {
+    goal.goal
+        .points()
+        .iter()
+        .map(|g| {
+            view.points()
+                .iter()
+                .find(|p| p.id == g.id && p.is_valid())
+                .map_or(-1.0, |p| p.u.min(width - p.u).min(p.v).min(height - p.v))
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// The arm's joint excursion over a run, from the sim's joint states.
+#[derive(Debug, Default)]
+struct JointWatch {
+    max_excursion: Option<f64>,
+    limit_stops: Option<u64>,
+}
+
+impl JointWatch {
+    fn observe(&mut self, s: &viservo_protocol::ArmJointState) {
+        if !s.is_usable() {
+            return;
+        }
+        // The sim's arm: the PUMA 560 (its only model).
+        let normalized = viservo_control::arm::Arm::puma560().normalized(&s.joints);
+        let e = normalized.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+        self.max_excursion = Some(self.max_excursion.map_or(e, |m| m.max(e)));
+        self.limit_stops = Some(s.limit_stops);
+    }
+}
+
+/// Stores relay images for `--relays library`: views rendered at poses between the start and
+/// the goal, as a relay library taught beforehand would hold them (Mezouar Sec. 7.1). Two
+/// candidates half-way: one seeing the whole target, one turned so that part of the target
+/// leaves the image (it shares fewer features with both ends); the daemon's Dijkstra must
+/// pick the first. Names: `demo-relay-half`, `demo-relay-turned`.
+fn store_library_relays(
+    ipc: &Ipc,
+    goal: &GoalSpec,
+    goal_pose: &Pose,
+    displacement: &Pose,
+) -> Result<()> {
+    let half = Pose::from_translation_theta_u(
+        &(displacement.translation * 0.5),
+        &(displacement.theta_u() * 0.5),
+    );
+    // c*Mc of a camera at `half` turned by 40 deg about its own y axis.
+    let turn = Pose::from_translation_theta_u(
+        &Vector3::zeros(),
+        &Vector3::new(0.0, 40f64.to_radians(), 0.0),
+    );
+    for (name, c_star_m_c) in [
+        ("demo-relay-half", half),
+        ("demo-relay-turned", half.compose(&turn)),
+    ] {
+        let pose = c_star_m_c.inverse().compose(goal_pose);
+        let view = ipc.sim_request(SimOp::RenderAtPose, pose_to_wire(&pose))?;
+        anyhow::ensure!(
+            view.ok != 0 && view.n_frames > 0,
+            "the sim refused the relay pose: {}",
+            view.reason()
+        );
+        let mut relay = spec_from_frame(&view.frames[0], &format!("demo relay {name}"))?;
+        relay.camera_id = goal.camera_id;
+        let mut req = GoalRequest::library(viservo_protocol::GoalOp::LibraryAdd, name)?;
+        req.spec = relay;
+        let r = ipc.goal_request(req)?;
+        anyhow::ensure!(
+            r.is_accepted(),
+            "storing relay `{name}` failed: {}",
+            r.reason()
+        );
+    }
+    Ok(())
 }
 
 #[cfg(test)]

@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
+use viservo_protocol::goal::planner_flags;
 use viservo_protocol::text;
 use viservo_protocol::{
     EstimatorKind, FeatureFrame, FeaturePoint, GoalOp, GoalOptions, GoalRequest, GoalResponse,
@@ -45,6 +46,18 @@ pub struct GoalOptionArgs {
     /// Image error (px) under which the task counts as converged [daemon default].
     #[arg(long)]
     pub converge_px: Option<f64>,
+    /// Indices (into the goal points) of the three reference-plane points of the homography
+    /// [chosen by the daemon].
+    #[arg(long, num_args = 3, value_names = ["I", "J", "K"])]
+    pub reference_points: Option<Vec<u32>>,
+    /// Potential planner: add the joint-limit force of the eye-in-hand arm (Mezouar eq. 41);
+    /// the daemon needs its `[arm]` model and the arm's joint state.
+    #[arg(long)]
+    pub joint_limits: bool,
+    /// Relay planner: where the relay images come from: `goal` (given with the goal) or
+    /// `library` (retrieved by the daemon from its goal library, Mezouar Sec. 7.1) [goal].
+    #[arg(long)]
+    pub relays: Option<String>,
 }
 
 /// Where the goal image comes from.
@@ -100,6 +113,13 @@ fn run_inner(args: Args) -> Result<i32> {
 pub fn print_response(what: &str, r: &GoalResponse) -> i32 {
     if r.is_accepted() {
         println!("{what}: accepted (goal id {}): {}", r.goal_id, r.reason());
+        if r.op == GoalOp::SetGoal as u32 || r.op == GoalOp::LibraryActivate as u32 {
+            // With relays from the library, the names are the relays used, in order.
+            let relays: Vec<&str> = r.names().collect();
+            if !relays.is_empty() {
+                println!("{what}: relays from the library: {}", relays.join(" -> "));
+            }
+        }
         0
     } else {
         let code = r
@@ -195,6 +215,10 @@ pub struct FileOptions {
     pub reference_points: Option<[u32; 3]>,
     pub max_linear: Option<f64>,
     pub max_angular: Option<f64>,
+    /// As `--joint-limits`.
+    pub joint_limits: Option<bool>,
+    /// As `--relays`: "goal" or "library".
+    pub relays: Option<String>,
 }
 
 /// The goal file format.
@@ -257,6 +281,9 @@ pub fn spec_from_goal_file(file: &GoalFile) -> Result<GoalSpec> {
         depth: o.depth_estimate,
         duration: o.duration,
         converge_px: o.converge_px,
+        reference_points: o.reference_points.map(|r| r.to_vec()),
+        joint_limits: o.joint_limits.unwrap_or(false),
+        relays: o.relays.clone(),
     };
     apply_options(&mut spec.options, &flags)?;
     if let Some(c) = o.control_point {
@@ -341,6 +368,21 @@ pub fn apply_options(o: &mut GoalOptions, a: &GoalOptionArgs) -> Result<()> {
     if let Some(v) = a.converge_px {
         o.convergence_px = v;
     }
+    if let Some(r) = &a.reference_points {
+        anyhow::ensure!(r.len() == 3, "reference points: three indices");
+        o.reference_points = [r[0], r[1], r[2]];
+    }
+    if a.joint_limits {
+        o.planner_flags |= planner_flags::JOINT_LIMITS;
+    }
+    if let Some(v) = &a.relays {
+        let t = [("goal", false), ("library", true)];
+        if parse_name("relays", v, &t)? {
+            o.planner_flags |= planner_flags::RELAYS_FROM_LIBRARY;
+        } else {
+            o.planner_flags &= !planner_flags::RELAYS_FROM_LIBRARY;
+        }
+    }
     Ok(())
 }
 
@@ -388,6 +430,31 @@ mod tests {
         };
         apply_options(&mut o, &explicit).unwrap();
         assert_eq!(o.law, LawKind::Law25d as u32);
+    }
+
+    #[test]
+    fn joint_limits_and_library_relays_set_their_flags() {
+        let json = r#"{"points": [{"id": 1, "u": 1.0, "v": 2.0}],
+            "options": {"planner": "relay", "relays": "library"}}"#;
+        let spec = spec_from_goal_file(&serde_json::from_str(json).unwrap()).unwrap();
+        assert_eq!(
+            spec.options.planner_flags,
+            planner_flags::RELAYS_FROM_LIBRARY
+        );
+        let mut o = GoalOptions::DEFAULT;
+        let a = GoalOptionArgs {
+            planner: Some("potential".into()),
+            joint_limits: true,
+            ..Default::default()
+        };
+        apply_options(&mut o, &a).unwrap();
+        assert_eq!(o.planner_flags, planner_flags::JOINT_LIMITS);
+        let bad = GoalOptionArgs {
+            relays: Some("attic".into()),
+            ..Default::default()
+        };
+        let e = apply_options(&mut o, &bad).unwrap_err().to_string();
+        assert!(e.contains("attic") && e.contains("library"), "{e}");
     }
 
     #[test]

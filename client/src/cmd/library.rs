@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
+use viservo_protocol::goal::planner_flags;
 use viservo_protocol::{
     EstimatorKind, GoalOp, GoalRequest, GoalSpec, ImagePoints, InteractionKind, LawKind,
     MezouarCriterion, PlannerKind, DEFAULT_PREFIX,
@@ -150,6 +151,9 @@ pub fn goal_file_of(spec: &GoalSpec) -> GoalFile {
             reference_points: refs.iter().all(|&r| index(r).is_some()).then_some(refs),
             max_linear: positive(o.max_linear),
             max_angular: positive(o.max_angular),
+            joint_limits: (o.planner_flags & planner_flags::JOINT_LIMITS != 0).then_some(true),
+            relays: (o.planner_flags & planner_flags::RELAYS_FROM_LIBRARY != 0)
+                .then(|| "library".to_string()),
         },
         metadata: spec.metadata().unwrap_or("").to_string(),
     }

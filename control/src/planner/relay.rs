@@ -54,6 +54,29 @@ pub fn relay_sequence<F: AsRef<[Id]>>(
     goal: Id,
     min_shared: usize,
 ) -> Result<Vec<Id>, ControlError> {
+    shortest_sequence(library, start, goal, min_shared, true)
+}
+
+/// As [`relay_sequence`], but the sequence passes through at least one relay: the direct edge
+/// start-goal is left out of the graph. This is what a relay plan asked for by a goal needs
+/// (with no relay it would be the two-image plan); every other edge and weight is unchanged.
+pub fn relay_sequence_via_relays<F: AsRef<[Id]>>(
+    library: &[(Id, F)],
+    start: Id,
+    goal: Id,
+    min_shared: usize,
+) -> Result<Vec<Id>, ControlError> {
+    shortest_sequence(library, start, goal, min_shared, false)
+}
+
+/// Dijkstra on the match graph of Sec. 7.1, step 4; `direct` keeps the start-goal edge.
+fn shortest_sequence<F: AsRef<[Id]>>(
+    library: &[(Id, F)],
+    start: Id,
+    goal: Id,
+    min_shared: usize,
+    direct: bool,
+) -> Result<Vec<Id>, ControlError> {
     if min_shared == 0 {
         return Err(ControlError::InvalidParameter {
             name: "min_shared",
@@ -100,7 +123,7 @@ pub fn relay_sequence<F: AsRef<[Id]>>(
             break;
         }
         for next in 0..n {
-            if next == node {
+            if next == node || (!direct && ((node, next) == (s, g) || (node, next) == (g, s))) {
                 continue;
             }
             let shared = count_shared(&sorted[node], &sorted[next]);
@@ -432,4 +455,46 @@ fn plan_through_images(
         *cam,
         ctx.depth_estimate,
     )
+}
+
+#[cfg(test)]
+mod sequence_tests {
+    use super::*;
+
+    /// Start 0 and goal 1 see the whole target (ids 0..12); relay 2 sees all of it, relay 3
+    /// only 8 points of it, relay 4 an unrelated target.
+    fn library() -> Vec<(Id, Vec<Id>)> {
+        vec![
+            (0, (0..12).collect()),
+            (1, (0..12).collect()),
+            (2, (0..12).collect()),
+            (3, (4..12).collect()),
+            (4, (100..112).collect()),
+        ]
+    }
+
+    #[test]
+    fn a_relay_sequence_never_takes_the_direct_edge() {
+        let lib = library();
+        // With the direct edge the shortest path is the edge itself (1/12 < 2/12).
+        assert_eq!(relay_sequence(&lib, 0, 1, 4).unwrap(), vec![0, 1]);
+        // Without it: through the relay sharing the most features (2/12 < 2/8).
+        assert_eq!(
+            relay_sequence_via_relays(&lib, 0, 1, 4).unwrap(),
+            vec![0, 2, 1]
+        );
+        // With relay 2 gone, relay 3 (8 shared) is the only way, unless 9 are required.
+        let without: Vec<_> = lib.iter().filter(|(id, _)| *id != 2).cloned().collect();
+        assert_eq!(
+            relay_sequence_via_relays(&without, 0, 1, 4).unwrap(),
+            vec![0, 3, 1]
+        );
+        assert!(matches!(
+            relay_sequence_via_relays(&without, 0, 1, 9),
+            Err(ControlError::Planner { .. })
+        ));
+        // The unrelated image never joins.
+        let only_unrelated = vec![lib[0].clone(), lib[1].clone(), lib[4].clone()];
+        assert!(relay_sequence_via_relays(&only_unrelated, 0, 1, 1).is_err());
+    }
 }
