@@ -132,10 +132,13 @@ fn potential_plan_with_joint_limits_converges_on_the_arm() {
     );
 }
 
-/// KNOWN FAILING (see the report of this branch): the plan is built with the joint-limit force,
-/// but while it is tracked the sim's arm reaches a joint limit and a point is lost.
+/// KNOWN FAILING: the plan is built with the joint-limit force, but while it is tracked the
+/// sim's arm reaches a joint limit and a point is lost. The planner's joints (q += J_c^-1 xi per
+/// step, control/src/planner/potential.rs) drift from its own camera path on this displacement
+/// (FK of the planned joints is up to 1.18 m and 15.8 deg off the planned camera pose), so the
+/// joint barrier acts on joints the arm does not have.
 #[test]
-#[ignore = "Sec. 8.2 on the arm does not converge yet: a joint reaches its limit while tracking"]
+#[ignore = "Sec. 8.2 on the arm: the planner's joint path drifts from its camera path, a joint             reaches its limit while tracking"]
 fn potential_plan_with_joint_limits_keeps_the_arm_and_the_points_inside() {
     let world = World::new("potjoints");
     let s = sec82();
