@@ -136,7 +136,11 @@ fn potential_plan_with_joint_limits_converges_on_the_arm() {
 /// sim's arm reaches a joint limit and a point is lost. The planner's joints (q += J_c^-1 xi per
 /// step, control/src/planner/potential.rs) drift from its own camera path on this displacement
 /// (FK of the planned joints is up to 1.18 m and 15.8 deg off the planned camera pose), so the
-/// joint barrier acts on joints the arm does not have.
+/// joint barrier acts on joints the arm does not have. Keeping them consistent (a Newton /
+/// inverse-kinematics correction per step, tried) shows why: after 19 steps the camera path
+/// drives the PUMA 560 into its elbow singularity (q3 = -86 deg, det J_c = -4.9e-4, the arm
+/// fully stretched: the 1.2 m displacement is at the edge of its reach) and the descent is
+/// stuck there.
 #[test]
 #[ignore = "Sec. 8.2 on the arm: the planner's joint path drifts from its camera path, a joint             reaches its limit while tracking"]
 fn potential_plan_with_joint_limits_keeps_the_arm_and_the_points_inside() {

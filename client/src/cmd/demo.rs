@@ -756,6 +756,7 @@ fn store_library_relays(
         &Vector3::zeros(),
         &Vector3::new(0.0, 40f64.to_radians(), 0.0),
     );
+    let mut seen = Vec::new();
     for (name, c_star_m_c) in [
         ("demo-relay-half", half),
         ("demo-relay-turned", half.compose(&turn)),
@@ -768,6 +769,7 @@ fn store_library_relays(
             view.reason()
         );
         let mut relay = spec_from_frame(&view.frames[0], &format!("demo relay {name}"))?;
+        seen.push(relay.goal.n_points);
         relay.camera_id = goal.camera_id;
         let mut req = GoalRequest::library(viservo_protocol::GoalOp::LibraryAdd, name)?;
         req.spec = relay;
@@ -778,6 +780,14 @@ fn store_library_relays(
             r.reason()
         );
     }
+    // The candidates must differ in what they share with both ends, or the graph has no
+    // preference to show.
+    anyhow::ensure!(
+        seen[1] < seen[0],
+        "the turned relay sees {} points, the half-way one {}: no weaker candidate",
+        seen[1],
+        seen[0]
+    );
     Ok(())
 }
 
