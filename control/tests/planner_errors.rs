@@ -118,3 +118,30 @@ fn sampling_at_a_bad_time_is_an_error() {
     plan.sample(1e9, &mut out).unwrap();
     assert!(out.finished);
 }
+
+/// `"selfcalibrated"` is parsed, and refused by name by the planners it is not implemented
+/// for (their reconstruction is in K-hat's frame).
+#[test]
+fn self_calibrated_ginf_is_refused_by_name_outside_the_closed_form_plan() {
+    let sc = scenario("mezouar_energy_straight");
+    let relay = spec(
+        r#"{"kind": "relay", "criterion": "energy", "duration": 5, "ginf": "selfcalibrated",
+            "relays": [{"t": [0.05, -0.05, 0.55], "theta_u": [0.2, 0.1, -0.2]}]}"#,
+    )
+    .unwrap();
+    assert_eq!(
+        param_name(build_plan(&relay, &sc.ctx).err().unwrap()),
+        "planner.ginf"
+    );
+    let potential =
+        spec(r#"{"kind": "potential", "duration": 5, "ginf": "selfcalibrated"}"#).unwrap();
+    assert_eq!(
+        param_name(build_plan(&potential, &sc.ctx).err().unwrap()),
+        "planner.ginf"
+    );
+    let mezouar = spec(
+        r#"{"kind": "mezouar", "criterion": "energy", "duration": 5, "ginf": "selfcalibrated"}"#,
+    )
+    .unwrap();
+    assert!(build_plan(&mezouar, &sc.ctx).is_ok());
+}

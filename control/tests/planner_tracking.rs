@@ -4,7 +4,7 @@
 mod planner_common;
 
 use planner_common::{scenario, track};
-use viservo_control::planner::build_plan;
+use viservo_control::planner::{build_plan, mezouar, GinfSource, PlannedSample};
 
 #[test]
 fn tracking_with_correct_intrinsics_is_sub_pixel() {
@@ -51,12 +51,107 @@ fn tracking_with_bad_calibration_stays_within_ten_pixels() {
     assert!(run.final_px < 0.05, "final error {} px", run.final_px);
 }
 
+/// The done-when's bad-calibration bullet for both signs of the focal error, f-hat = f / 2
+/// and f-hat = 1.5 f (d-hat* = 2 d*, gain 3, 10 s), with G_inf from the images through the
+/// self-calibrated focal length (planner/selfcalib.rs): the images of the points off the plane
+/// determine the focal scale, so the plan is the true optimal path (the one G_inf known gives,
+/// within 1e-6 px) whatever the focal lengths of K-hat, and what is left of the tracking error
+/// is the lag of eq. 35 under the wrong L-hat (measured: 4.50 px and 6.99 px). With the
+/// paper's G_inf (Faugeras-Lustman with K-hat) f-hat = 1.5 f gives 12.3 px: see
+/// `estimated_ginf_leaves_an_error_floor_that_the_gain_does_not_remove`.
+#[test]
+fn self_calibrated_ginf_tracks_within_ten_pixels_for_both_focal_errors() {
+    for (name, f_hat) in [
+        ("mezouar_tracking_selfcalibrated_short_focal", 175.0),
+        ("mezouar_tracking_selfcalibrated_long_focal", 525.0),
+    ] {
+        let sc = scenario(name);
+        assert_eq!(
+            (sc.ctx.camera_estimate.fx, sc.ctx.camera_estimate.fy),
+            (f_hat, f_hat)
+        );
+        assert_eq!((sc.ctx.camera.fx, sc.ctx.camera.fy), (350.0, 350.0));
+        assert_eq!(sc.ctx.depth_estimate, 1.2);
+        assert_eq!((sc.gain, sc.spec.duration), (3.0, 10.0));
+        assert_eq!(sc.spec.ginf, GinfSource::SelfCalibrated);
+        let found = mezouar::self_calibrated_camera(&sc.ctx)
+            .unwrap()
+            .expect("the focal length is observable here");
+        assert!((found.fx - 350.0).abs() < 1e-6 && (found.fy - 350.0).abs() < 1e-6);
+        let plan = build_plan(&sc.spec, &sc.ctx).unwrap();
+        let mut known = sc.spec.clone();
+        known.ginf = GinfSource::True;
+        let reference = build_plan(&known, &sc.ctx).unwrap();
+        let k_hat = sc.ctx.camera_estimate;
+        let (mut a, mut b) = (PlannedSample::default(), PlannedSample::default());
+        for k in 0..=100 {
+            let t = k as f64 * 0.1;
+            plan.sample(t, &mut a).unwrap();
+            reference.sample(t, &mut b).unwrap();
+            for i in 0..a.n {
+                let d = k_hat.normalized_to_pixel(&a.s[i]) - k_hat.normalized_to_pixel(&b.s[i]);
+                assert!(d.norm() < 1e-6, "{name}: t {t} point {i}: {} px", d.norm());
+            }
+        }
+        let run = track(plan.as_ref(), &sc.ctx, sc.gain, sc.dt, 3.0);
+        println!(
+            "{name}: max tracking error {:.3} px, final {:.2e} px",
+            run.max_tracking_px, run.final_px
+        );
+        assert!(
+            run.max_tracking_px < 10.0,
+            "{name}: {} px",
+            run.max_tracking_px
+        );
+        assert!(
+            run.final_px < 0.05,
+            "{name}: final error {} px",
+            run.final_px
+        );
+    }
+    // A planar target has no parallax epipole: nothing to calibrate from, `estimated` is used.
+    let mut planar = scenario("mezouar_tracking_selfcalibrated_long_focal").ctx;
+    planar.target_points.iter_mut().for_each(|p| p.z = 0.0);
+    planar.desired_pixels =
+        planner_common::project_all(&planar.camera, &planar.desired_pose, &planar.target_points);
+    planar.initial_pixels =
+        planner_common::project_all(&planar.camera, &planar.initial_pose, &planar.target_points);
+    assert_eq!(mezouar::self_calibrated_camera(&planar).unwrap(), None);
+}
+
+/// Where the paper's G_inf leaves the error: with f-hat = 1.5 f, G_inf from the decomposition
+/// with K-hat is not K R0 K^-1 for the true K, so the planned image motion is not one the
+/// camera can make; raising the gain tenfold removes the lag but not that floor (measured
+/// 12.3 px at gain 3, 5.7 px at gain 30). With the self-calibrated G_inf the plan is
+/// realisable and the error falls with the gain like the lag it is (7.0 -> 0.7 px).
+#[test]
+fn estimated_ginf_leaves_an_error_floor_that_the_gain_does_not_remove() {
+    let mut sc = scenario("mezouar_tracking_selfcalibrated_long_focal");
+    let at = |sc: &planner_common::Scenario, gain: f64| {
+        let plan = build_plan(&sc.spec, &sc.ctx).unwrap();
+        track(plan.as_ref(), &sc.ctx, gain, sc.dt, 1.0).max_tracking_px
+    };
+    let self_calibrated = [at(&sc, 3.0), at(&sc, 30.0)];
+    sc.spec.ginf = GinfSource::Estimated;
+    let estimated = [at(&sc, 3.0), at(&sc, 30.0)];
+    println!(
+        "f-hat = 1.5 f, d-hat = 2 d*: estimated G_inf {:.2} px at gain 3, {:.2} px at gain 30; \
+         self-calibrated {:.2} / {:.2} px",
+        estimated[0], estimated[1], self_calibrated[0], self_calibrated[1]
+    );
+    assert!(estimated[0] > 10.0 && estimated[1] > 4.0, "{estimated:?}");
+    assert!(
+        self_calibrated[1] < self_calibrated[0] / 5.0,
+        "{self_calibrated:?}"
+    );
+}
+
 /// With G_inf known the plan is a rigid image motion, so the tracking error is only the lag of
 /// the loop under the modelling errors: it falls roughly as 1 / gain (mezouar-planner.md).
 #[test]
 fn with_known_ginf_the_tracking_error_falls_with_the_gain() {
     let mut sc = scenario("mezouar_tracking_bad_calibration");
-    sc.spec.ginf = viservo_control::planner::GinfSource::True;
+    sc.spec.ginf = GinfSource::True;
     let plan = build_plan(&sc.spec, &sc.ctx).unwrap();
     let errs: Vec<f64> = [3.0, 30.0]
         .iter()
@@ -72,7 +167,6 @@ fn with_known_ginf_the_tracking_error_falls_with_the_gain() {
 #[test]
 fn without_feedforward_the_tracking_error_is_larger() {
     use viservo_control::law::tracking::{Tracking, TrackingConfig};
-    use viservo_control::planner::PlannedSample;
     let sc = scenario("mezouar_energy_straight");
     let plan = build_plan(&sc.spec, &sc.ctx).unwrap();
     let mut sample = PlannedSample::default();
@@ -132,5 +226,5 @@ fn planner_scenario_files_run_in_the_simulator() {
         );
         count += 1;
     }
-    assert_eq!(count, 7);
+    assert_eq!(count, 9);
 }

@@ -287,7 +287,47 @@ fn point_tau(
 /// 4. w = n*^T K^-1 from Phi0 = gamma0 w (scale fixed by ||K-hat^T w|| = 1, i.e. a unit n-hat,
 ///    eq. 5-6), tau_i (eq. 27) and rho_i* = 1 / (tau_i + w x_i*) (from eq. 27 at t = 1; for a
 ///    point of the plane it is eq. 3, r / n^T m).
+///
+/// `SelfCalibrated` runs the same steps with the camera of [`self_calibrated_camera`].
 pub fn image_setup(ctx: &PlanContext, ginf: GinfSource) -> Result<ImageSetup, ControlError> {
+    match ginf {
+        GinfSource::SelfCalibrated => match self_calibrated_camera(ctx)? {
+            Some(cam) => image_setup_with(
+                &PlanContext {
+                    camera_estimate: cam,
+                    ..ctx.clone()
+                },
+                GinfSource::Estimated,
+            ),
+            None => image_setup_with(ctx, GinfSource::Estimated),
+        },
+        _ => image_setup_with(ctx, ginf),
+    }
+}
+
+/// K-hat with its focal lengths rescaled so that F = [e]x G0 of the two images becomes an
+/// essential matrix (`selfcalib`): e is the epipole of the parallax of the points off the
+/// reference plane ([`image_epipole`]), G0 the homography of the plane. `None` without
+/// parallax (planar target, pure rotation) or when the focal length is not observable.
+pub fn self_calibrated_camera(ctx: &PlanContext) -> Result<Option<CameraIntrinsics>, ControlError> {
+    let cam = &ctx.camera_estimate;
+    let (kh, khinv) = (cam.matrix(), cam.inverse_matrix());
+    let (g0, _, md, mc) = estimate_collineation(
+        cam,
+        &ctx.desired_pixels,
+        &ctx.initial_pixels,
+        ctx.reference_points,
+    )?;
+    let one_pixel = 1.0 / cam.fx.max(cam.fy);
+    let Some(e) = image_epipole(&(khinv * g0 * kh), &md, &mc, one_pixel) else {
+        return Ok(None);
+    };
+    let fundamental = (kh * e).cross_matrix() * g0;
+    Ok(super::selfcalib::focal_scale(&fundamental, cam)
+        .and_then(|s| super::selfcalib::scaled_camera(cam, s)))
+}
+
+fn image_setup_with(ctx: &PlanContext, ginf: GinfSource) -> Result<ImageSetup, ControlError> {
     let cam = &ctx.camera_estimate;
     let (kh, khinv) = (cam.matrix(), cam.inverse_matrix());
     let (mut g0, dec, md, mc) = estimate_collineation(
@@ -318,16 +358,16 @@ pub fn image_setup(ctx: &PlanContext, ginf: GinfSource) -> Result<ImageSetup, Co
             g0 /= double_eigenvalue(&(inv * g0))?;
             gi
         }
-        GinfSource::Estimated if pure_rotation => {
+        GinfSource::Estimated | GinfSource::SelfCalibrated if pure_rotation => {
             // Eq. 23: K R0 K^-1 = G0 / det(G0)^(1/3); G0 itself is then at that scale.
             g0 = unit_determinant(&g0)?;
             g0
         }
-        GinfSource::Estimated if pure_translation => {
+        GinfSource::Estimated | GinfSource::SelfCalibrated if pure_translation => {
             g0 /= double_eigenvalue(&g0)?;
             Matrix3::identity()
         }
-        GinfSource::Estimated => {
+        GinfSource::Estimated | GinfSource::SelfCalibrated => {
             let pose = choose_candidate(&dec, lines_epipole.map(|e| khinv * e))?;
             kh * pose.rotation * khinv
         }

@@ -15,6 +15,7 @@ pub mod collineation;
 pub mod mezouar;
 pub mod potential;
 pub mod relay;
+pub mod selfcalib;
 pub mod spec;
 
 use nalgebra::Vector2;

@@ -52,6 +52,13 @@ pub struct Reconstruction {
 
 /// The scene and the start pose from the two images (see the module doc).
 pub fn reconstruct(ctx: &PlanContext, ginf: GinfSource) -> Result<Reconstruction, ControlError> {
+    if ginf == GinfSource::SelfCalibrated {
+        // The reconstruction and the visibility potential below are in K-hat's frame.
+        return Err(ControlError::InvalidParameter {
+            name: "planner.ginf",
+            reason: "\"selfcalibrated\" is implemented for the mezouar planner only",
+        });
+    }
     let setup = image_setup(ctx, ginf)?;
     let cam = &ctx.camera_estimate;
     let (kh, khinv) = (cam.matrix(), cam.inverse_matrix());

@@ -301,6 +301,12 @@ fn plan_through_images(
                 g /= double_eigenvalue(&(inv * g))?;
                 gi
             }
+            GinfSource::SelfCalibrated => {
+                return Err(ControlError::InvalidParameter {
+                    name: "planner.ginf",
+                    reason: "\"selfcalibrated\" is implemented for the mezouar planner only",
+                })
+            }
             GinfSource::Estimated => {
                 let mi: Vec<Vector2<f64>> = images[i]
                     .iter()
