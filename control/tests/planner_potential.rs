@@ -42,6 +42,15 @@ fn loses_points(ctx: &PlanContext, law: impl Fn(&Pose) -> Vector6<f64>) -> bool 
 fn classical_ibvs_and_pbvs_lose_points_from_the_image() {
     let sc = scenario(NAME);
     let ctx = &sc.ctx;
+    // Mezouar Sec. 8.2's displacement: theta-u = (37, 45, 125) deg and |t| = |(82, 80, 45)| cm
+    // (c*Mc; the file takes t = -(82, 80, 45) cm, which keeps the target in front of both views).
+    let d = ctx.desired_pose.compose(&ctx.initial_pose.inverse());
+    let tu = d.theta_u().map(f64::to_degrees);
+    assert!(
+        (tu - nalgebra::Vector3::new(37.0, 45.0, 125.0)).norm() < 1e-9,
+        "{tu:?}"
+    );
+    assert!((d.translation + nalgebra::Vector3::new(0.82, 0.80, 0.45)).norm() < 1e-9);
     assert!(inside(ctx, &ctx.initial_pose) && inside(ctx, &ctx.desired_pose));
     let lambda = 1.0;
     // PBVS (FORMAT.md): v = -lambda R^T c*t_c, w = -lambda theta-u(c*R_c).

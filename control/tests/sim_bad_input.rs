@@ -125,26 +125,87 @@ fn points_behind_the_camera_at_start_are_named() {
     assert_eq!(field_of(&v), "desired_pose");
 }
 
+fn scenario_text(name: &str) -> String {
+    let path = format!("{}/../config/scenarios/{name}", env!("CARGO_MANIFEST_DIR"));
+    std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"))
+}
+
+/// The done-when's bad inputs as files (config/scenarios/invalid/), read as `viservo
+/// simulate` reads them (`sim::parse_text`, then the field-by-field parser): each error names
+/// the field. NaN cannot reach the field parser (JSON has no NaN): the JSON error names it.
+#[test]
+fn invalid_scenario_files_name_the_field() {
+    for (file, field) in [
+        ("missing_gain.json", "gain"),
+        ("unknown_law.json", "law"),
+        ("behind_camera_at_start.json", "initial_pose"),
+        ("nan_gain.json", "gain"),
+    ] {
+        let text = scenario_text(&format!("invalid/{file}"));
+        let err = sim::parse_text(&text).and_then(|v| sim::run_json(&v).map(|_| ()));
+        match err {
+            Err(SimError::Field { field: f, message }) => {
+                assert_eq!(f, field, "{file}: {message}");
+                println!("{file}: scenario field `{f}`: {message}");
+            }
+            other => panic!("{file}: expected an error naming `{field}`, got {other:?}"),
+        }
+    }
+    let err = sim::parse_text(&scenario_text("invalid/nan_gain.json")).unwrap_err();
+    assert!(err.to_string().contains("line 69"), "{err}");
+    assert!(matches!(sim::parse_text("[1, 2"), Err(SimError::Json(_))));
+}
+
 #[test]
 fn leaving_the_image_is_reported_not_fatal() {
-    // PBVS from a pose where the target starts near the border: it leaves the image.
-    let mut v = with("law", json!("pbvs"));
-    v["initial_pose"] = json!({"t": [0.25, 0.0, 0.7], "theta_u": [0.0, 0.6, 0.0]});
-    v["iterations"] = json!(300);
+    // PBVS from a pose where the target starts near the border: it leaves the image. The
+    // summary counts the points and the first iteration; the CSV rows carry their pixels
+    // outside [0, width) x [0, height) (the simulated sensor is unbounded, FORMAT.md).
+    let v = sim::parse_text(&scenario_text("pbvs_leaves_image.json")).unwrap();
     let out = sim::run_json(&v).unwrap();
-    assert!(out.summary.points_left_image > 0, "{:?}", out.summary);
-    assert!(out.summary.first_left_image_iteration.is_some());
-    assert_eq!(out.rows.len(), 300);
+    let s = &out.summary;
+    assert!(s.points_left_image > 0, "{s:?}");
+    assert!(s.stopped.is_none(), "{s:?}");
+    assert_eq!(out.rows.len(), 600);
+    assert!(s.converged, "PBVS still reaches the goal: {s:?}");
+    let first = s.first_left_image_iteration.expect("an iteration");
+    let outside = |row: &[Option<f64>]| {
+        row[15..]
+            .chunks(2)
+            .filter(|uv| {
+                let (u, v) = (uv[0].unwrap(), uv[1].unwrap());
+                !((0.0..640.0).contains(&u) && (0.0..480.0).contains(&v))
+            })
+            .count()
+    };
+    assert_eq!(
+        outside(&out.rows[first - 1]),
+        0,
+        "iteration {first} is the first"
+    );
+    assert!(outside(&out.rows[first]) > 0);
+    let most = out.rows.iter().map(|r| outside(r)).max().unwrap();
+    assert!(most <= s.points_left_image && most > 0, "{most} {s:?}");
+    // The same in the CSV text written by `viservo simulate --out`.
+    let mut buf = Vec::new();
+    sim::write_csv(&out, &mut buf).unwrap();
+    let text = String::from_utf8(buf).unwrap();
+    let row: Vec<f64> = text
+        .lines()
+        .nth(first + 1)
+        .unwrap()
+        .split(',')
+        .map(|f| f.parse().unwrap())
+        .collect();
+    let row: Vec<Option<f64>> = row.into_iter().map(Some).collect();
+    assert!(outside(&row) > 0);
 }
 
 #[test]
 fn a_point_going_behind_the_camera_stops_an_image_fed_run_with_a_report() {
     // lambda dt = 2.4 > 2: the discrete IBVS loop diverges until a point goes behind the
     // camera. The run stops there with a report and empty pixel fields, no panic.
-    let mut v = with("law", json!("ibvs"));
-    v["interaction"] = json!("desired");
-    v["gain"] = json!(60.0);
-    v["iterations"] = json!(200);
+    let v = sim::parse_text(&scenario_text("ibvs_diverges_behind_camera.json")).unwrap();
     let out = sim::run_json(&v).unwrap();
     let s = &out.summary;
     assert!(s.points_behind_camera > 0, "{s:?}");

@@ -30,8 +30,8 @@ pub struct Args {
 pub fn run(args: Args) -> Result<i32> {
     let text = std::fs::read_to_string(&args.scenario)
         .with_context(|| format!("reading {}", args.scenario.display()))?;
-    let value: serde_json::Value = serde_json::from_str(&text)
-        .with_context(|| format!("{} is not valid JSON", args.scenario.display()))?;
+    let value =
+        sim::parse_text(&text).with_context(|| format!("scenario {}", args.scenario.display()))?;
     let out =
         sim::run_any(&value).with_context(|| format!("scenario {}", args.scenario.display()))?;
     if let Some(path) = &args.out {

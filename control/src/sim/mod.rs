@@ -121,6 +121,51 @@ pub struct Summary {
     pub stopped: Option<String>,
 }
 
+/// Parses the text of a scenario file. JSON has no NaN or infinity, so a file holding one
+/// fails here, in the JSON parser, not in the field-by-field reading; the error then names the
+/// field whose value is being read at the failing position (the last key before it), with
+/// the line and column: ``scenario field `gain`: not a JSON value at line 12 column 10 (`NaN,`)``.
+pub fn parse_text(text: &str) -> Result<Value, SimError> {
+    serde_json::from_str(text).map_err(|e| {
+        let offset = text
+            .split_inclusive('\n')
+            .take(e.line().saturating_sub(1))
+            .map(str::len)
+            .sum::<usize>()
+            + e.column().saturating_sub(1);
+        let offset = (0..=offset.min(text.len()))
+            .rev()
+            .find(|&k| text.is_char_boundary(k))
+            .unwrap_or(0);
+        let token: String = text[offset..]
+            .chars()
+            .take_while(|c| !c.is_whitespace())
+            .take(12)
+            .collect();
+        match last_key_before(&text[..offset]) {
+            Some(field) => SimError::Field {
+                field,
+                message: format!(
+                    "not a JSON value at line {} column {} (`{token}`; JSON has no NaN or \
+                     infinity): {e}",
+                    e.line(),
+                    e.column()
+                ),
+            },
+            None => SimError::Json(e.to_string()),
+        }
+    })
+}
+
+/// The last object key (`"key" :`) in `text`.
+fn last_key_before(text: &str) -> Option<String> {
+    let colon = text.rfind(':')?;
+    let before = text[..colon].trim_end();
+    let inner = before.strip_suffix('"')?;
+    let start = inner.rfind('"')?;
+    Some(inner[start + 1..].to_string())
+}
+
 /// Runs a scenario given as JSON. A scenario with `rig` is a stereo-rig task: it is not run
 /// here but reported as such (see [`is_rig_scenario`]) so the caller dispatches it.
 pub fn run_json(value: &Value) -> Result<SimOutput, SimError> {
