@@ -3,8 +3,26 @@
 
 mod planner_common;
 
-use planner_common::{scenario, track};
+use planner_common::{scenario, track, TrackRun};
 use viservo_control::planner::{build_plan, mezouar, GinfSource, PlannedSample};
+
+/// Prints a run's errors and asserts its largest tracking error and its final error (px).
+fn assert_tracked(name: &str, run: &TrackRun, max_px: f64, final_px: f64) {
+    println!(
+        "{name}: max tracking error {:.4} px, final {:.2e} px",
+        run.max_tracking_px, run.final_px
+    );
+    assert!(
+        run.max_tracking_px < max_px,
+        "{name}: {} px",
+        run.max_tracking_px
+    );
+    assert!(
+        run.final_px < final_px,
+        "{name}: final error {} px",
+        run.final_px
+    );
+}
 
 #[test]
 fn tracking_with_correct_intrinsics_is_sub_pixel() {
@@ -14,20 +32,7 @@ fn tracking_with_correct_intrinsics_is_sub_pixel() {
         let plan = build_plan(&sc.spec, &sc.ctx).unwrap();
         assert_eq!(plan.duration(), 10.0);
         let run = track(plan.as_ref(), &sc.ctx, sc.gain, sc.dt, 1.0);
-        println!(
-            "{name}: max tracking error {:.4} px, final {:.2e} px",
-            run.max_tracking_px, run.final_px
-        );
-        assert!(
-            run.max_tracking_px < 0.5,
-            "{name}: {} px",
-            run.max_tracking_px
-        );
-        assert!(
-            run.final_px < 1e-3,
-            "{name}: final error {} px",
-            run.final_px
-        );
+        assert_tracked(name, &run, 0.5, 1e-3);
     }
 }
 
@@ -43,12 +48,7 @@ fn tracking_with_bad_calibration_stays_within_ten_pixels() {
     assert_eq!(sc.ctx.depth_estimate, 1.2);
     let plan = build_plan(&sc.spec, &sc.ctx).unwrap();
     let run = track(plan.as_ref(), &sc.ctx, sc.gain, sc.dt, 3.0);
-    println!(
-        "bad calibration: max tracking error {:.3} px, final {:.2e} px",
-        run.max_tracking_px, run.final_px
-    );
-    assert!(run.max_tracking_px < 10.0, "{} px", run.max_tracking_px);
-    assert!(run.final_px < 0.05, "final error {} px", run.final_px);
+    assert_tracked("bad calibration, estimated G_inf", &run, 10.0, 0.05);
 }
 
 /// The done-when's bad-calibration bullet for both signs of the focal error, f-hat = f / 2
@@ -94,20 +94,7 @@ fn self_calibrated_ginf_tracks_within_ten_pixels_for_both_focal_errors() {
             }
         }
         let run = track(plan.as_ref(), &sc.ctx, sc.gain, sc.dt, 3.0);
-        println!(
-            "{name}: max tracking error {:.3} px, final {:.2e} px",
-            run.max_tracking_px, run.final_px
-        );
-        assert!(
-            run.max_tracking_px < 10.0,
-            "{name}: {} px",
-            run.max_tracking_px
-        );
-        assert!(
-            run.final_px < 0.05,
-            "{name}: final error {} px",
-            run.final_px
-        );
+        assert_tracked(name, &run, 10.0, 0.05);
     }
     // A planar target has no parallax epipole: nothing to calibrate from, `estimated` is used.
     let mut planar = scenario("mezouar_tracking_selfcalibrated_long_focal").ctx;

@@ -6,6 +6,7 @@
 //! image or go behind the camera during a run are reported, never a crash; bad input is an
 //! error naming its field.
 
+pub(crate) mod camera_spec;
 mod run;
 pub mod scenario;
 

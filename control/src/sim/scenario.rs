@@ -8,6 +8,7 @@ use serde_json::{Map, Value};
 use viservo_geometry::homography::Method;
 use viservo_geometry::{CameraIntrinsics, Pose, MAX_POINTS};
 
+use super::camera_spec::{CameraSpec, EstimateSpec, PoseSpec};
 use super::SimError;
 use crate::law::ibvs::InteractionAt;
 use crate::law::saturation::Saturation;
@@ -55,37 +56,6 @@ enum InteractionSpec {
     Current,
     Desired,
     Mean,
-}
-
-#[derive(Debug, Clone, Copy, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct CameraSpec {
-    fx: f64,
-    fy: f64,
-    cx: f64,
-    cy: f64,
-    width: f64,
-    height: f64,
-    #[serde(default)]
-    skew: f64,
-}
-
-#[derive(Debug, Clone, Copy, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct CameraEstimateSpec {
-    fx: f64,
-    fy: f64,
-    cx: f64,
-    cy: f64,
-    #[serde(default)]
-    skew: f64,
-}
-
-#[derive(Debug, Clone, Copy, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct PoseJson {
-    t: [f64; 3],
-    theta_u: [f64; 3],
 }
 
 #[derive(Debug, Clone, Copy, Deserialize)]
@@ -200,13 +170,9 @@ fn positive(field: &str, v: f64) -> Result<f64, SimError> {
 }
 
 fn pose(obj: &Map<String, Value>, name: &str) -> Result<Pose, SimError> {
-    let p: PoseJson = required(obj, name)?;
-    finite(name, &p.t)?;
-    finite(name, &p.theta_u)?;
-    Ok(Pose::from_translation_theta_u(
-        &Vector3::from(p.t),
-        &Vector3::from(p.theta_u),
-    ))
+    let p: PoseSpec = required(obj, name)?;
+    p.pose()
+        .ok_or_else(|| field_err(name, "value is not finite"))
 }
 
 impl Scenario {
@@ -222,19 +188,14 @@ impl Scenario {
         }
         let name: String = optional(obj, "name")?.unwrap_or_default();
         let cam: CameraSpec = required(obj, "camera")?;
-        finite(
-            "camera",
-            &[
-                cam.fx, cam.fy, cam.cx, cam.cy, cam.width, cam.height, cam.skew,
-            ],
-        )?;
-        let camera = CameraIntrinsics::new(cam.fx, cam.fy, cam.cx, cam.cy, cam.skew)
-            .map_err(|e| field_err("camera", e.to_string()))?;
+        finite("camera", &cam.values())?;
+        let camera = cam.intrinsics().map_err(|e| field_err("camera", e))?;
         positive("camera.width", cam.width)?;
         positive("camera.height", cam.height)?;
-        let est: CameraEstimateSpec = required(obj, "camera_estimate")?;
-        let camera_estimate = CameraIntrinsics::new(est.fx, est.fy, est.cx, est.cy, est.skew)
-            .map_err(|e| field_err("camera_estimate", e.to_string()))?;
+        let est: EstimateSpec = required(obj, "camera_estimate")?;
+        let camera_estimate = est
+            .intrinsics()
+            .map_err(|e| field_err("camera_estimate", e))?;
 
         let pts: Vec<[f64; 3]> = required(obj, "target_points")?;
         if pts.is_empty() || pts.len() > MAX_POINTS {

@@ -8,51 +8,15 @@ use serde::Deserialize;
 use serde_json::Value;
 use viservo_geometry::{CameraIntrinsics, Pose, MAX_POINTS};
 
+use crate::sim::camera_spec::{CameraSpec, EstimateSpec, PoseSpec};
 use crate::stereo::profile::VelocityProfile;
 use crate::stereo::sim::RigError;
 use crate::stereo::task::{TaskKind, TaskTiming};
 
-#[derive(Debug, Clone, Copy, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct CameraSpec {
-    fx: f64,
-    fy: f64,
-    cx: f64,
-    cy: f64,
-    width: f64,
-    height: f64,
-    #[serde(default)]
-    skew: f64,
-}
-
-#[derive(Debug, Clone, Copy, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct EstimateSpec {
-    fx: f64,
-    fy: f64,
-    cx: f64,
-    cy: f64,
-    #[serde(default)]
-    skew: f64,
-}
-
-#[derive(Debug, Clone, Copy, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct PoseSpec {
-    t: [f64; 3],
-    theta_u: [f64; 3],
-}
-
-impl PoseSpec {
-    fn pose(&self, field: &str) -> Result<Pose, RigError> {
-        if !self.t.iter().chain(&self.theta_u).all(|v| v.is_finite()) {
-            return Err(RigError::field(field, "not finite"));
-        }
-        Ok(Pose::from_translation_theta_u(
-            &Vector3::from(self.t),
-            &Vector3::from(self.theta_u),
-        ))
-    }
+/// A pose object of the rig scenario, or an error naming `field`.
+fn rig_pose(spec: &PoseSpec, field: &str) -> Result<Pose, RigError> {
+    spec.pose()
+        .ok_or_else(|| RigError::field(field, "not finite"))
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -201,17 +165,6 @@ pub struct RigScenario {
     pub seed: u64,
 }
 
-fn intrinsics(
-    field: &str,
-    fx: f64,
-    fy: f64,
-    cx: f64,
-    cy: f64,
-    skew: f64,
-) -> Result<CameraIntrinsics, RigError> {
-    CameraIntrinsics::new(fx, fy, cx, cy, skew).map_err(|e| RigError::field(field, &e.to_string()))
-}
-
 impl RigScenario {
     /// Parses and checks a scenario with a "rig" field.
     pub fn from_json(value: &Value) -> Result<Self, RigError> {
@@ -236,12 +189,16 @@ impl RigScenario {
             }
             cams.push(RigCamera {
                 name: c.name.clone(),
-                camera: intrinsics(&f("camera"), k.fx, k.fy, k.cx, k.cy, k.skew)?,
+                camera: k
+                    .intrinsics()
+                    .map_err(|m| RigError::field(&f("camera"), &m))?,
                 width: k.width,
                 height: k.height,
-                estimate: intrinsics(&f("camera_estimate"), e.fx, e.fy, e.cx, e.cy, e.skew)?,
-                mount: c.e_m_c.pose(&f("eMc"))?,
-                mount_estimate: c.e_m_c_estimate.pose(&f("eMc_estimate"))?,
+                estimate: e
+                    .intrinsics()
+                    .map_err(|m| RigError::field(&f("camera_estimate"), &m))?,
+                mount: rig_pose(&c.e_m_c, &f("eMc"))?,
+                mount_estimate: rig_pose(&c.e_m_c_estimate, &f("eMc_estimate"))?,
             });
         }
         let n = spec.target_points.len();
@@ -335,8 +292,8 @@ impl RigScenario {
                 .iter()
                 .map(|p| Vector3::from(*p))
                 .collect(),
-            initial: spec.initial_rig_pose.pose("initial_rig_pose")?,
-            desired: spec.desired_rig_pose.pose("desired_rig_pose")?,
+            initial: rig_pose(&spec.initial_rig_pose, "initial_rig_pose")?,
+            desired: rig_pose(&spec.desired_rig_pose, "desired_rig_pose")?,
             calibration_translations: translations.iter().map(|t| Vector3::from(*t)).collect(),
             calibration_frames: spec.affine_calibration.frames,
             task,
