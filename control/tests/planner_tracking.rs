@@ -51,24 +51,31 @@ fn tracking_with_bad_calibration_stays_within_ten_pixels() {
     assert_tracked("bad calibration, estimated G_inf", &run, 10.0, 0.05);
 }
 
-/// The done-when's bad-calibration bullet for both signs of the focal error, f-hat = f / 2
-/// and f-hat = 1.5 f (d-hat* = 2 d*, gain 3, 10 s), with G_inf from the images through the
-/// self-calibrated focal length (planner/selfcalib.rs): the images of the points off the plane
-/// determine the focal scale, so the plan is the true optimal path (the one G_inf known gives,
-/// within 1e-6 px) whatever the focal lengths of K-hat, and what is left of the tracking error
-/// is the lag of eq. 35 under the wrong L-hat (measured: 4.50 px and 6.99 px). With the
-/// paper's G_inf (Faugeras-Lustman with K-hat) f-hat = 1.5 f gives 12.3 px: see
-/// `estimated_ginf_leaves_an_error_floor_that_the_gain_does_not_remove`.
+/// The done-when's bad-calibration bullet for both signs of the focal error, f-hat = f / 2,
+/// f-hat = 1.5 f, and fx-hat = 1.5 fx with fy-hat = fy / 2 (d-hat* = 2 d*, gain 3, 10 s), with
+/// G_inf from the images through the self-calibrated focal lengths (planner/selfcalib.rs):
+/// the images of the points off the plane determine them, so the plan is the true optimal
+/// path (the one G_inf known gives, within 1e-6 px) whatever the focal lengths of K-hat, and
+/// what is left of the tracking error is the lag of eq. 35 under the wrong L-hat (measured:
+/// 4.50, 6.99 and 6.08 px). With the paper's G_inf (Faugeras-Lustman with K-hat) they give
+/// 5.15, 12.3 and 540 px: see `estimated_ginf_leaves_an_error_floor_that_the_gain_does_not_remove`.
 #[test]
 fn self_calibrated_ginf_tracks_within_ten_pixels_for_both_focal_errors() {
     for (name, f_hat) in [
-        ("mezouar_tracking_selfcalibrated_short_focal", 175.0),
-        ("mezouar_tracking_selfcalibrated_long_focal", 525.0),
+        (
+            "mezouar_tracking_selfcalibrated_short_focal",
+            (175.0, 175.0),
+        ),
+        ("mezouar_tracking_selfcalibrated_long_focal", (525.0, 525.0)),
+        (
+            "mezouar_tracking_selfcalibrated_opposite_focal",
+            (525.0, 175.0),
+        ),
     ] {
         let sc = scenario(name);
         assert_eq!(
             (sc.ctx.camera_estimate.fx, sc.ctx.camera_estimate.fy),
-            (f_hat, f_hat)
+            f_hat
         );
         assert_eq!((sc.ctx.camera.fx, sc.ctx.camera.fy), (350.0, 350.0));
         assert_eq!(sc.ctx.depth_estimate, 1.2);
@@ -104,6 +111,42 @@ fn self_calibrated_ginf_tracks_within_ten_pixels_for_both_focal_errors() {
     planar.initial_pixels =
         planner_common::project_all(&planar.camera, &planar.initial_pose, &planar.target_points);
     assert_eq!(mezouar::self_calibrated_camera(&planar).unwrap(), None);
+}
+
+/// The self-calibration is meant for clean images: with 0.05 px of noise (the IPC sim's level)
+/// on both images, over 10 seeds, the focal lengths found are within 10% of the true ones
+/// (measured: within 7%; with 0.5 px they can be 60% off, PLANNERS.md).
+#[test]
+fn self_calibrated_focal_lengths_with_a_twentieth_of_a_pixel_of_noise() {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+    let noise = Normal::new(0.0, 0.05).unwrap();
+    let mut worst = 0.0_f64;
+    for seed in 0..10u64 {
+        let mut ctx = scenario("mezouar_tracking_selfcalibrated_long_focal").ctx;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        for p in ctx
+            .initial_pixels
+            .iter_mut()
+            .chain(ctx.desired_pixels.iter_mut())
+        {
+            p.x += noise.sample(&mut rng);
+            p.y += noise.sample(&mut rng);
+        }
+        let found = mezouar::self_calibrated_camera(&ctx)
+            .unwrap()
+            .unwrap_or_else(|| panic!("seed {seed}: refused"));
+        worst = worst.max(
+            (found.fx / 350.0 - 1.0)
+                .abs()
+                .max((found.fy / 350.0 - 1.0).abs()),
+        );
+    }
+    println!(
+        "0.05 px of noise: focal lengths within {:.1}%",
+        worst * 100.0
+    );
+    assert!(worst < 0.1, "{worst}");
 }
 
 /// Where the paper's G_inf leaves the error: with f-hat = 1.5 f, G_inf from the decomposition
@@ -213,5 +256,5 @@ fn planner_scenario_files_run_in_the_simulator() {
         );
         count += 1;
     }
-    assert_eq!(count, 9);
+    assert_eq!(count, 10);
 }

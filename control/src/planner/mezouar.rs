@@ -185,14 +185,17 @@ type EstimatedCollineation = (
     Vec<Vector2<f64>>,
 );
 
-/// The Euclidean-scaled collineation G0 (pixels) of the reference plane, estimated from the
-/// images read with K-hat (H-hat = K-hat^-1 G K-hat), with its decomposition.
-fn estimate_collineation(
+/// H-hat, and the desired and current points normalised with K-hat.
+type NormalisedHomography = (Matrix3<f64>, Vec<Vector2<f64>>, Vec<Vector2<f64>>);
+
+/// The homography of the reference plane in K-hat-normalised coordinates (H-hat = K-hat^-1 G
+/// K-hat, at the estimator's scale), with the desired and current points normalised with K-hat.
+fn estimate_homography(
     cam: &CameraIntrinsics,
     desired_px: &[Vector2<f64>],
     current_px: &[Vector2<f64>],
     reference_points: Option<[usize; 3]>,
-) -> Result<EstimatedCollineation, ControlError> {
+) -> Result<NormalisedHomography, ControlError> {
     let md: Vec<Vector2<f64>> = desired_px
         .iter()
         .map(|p| cam.pixel_to_normalized(p))
@@ -209,7 +212,19 @@ fn estimate_collineation(
         ..Default::default()
     };
     let est = homography::estimate(&md, &mc, &opts)?;
-    let dec = decompose::decompose(&est.h, &md, &mc, None)?;
+    Ok((est.h, md, mc))
+}
+
+/// The Euclidean-scaled collineation G0 (pixels) of the reference plane, estimated from the
+/// images read with K-hat (H-hat = K-hat^-1 G K-hat), with its decomposition.
+fn estimate_collineation(
+    cam: &CameraIntrinsics,
+    desired_px: &[Vector2<f64>],
+    current_px: &[Vector2<f64>],
+    reference_points: Option<[usize; 3]>,
+) -> Result<EstimatedCollineation, ControlError> {
+    let (h, md, mc) = estimate_homography(cam, desired_px, current_px, reference_points)?;
+    let dec = decompose::decompose(&h, &md, &mc, None)?;
     let g0 = cam.matrix() * dec.h_normalized * cam.inverse_matrix();
     Ok((g0, dec, md, mc))
 }
@@ -308,23 +323,25 @@ pub fn image_setup(ctx: &PlanContext, ginf: GinfSource) -> Result<ImageSetup, Co
 /// K-hat with its focal lengths rescaled so that F = [e]x G0 of the two images becomes an
 /// essential matrix (`selfcalib`): e is the epipole of the parallax of the points off the
 /// reference plane ([`image_epipole`]), G0 the homography of the plane. `None` without
-/// parallax (planar target, pure rotation) or when the focal length is not observable.
+/// parallax (planar target, pure rotation) or when the focal lengths are not observable.
 pub fn self_calibrated_camera(ctx: &PlanContext) -> Result<Option<CameraIntrinsics>, ControlError> {
     let cam = &ctx.camera_estimate;
     let (kh, khinv) = (cam.matrix(), cam.inverse_matrix());
-    let (g0, _, md, mc) = estimate_collineation(
+    // The homography only: its decomposition with a wrong K-hat may fail, and F does not need
+    // the Euclidean scale.
+    let (h, md, mc) = estimate_homography(
         cam,
         &ctx.desired_pixels,
         &ctx.initial_pixels,
         ctx.reference_points,
     )?;
     let one_pixel = 1.0 / cam.fx.max(cam.fy);
-    let Some(e) = image_epipole(&(khinv * g0 * kh), &md, &mc, one_pixel) else {
+    let Some(e) = image_epipole(&h, &md, &mc, one_pixel) else {
         return Ok(None);
     };
-    let fundamental = (kh * e).cross_matrix() * g0;
-    Ok(super::selfcalib::focal_scale(&fundamental, cam)
-        .and_then(|s| super::selfcalib::scaled_camera(cam, s)))
+    let fundamental = (kh * e).cross_matrix() * kh * h * khinv;
+    Ok(super::selfcalib::focal_scales(&fundamental, cam)
+        .and_then(|(sx, sy)| super::selfcalib::scaled_camera(cam, sx, sy)))
 }
 
 fn image_setup_with(ctx: &PlanContext, ginf: GinfSource) -> Result<ImageSetup, ControlError> {

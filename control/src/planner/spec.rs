@@ -62,10 +62,10 @@ pub enum GinfSource {
     Estimated,
     /// From the true camera and the true poses (for tests of the K-independence).
     True,
-    /// From the images, with K-hat's focal lengths rescaled so that the epipolar geometry of
-    /// the points off the reference plane is Euclidean (`selfcalib`), then decomposed like
+    /// From the images, with K-hat's two focal lengths rescaled so that the epipolar geometry
+    /// of the points off the reference plane is Euclidean (`selfcalib`), then decomposed like
     /// `Estimated`: the plan no longer depends on the focal lengths of K-hat. Needs points off
-    /// the plane and a displacement where the focal length is observable; otherwise it is
+    /// the plane and a displacement where the focal lengths are observable; otherwise it is
     /// `Estimated`. Closed-form (`mezouar`) plans only.
     #[serde(rename = "selfcalibrated")]
     SelfCalibrated,
