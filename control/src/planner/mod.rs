@@ -4,7 +4,8 @@
 //! - [`mezouar`]: the closed-form collineation path of Mezouar-Chaumette (Sec. 3-5);
 //! - [`relay`]: the piecewise path through N+1 relay images and their retrieval (Sec. 7);
 //! - [`potential`]: potential-field planning with visibility and joint-limit constraints,
-//!   interpolated by a cubic B-spline ([`bspline`]) (Sec. 8).
+//!   interpolated by a cubic B-spline ([`bspline`]) (Sec. 8);
+//! - [`selfcalib`]: the focal lengths of K-hat from the two images, for `ginf: "selfcalibrated"`.
 //!
 //! Entry points: [`build_plan`] (the simulator) from a [`PlannerSpec`] (the scenario's
 //! `planner` object) and a [`PlanContext`]; [`build_plan_from_images`] (the daemon) from a
