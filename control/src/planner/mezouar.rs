@@ -185,14 +185,17 @@ type EstimatedCollineation = (
     Vec<Vector2<f64>>,
 );
 
-/// The Euclidean-scaled collineation G0 (pixels) of the reference plane, estimated from the
-/// images read with K-hat (H-hat = K-hat^-1 G K-hat), with its decomposition.
-fn estimate_collineation(
+/// H-hat, and the desired and current points normalised with K-hat.
+type NormalisedHomography = (Matrix3<f64>, Vec<Vector2<f64>>, Vec<Vector2<f64>>);
+
+/// The homography of the reference plane in K-hat-normalised coordinates (H-hat = K-hat^-1 G
+/// K-hat, at the estimator's scale), with the desired and current points normalised with K-hat.
+fn estimate_homography(
     cam: &CameraIntrinsics,
     desired_px: &[Vector2<f64>],
     current_px: &[Vector2<f64>],
     reference_points: Option<[usize; 3]>,
-) -> Result<EstimatedCollineation, ControlError> {
+) -> Result<NormalisedHomography, ControlError> {
     let md: Vec<Vector2<f64>> = desired_px
         .iter()
         .map(|p| cam.pixel_to_normalized(p))
@@ -209,7 +212,19 @@ fn estimate_collineation(
         ..Default::default()
     };
     let est = homography::estimate(&md, &mc, &opts)?;
-    let dec = decompose::decompose(&est.h, &md, &mc, None)?;
+    Ok((est.h, md, mc))
+}
+
+/// The Euclidean-scaled collineation G0 (pixels) of the reference plane, estimated from the
+/// images read with K-hat (H-hat = K-hat^-1 G K-hat), with its decomposition.
+fn estimate_collineation(
+    cam: &CameraIntrinsics,
+    desired_px: &[Vector2<f64>],
+    current_px: &[Vector2<f64>],
+    reference_points: Option<[usize; 3]>,
+) -> Result<EstimatedCollineation, ControlError> {
+    let (h, md, mc) = estimate_homography(cam, desired_px, current_px, reference_points)?;
+    let dec = decompose::decompose(&h, &md, &mc, None)?;
     let g0 = cam.matrix() * dec.h_normalized * cam.inverse_matrix();
     Ok((g0, dec, md, mc))
 }
@@ -287,7 +302,49 @@ fn point_tau(
 /// 4. w = n*^T K^-1 from Phi0 = gamma0 w (scale fixed by ||K-hat^T w|| = 1, i.e. a unit n-hat,
 ///    eq. 5-6), tau_i (eq. 27) and rho_i* = 1 / (tau_i + w x_i*) (from eq. 27 at t = 1; for a
 ///    point of the plane it is eq. 3, r / n^T m).
+///
+/// `SelfCalibrated` runs the same steps with the camera of [`self_calibrated_camera`].
 pub fn image_setup(ctx: &PlanContext, ginf: GinfSource) -> Result<ImageSetup, ControlError> {
+    match ginf {
+        GinfSource::SelfCalibrated => match self_calibrated_camera(ctx)? {
+            Some(cam) => image_setup_with(
+                &PlanContext {
+                    camera_estimate: cam,
+                    ..ctx.clone()
+                },
+                GinfSource::Estimated,
+            ),
+            None => image_setup_with(ctx, GinfSource::Estimated),
+        },
+        _ => image_setup_with(ctx, ginf),
+    }
+}
+
+/// K-hat with its focal lengths rescaled so that F = [e]x G0 of the two images becomes an
+/// essential matrix (`selfcalib`): e is the epipole of the parallax of the points off the
+/// reference plane ([`image_epipole`]), G0 the homography of the plane. `None` without
+/// parallax (planar target, pure rotation) or when the focal lengths are not observable.
+pub fn self_calibrated_camera(ctx: &PlanContext) -> Result<Option<CameraIntrinsics>, ControlError> {
+    let cam = &ctx.camera_estimate;
+    let (kh, khinv) = (cam.matrix(), cam.inverse_matrix());
+    // The homography only: its decomposition with a wrong K-hat may fail, and F does not need
+    // the Euclidean scale.
+    let (h, md, mc) = estimate_homography(
+        cam,
+        &ctx.desired_pixels,
+        &ctx.initial_pixels,
+        ctx.reference_points,
+    )?;
+    let one_pixel = 1.0 / cam.fx.max(cam.fy);
+    let Some(e) = image_epipole(&h, &md, &mc, one_pixel) else {
+        return Ok(None);
+    };
+    let fundamental = (kh * e).cross_matrix() * kh * h * khinv;
+    Ok(super::selfcalib::focal_scales(&fundamental, cam)
+        .and_then(|(sx, sy)| super::selfcalib::scaled_camera(cam, sx, sy)))
+}
+
+fn image_setup_with(ctx: &PlanContext, ginf: GinfSource) -> Result<ImageSetup, ControlError> {
     let cam = &ctx.camera_estimate;
     let (kh, khinv) = (cam.matrix(), cam.inverse_matrix());
     let (mut g0, dec, md, mc) = estimate_collineation(
@@ -318,16 +375,16 @@ pub fn image_setup(ctx: &PlanContext, ginf: GinfSource) -> Result<ImageSetup, Co
             g0 /= double_eigenvalue(&(inv * g0))?;
             gi
         }
-        GinfSource::Estimated if pure_rotation => {
+        GinfSource::Estimated | GinfSource::SelfCalibrated if pure_rotation => {
             // Eq. 23: K R0 K^-1 = G0 / det(G0)^(1/3); G0 itself is then at that scale.
             g0 = unit_determinant(&g0)?;
             g0
         }
-        GinfSource::Estimated if pure_translation => {
+        GinfSource::Estimated | GinfSource::SelfCalibrated if pure_translation => {
             g0 /= double_eigenvalue(&g0)?;
             Matrix3::identity()
         }
-        GinfSource::Estimated => {
+        GinfSource::Estimated | GinfSource::SelfCalibrated => {
             let pose = choose_candidate(&dec, lines_epipole.map(|e| khinv * e))?;
             kh * pose.rotation * khinv
         }
