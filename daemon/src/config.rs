@@ -167,6 +167,8 @@ pub struct Config {
     pub status: StatusSection,
     pub telemetry: TelemetrySection,
     pub library: LibrarySection,
+    /// The stereo rig's second camera, for Ruf-Horaud goals; absent = no stereo goals.
+    pub stereo: Option<crate::stereo::StereoSection>,
 }
 
 impl Default for ServiceSection {
@@ -411,6 +413,11 @@ impl Config {
         }
         if self.library.path.as_os_str().is_empty() {
             return bad("library.path", "must not be empty");
+        }
+        if let Some(st) = &self.stereo {
+            if let Err((field, reason)) = st.validate(c.id) {
+                return bad(field, &reason);
+            }
         }
         Ok(())
     }

@@ -71,6 +71,10 @@ pub struct ServoCycle {
     law_out: LawOutput,
     /// When the law (estimation inside it) returned this cycle (0 = it did not run).
     estimation_done_ns: u64,
+    /// The newest frame of the rig's other camera (stereo tasks) and when it was received.
+    held_second: FeatureFrame,
+    held_second_receive_ns: u64,
+    current_second: [Vector2<f64>; MAX_FRAME_POINTS],
 }
 
 impl ServoCycle {
@@ -85,6 +89,18 @@ impl ServoCycle {
             current: [Vector2::zeros(); MAX_FRAME_POINTS],
             law_out: LawOutput::default(),
             estimation_done_ns: 0,
+            held_second: FeatureFrame::EMPTY,
+            held_second_receive_ns: 0,
+            current_second: [Vector2::zeros(); MAX_FRAME_POINTS],
+        }
+    }
+
+    /// Keeps a frame of the stereo rig's other camera (any camera id but the served one),
+    /// taken at `receive_ns`; only a stereo task reads it. Call before [`ServoCycle::step`].
+    pub fn observe_second(&mut self, frame: &FeatureFrame, receive_ns: u64) {
+        if frame.camera_id != self.settings.camera_id {
+            self.held_second = *frame;
+            self.held_second_receive_ns = receive_ns;
         }
     }
 
@@ -191,7 +207,41 @@ impl ServoCycle {
             *slot = task.camera.pixel_to_normalized(&Vector2::new(p.u, p.v));
         }
         let n = task.n;
-        let result = task.step(input.cycle_start_ns, &self.current[..n], &mut self.law_out);
+        let result = match task.second {
+            None => task.step(input.cycle_start_ns, &self.current[..n], &mut self.law_out),
+            Some((second_id, second_camera)) => {
+                // A stereo task: the other camera's frame obeys the same rules.
+                if self.held_second_receive_ns == 0
+                    || self.held_second.camera_id != second_id
+                    || input
+                        .cycle_start_ns
+                        .saturating_sub(self.held_second_receive_ns)
+                        > self.settings.frame_timeout_ns
+                {
+                    return ScrewStatus::StaleFrame;
+                }
+                if let Err(status) = check_frame(&self.held_second) {
+                    return status;
+                }
+                let points = self.held_second.points();
+                for (slot, &id) in self.current_second.iter_mut().zip(task.ids()) {
+                    let Some(p) = points.iter().find(|p| p.id == id) else {
+                        return ScrewStatus::UnknownIds;
+                    };
+                    if !p.is_valid() {
+                        return ScrewStatus::TooFewPoints;
+                    }
+                    *slot = second_camera.pixel_to_normalized(&Vector2::new(p.u, p.v));
+                }
+                task.step_stereo(
+                    input.cycle_start_ns,
+                    self.held.sequence,
+                    &self.current[..n],
+                    &self.current_second[..n],
+                    &mut self.law_out,
+                )
+            }
+        };
         // The pipeline estimates and runs the law in one call; the law itself is a few
         // microseconds of the cycle, so this stamp closes "estimation".
         self.estimation_done_ns = viservo_protocol::monotonic_ns();
@@ -205,6 +255,9 @@ impl ServoCycle {
         if !out.screw.iter().all(|c| c.is_finite()) || !out.error_norm.is_finite() {
             // A law must never make the robot move on a NaN.
             return ScrewStatus::ControlFailed;
+        }
+        if let Some(status) = out.status {
+            return status;
         }
         if out.image_error_px.is_finite() && out.image_error_px < task.convergence_px {
             ScrewStatus::Converged

@@ -29,6 +29,8 @@ pub struct GoalHandler {
     view_receive_ns: u64,
     /// A view older than this is not used for planning.
     view_timeout_ns: u64,
+    /// The planning end of the active stereo task, if any.
+    stereo_planner: Option<crate::stereo::StereoPlanner>,
 }
 
 fn unix_ns() -> u64 {
@@ -62,6 +64,7 @@ impl GoalHandler {
             view: Box::new(FeatureFrame::EMPTY),
             view_receive_ns: 0,
             view_timeout_ns: 100_000_000,
+            stereo_planner: None,
         }
     }
 
@@ -85,6 +88,12 @@ impl GoalHandler {
         let fresh = self.view_receive_ns != 0
             && monotonic_ns().saturating_sub(self.view_receive_ns) <= self.view_timeout_ns;
         fresh.then_some(&*self.view)
+    }
+
+    /// Plans the active stereo task's calibration views if they have arrived (Ruf-Horaud
+    /// Sec. 2.4-5, tens of ms at most); true when a plan was sent back.
+    pub fn poll_planning(&mut self) -> bool {
+        self.stereo_planner.as_mut().is_some_and(|p| p.poll())
     }
 
     /// Drops the tasks the servo thread handed back (here, off the servo thread).
@@ -184,12 +193,19 @@ impl GoalHandler {
 
     fn activate(&mut self, op: u32, spec: &GoalSpec) -> Result<GoalResponse, Rejection> {
         let goal_id = unix_ns().max(self.last_goal_id + 1);
-        let task = build_task_from_view(spec, &self.defaults, goal_id, self.fresh_view())?;
+        let mut task = build_task_from_view(spec, &self.defaults, goal_id, self.fresh_view())?;
         let (n, law, planner) = (task.n, task.law_kind.name(), task.planner);
+        let stereo_planner = task.stereo_planner.take();
+        let stereo = task.second.is_some();
         self.collect_retired();
         self.send(Command::SetTask(Box::new(task)))?;
         self.last_goal_id = goal_id;
+        // The previous stereo task's planning end (if any) goes with its task.
+        self.stereo_planner = stereo_planner;
         let summary = match planner {
+            _ if stereo => format!(
+                "calibrating, then tracking the stereo task to {n} points with the {law} law"
+            ),
             viservo_protocol::PlannerKind::None => {
                 format!("servoing to {n} points with the {law} law")
             }

@@ -18,4 +18,6 @@ pub mod rate;
 pub mod rt;
 pub mod runtime;
 pub mod stats;
+pub mod stereo;
+pub mod stereo_task;
 pub mod task;

@@ -192,6 +192,8 @@ fn goal_loop(
             }
         }
         handler.collect_retired();
+        // A stereo task's calibration views, planned here off the servo thread.
+        handler.poll_planning();
         std::thread::sleep(Duration::from_millis(2));
     }
     Ok(())
@@ -349,6 +351,9 @@ fn servo_thread(
             if sample.camera_id == camera_id {
                 frame = *sample;
                 n_new += 1;
+            } else {
+                // The stereo rig's other camera (read by stereo tasks only).
+                cycle.observe_second(&sample, monotonic_ns());
             }
         }
         let receive_ns = monotonic_ns();

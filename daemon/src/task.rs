@@ -13,7 +13,7 @@ use viservo_geometry::CameraIntrinsics;
 use viservo_protocol::goal::INDEX_DEFAULT;
 use viservo_protocol::{
     EstimatorKind, FeatureFrame, GoalSpec, InteractionKind, LawKind, MezouarCriterion, PlannerKind,
-    RejectCode, MAX_FRAME_POINTS,
+    RejectCode, ScrewStatus, MAX_FRAME_POINTS,
 };
 
 use crate::config::{Config, Estimator};
@@ -38,6 +38,9 @@ pub struct LawOutput {
     pub t_over_d: [f64; 3],
     pub normal: [f64; 3],
     pub pose_valid: bool,
+    /// The status the law chose (a stereo task's `Calibrating` / `Planning`, or `Ok` while a
+    /// path is still running); `None` = the cycle decides from `image_error_px`.
+    pub status: Option<ScrewStatus>,
 }
 
 /// A control law as the servo cycle sees it. `step` must not allocate, lock, log or block.
@@ -54,6 +57,23 @@ pub trait ServoLaw: Send {
     /// The set-points s*(t) of the last step when they differ from the goal (a plan).
     fn planned(&self) -> Option<&viservo_control::planner::PlannedSample> {
         None
+    }
+
+    /// One step of a stereo law from both cameras' current points (normalised with each
+    /// camera's K-hat, in the goal's order); `sequence` is the first camera's frame sequence
+    /// (a rest view averages distinct frames). Monocular laws refuse it.
+    fn step_stereo(
+        &mut self,
+        _now_ns: u64,
+        _sequence: u64,
+        _left: &[Vector2<f64>],
+        _right: &[Vector2<f64>],
+        _out: &mut LawOutput,
+    ) -> Result<(), ControlError> {
+        Err(ControlError::InvalidParameter {
+            name: "law",
+            reason: "not a stereo law",
+        })
     }
 }
 
@@ -113,6 +133,8 @@ pub struct TaskDefaults {
     pub image_size: (f64, f64),
     /// Seconds along a plan when the goal gives none.
     pub planner_duration_s: f64,
+    /// The rig's second camera (`[stereo]`), for Ruf-Horaud goals.
+    pub stereo: Option<crate::stereo::StereoDefaults>,
 }
 
 impl TaskDefaults {
@@ -138,6 +160,7 @@ impl TaskDefaults {
             max_angular: cfg.safety.max_angular,
             image_size: (c.width, c.height),
             planner_duration_s: cfg.control.planner_duration_s,
+            stereo: cfg.stereo.as_ref().map(|s| s.defaults()).transpose()?,
         })
     }
 }
@@ -157,6 +180,10 @@ pub struct Task {
     pub convergence_px: f64,
     /// K-hat, to normalise measured pixels.
     pub camera: CameraIntrinsics,
+    /// A stereo task's second camera: its id and K-hat (its frames carry the same ids).
+    pub second: Option<(u32, CameraIntrinsics)>,
+    /// A stereo task's planning end, taken by the goal thread before the hand-over.
+    pub stereo_planner: Option<crate::stereo::StereoPlanner>,
     law: Box<dyn ServoLaw>,
 }
 
@@ -191,8 +218,22 @@ impl Task {
             goal_px,
             convergence_px,
             camera,
+            second: None,
+            stereo_planner: None,
             law,
         })
+    }
+
+    /// One stereo law step (see [`ServoLaw::step_stereo`]).
+    pub fn step_stereo(
+        &mut self,
+        now_ns: u64,
+        sequence: u64,
+        left: &[Vector2<f64>],
+        right: &[Vector2<f64>],
+        out: &mut LawOutput,
+    ) -> Result<(), ControlError> {
+        self.law.step_stereo(now_ns, sequence, left, right, out)
     }
 
     /// One law step (see [`ServoLaw::step`]).
@@ -220,7 +261,7 @@ impl Task {
 }
 
 /// A numeric option: `<= 0` means the default, NaN/infinity is refused.
-fn option_or(value: f64, default: f64, field: &str) -> Result<f64, Rejection> {
+pub(crate) fn option_or(value: f64, default: f64, field: &str) -> Result<f64, Rejection> {
     if !value.is_finite() {
         return Err(Rejection::new(
             RejectCode::InvalidValue,
@@ -441,6 +482,21 @@ pub fn build_task_from_view(
                 saturation,
                 goal: goal_image,
             })
+        }
+        (LawKind::RufHoraud, _) => {
+            let common = crate::stereo::CommonOptions {
+                gain,
+                depth,
+                convergence_px,
+                duration_s: option_or(
+                    o.planner_duration_s,
+                    defaults.planner_duration_s,
+                    "planner_duration_s",
+                )?,
+                saturation,
+            };
+                // The stereo task carries its own law, second camera and planning end.
+            return crate::stereo::build_stereo_task(spec, defaults, goal_id, &goal_px[..n], &common);
         }
         (LawKind::Ibvs, planner) => {
             let request = PlanRequest {

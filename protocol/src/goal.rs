@@ -52,9 +52,17 @@ pub enum LawKind {
     Pbvs = 1,
     /// 2 1/2 D (Malis eq. 63), fed by the homography pipeline.
     Law25d = 2,
+    /// A Ruf-Horaud task of the stereo rig (affine calibration, planning, stacked-IBVS
+    /// tracking of both cameras' set-points); its parameters are [`GoalSpec::stereo`].
+    RufHoraud = 3,
 }
 
-wire_enum!(LawKind { Ibvs = 0, Pbvs = 1, Law25d = 2 });
+wire_enum!(LawKind {
+    Ibvs = 0,
+    Pbvs = 1,
+    Law25d = 2,
+    RufHoraud = 3
+});
 
 impl LawKind {
     /// FORMAT.md spelling.
@@ -63,6 +71,7 @@ impl LawKind {
             LawKind::Ibvs => "ibvs",
             LawKind::Pbvs => "pbvs",
             LawKind::Law25d => "2.5d",
+            LawKind::RufHoraud => "ruf-horaud",
         }
     }
 }
@@ -127,6 +136,91 @@ pub enum MezouarCriterion {
 }
 
 wire_enum!(MezouarCriterion { Energy = 0, Acceleration = 1 });
+
+/// The Ruf-Horaud task of a stereo goal (Ruf-Horaud Sec. 5).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u32)]
+pub enum StereoTaskKind {
+    /// Straight-line translation of the centre point, orientation unchanged.
+    Translation = 0,
+    /// Rotation about the start position of the centre point, then the translation.
+    RotationFirst = 1,
+    /// The translation, then the rotation about the goal position of the centre point.
+    RotationLast = 2,
+}
+
+wire_enum!(StereoTaskKind {
+    Translation = 0,
+    RotationFirst = 1,
+    RotationLast = 2
+});
+
+impl StereoTaskKind {
+    /// FORMAT.md spelling (`task.type` of a rig scenario).
+    pub const fn name(self) -> &'static str {
+        match self {
+            StereoTaskKind::Translation => "translation",
+            StereoTaskKind::RotationFirst => "rotation-first",
+            StereoTaskKind::RotationLast => "rotation-last",
+        }
+    }
+}
+
+/// Velocity profile of a stereo task (Ruf-Horaud eq. 34).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u32)]
+pub enum StereoProfileKind {
+    /// Constant speed along the path.
+    Constant = 0,
+    /// Accelerate / cruise / decelerate (Ruf-Horaud Fig. 7), fractions `accel` and `decel`.
+    Trapezoid = 1,
+}
+
+wire_enum!(StereoProfileKind {
+    Constant = 0,
+    Trapezoid = 1
+});
+
+/// Parameters of a Ruf-Horaud stereo goal (law [`LawKind::RufHoraud`]); ignored by the other
+/// laws. The duration of the path is [`GoalOptions::planner_duration_s`].
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("viservo::StereoOptions")]
+#[repr(C)]
+pub struct StereoOptions {
+    /// [`StereoTaskKind`].
+    pub task: u32,
+    /// Feature id of the centre point of the R-T decomposition (Sec. 4.3), seen by both
+    /// cameras; [`INDEX_DEFAULT`] = the first goal point.
+    pub centre_id: u32,
+    /// [`StereoProfileKind`].
+    pub profile: u32,
+    pub _reserved: u32,
+    /// Fractions of each phase spent accelerating / decelerating (trapezoid), each in [0, 1],
+    /// accel + decel <= 1.
+    pub accel: f64,
+    pub decel: f64,
+    /// Fraction of the duration spent rotating (rotation tasks), in (0, 1); <= 0 = 0.5.
+    pub rotation_fraction: f64,
+}
+
+impl StereoOptions {
+    /// Translation task about the first goal point, trapezoid 0.25 / 0.25, rotation half.
+    pub const DEFAULT: StereoOptions = StereoOptions {
+        task: StereoTaskKind::Translation as u32,
+        centre_id: INDEX_DEFAULT,
+        profile: StereoProfileKind::Trapezoid as u32,
+        _reserved: 0,
+        accel: 0.25,
+        decel: 0.25,
+        rotation_fraction: 0.0,
+    };
+}
+
+impl Default for StereoOptions {
+    fn default() -> Self {
+        Self::DEFAULT
+    }
+}
 
 /// Why a goal request was rejected ([`RejectCode::None`] when accepted).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -295,6 +389,11 @@ pub struct GoalSpec {
     pub goal: ImagePoints,
     /// Intermediate images, in the order they are to be reached.
     pub relays: [ImagePoints; MAX_RELAY_IMAGES],
+    /// The desired image of the rig's other camera (camera id 1 when `camera_id` is 0), same
+    /// feature ids as `goal`; used by the stereo law only (empty otherwise).
+    pub goal_second: ImagePoints,
+    /// Parameters of the stereo law.
+    pub stereo: StereoOptions,
     /// Free UTF-8 text (how the goal was taught, the pose, ...), NUL-padded.
     pub metadata: [u8; METADATA_LEN],
 }
@@ -307,6 +406,8 @@ impl GoalSpec {
         options: GoalOptions::DEFAULT,
         goal: ImagePoints::EMPTY,
         relays: [ImagePoints::EMPTY; MAX_RELAY_IMAGES],
+        goal_second: ImagePoints::EMPTY,
+        stereo: StereoOptions::DEFAULT,
         metadata: [0; METADATA_LEN],
     };
 

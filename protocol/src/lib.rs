@@ -29,7 +29,8 @@ pub use error::ProtocolError;
 pub use frame::{FeatureFrame, FeaturePoint};
 pub use goal::{
     EstimatorKind, GoalOp, GoalOptions, GoalRequest, GoalResponse, GoalSpec, ImagePoints,
-    InteractionKind, LawKind, MezouarCriterion, PlannerKind, RejectCode,
+    InteractionKind, LawKind, MezouarCriterion, PlannerKind, RejectCode, StereoOptions,
+    StereoProfileKind, StereoTaskKind,
 };
 pub use screw::{ScrewStatus, VelocityScrew};
 pub use services::{ServiceLimits, ServiceNames, DEFAULT_PREFIX};
@@ -38,7 +39,9 @@ pub use status::{CycleStats, DaemonState, DaemonStatus, ScheduleMode};
 
 /// Version of the wire format; every payload carries it in its first field. A receiver
 /// rejects (or reports) a payload whose version differs.
-pub const PROTOCOL_VERSION: u32 = 1;
+/// 2: goals carry the second camera's image and the stereo options (`GoalSpec::goal_second`,
+/// `GoalSpec::stereo`), and the screw statuses `Calibrating` / `Planning`.
+pub const PROTOCOL_VERSION: u32 = 2;
 /// Feature points per frame and per goal image.
 pub const MAX_FRAME_POINTS: usize = 64;
 /// Relay (intermediate) images a goal may carry.

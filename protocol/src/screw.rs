@@ -6,7 +6,8 @@ use crate::{wire_enum, PROTOCOL_VERSION};
 
 /// Why the screw has the value it has. Every status other than [`ScrewStatus::Ok`] comes with
 /// an all-zero screw (the robot must stop), except [`ScrewStatus::Converged`], whose screw is
-/// the (small) law output at the goal.
+/// the (small) law output at the goal, and [`ScrewStatus::Calibrating`], whose screw is the
+/// commanded calibration translation of a stereo task.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[repr(u32)]
 pub enum ScrewStatus {
@@ -33,6 +34,11 @@ pub enum ScrewStatus {
     Converged = 9,
     /// The control law failed (singular interaction matrix, invalid parameter).
     ControlFailed = 10,
+    /// A stereo task is calibrating the plane at infinity (Ruf-Horaud Sec. 4.1): the screw is
+    /// the commanded calibration translation (or zero while the rig rests for its views).
+    Calibrating = 11,
+    /// A stereo task waits for its plan (computed off the servo thread): zero screw.
+    Planning = 12,
 }
 
 wire_enum!(ScrewStatus {
@@ -47,6 +53,8 @@ wire_enum!(ScrewStatus {
     ShuttingDown = 8,
     Converged = 9,
     ControlFailed = 10,
+    Calibrating = 11,
+    Planning = 12,
 });
 
 impl ScrewStatus {
@@ -64,12 +72,18 @@ impl ScrewStatus {
             ScrewStatus::ShuttingDown => "shutting down",
             ScrewStatus::Converged => "converged",
             ScrewStatus::ControlFailed => "control failed",
+            ScrewStatus::Calibrating => "calibrating",
+            ScrewStatus::Planning => "planning",
         }
     }
 
-    /// True for the statuses that force a zero screw.
+    /// True for the statuses that force a zero screw (a calibration translation is a
+    /// commanded motion, so `Calibrating` carries the law's screw).
     pub const fn forces_zero(self) -> bool {
-        !matches!(self, ScrewStatus::Ok | ScrewStatus::Converged)
+        !matches!(
+            self,
+            ScrewStatus::Ok | ScrewStatus::Converged | ScrewStatus::Calibrating
+        )
     }
 }
 

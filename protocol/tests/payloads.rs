@@ -17,9 +17,11 @@ fn payload_sizes_and_alignments_are_fixed() {
     assert_eq!(
         size_of::<GoalSpec>(),
         16 + size_of::<GoalOptions>()
-            + (1 + MAX_RELAY_IMAGES) * size_of::<ImagePoints>()
+            + (2 + MAX_RELAY_IMAGES) * size_of::<ImagePoints>()
+            + size_of::<StereoOptions>()
             + METADATA_LEN
     );
+    assert_eq!(size_of::<StereoOptions>(), 4 * 4 + 3 * 8);
     assert_eq!(size_of::<CycleStats>(), 15 * 8);
     assert_eq!(
         size_of::<DaemonStatus>(),
@@ -86,9 +88,17 @@ fn wire_enums_round_trip_and_reject_unknown_values() {
     for s in DaemonState::ALL {
         assert_eq!(DaemonState::from_u32(s.as_u32()), Some(*s));
     }
-    assert_eq!(ScrewStatus::from_u32(11), None);
+    assert_eq!(ScrewStatus::from_u32(13), None);
     assert_eq!(GoalOp::from_u32(0), None);
-    assert_eq!(LawKind::from_u32(3), None);
+    assert_eq!(LawKind::from_u32(4), None);
+    for k in StereoTaskKind::ALL {
+        assert_eq!(StereoTaskKind::from_u32(k.as_u32()), Some(*k));
+    }
+    assert_eq!(StereoTaskKind::from_u32(3), None);
+    assert_eq!(StereoProfileKind::from_u32(2), None);
+    // A calibration translation is a commanded motion; waiting for the plan holds the robot.
+    assert!(!ScrewStatus::Calibrating.forces_zero());
+    assert!(ScrewStatus::Planning.forces_zero());
     assert_eq!(SimOp::from_u32(99), None);
     assert!(ScrewStatus::StaleFrame.forces_zero());
     assert!(!ScrewStatus::Ok.forces_zero());
@@ -146,6 +156,17 @@ fn goal_spec_bytes_round_trip() {
     ])
     .unwrap();
     spec.options.gain = 0.7;
+    spec.options.law = LawKind::RufHoraud.as_u32();
+    spec.goal_second = ImagePoints::from_points(&[
+        FeaturePoint::new(3, 90.5, 201.0),
+        FeaturePoint::new(9, -3.0, 2.0),
+    ])
+    .unwrap();
+    spec.stereo.task = StereoTaskKind::RotationLast.as_u32();
+    spec.stereo.centre_id = 9;
+    spec.stereo.accel = 0.1;
+    spec.stereo.decel = 0.3;
+    spec.stereo.rotation_fraction = 0.4;
     spec.metadata = text::encode("taught at pose A").unwrap();
     let bytes = spec.as_bytes().to_vec();
     assert_eq!(bytes.len(), size_of::<GoalSpec>());

@@ -20,5 +20,8 @@ pub use law::{
 };
 pub use profile::VelocityProfile;
 pub use scenario::{RigCamera, RigScenario, Tracking, TrackingDepth};
-pub use sim::{run_rig_scenario, PreparedTask, RigError, RigRunOutput, RigSummary};
+pub use sim::{
+    plan_from_views, run_rig_scenario, MeasuredViews, PreparedTask, RigError, RigRunOutput,
+    RigSummary,
+};
 pub use task::{StereoSetpoints, StereoTask, TaskKind, TaskTiming};

@@ -22,7 +22,7 @@ use crate::stereo::law::{
     camera_twist_from_effector, stereo_ibvs, CameraFeatures, DepthTriangulator, StereoIbvsConfig,
 };
 use crate::stereo::scenario::{RigScenario, TrackingDepth};
-use crate::stereo::task::{StereoSetpoints, StereoTask, TaskKind};
+use crate::stereo::task::{StereoSetpoints, StereoTask, TaskKind, TaskTiming};
 
 /// Why a rig scenario could not be run.
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -253,27 +253,6 @@ fn prepare_with(scenario: &RigScenario, sensor: &mut Sensor) -> Result<PreparedT
         sensor.observe_mean(1, &pose, scenario.calibration_frames, &mut r)?;
         views.push((l, r));
     }
-    // The rig is rigid: every view constrains the same F (as many views as fit MAX_POINTS).
-    let (mut all_l, mut all_r) = (Vec::new(), Vec::new());
-    for (l, r) in views.iter().take((MAX_POINTS / n).max(1)) {
-        all_l.extend_from_slice(l);
-        all_r.extend_from_slice(r);
-    }
-    let fundamental =
-        eight_point(&all_l, &all_r).map_err(RigError::geometry("fundamental matrix"))?;
-    let pair =
-        CameraPair::from_fundamental(&fundamental).map_err(RigError::geometry("camera pair"))?;
-    let start = triangulate(&pair, &views[0].0, &views[0].1)?;
-    let mut translations = Vec::with_capacity(views.len() - 1);
-    for (l, r) in &views[1..] {
-        let moved = triangulate(&pair, l, r)?;
-        translations.push(
-            estimate_displacement(&start, &moved)
-                .map_err(RigError::geometry("calibration displacement"))?,
-        );
-    }
-    let calibration = calibrate_plane_at_infinity(&translations)
-        .map_err(RigError::geometry("plane at infinity"))?;
     // The taught goal images: noise-free projections at the goal pose.
     let (mut goal_left, mut goal_right) = (vec![Vector2::zeros(); n], vec![Vector2::zeros(); n]);
     for (i, x) in scenario.target_points.iter().enumerate() {
@@ -285,7 +264,6 @@ fn prepare_with(scenario: &RigScenario, sensor: &mut Sensor) -> Result<PreparedT
             .observe(1, &scenario.desired, x, None)
             .ok_or_else(behind)?;
     }
-    let goal = triangulate(&pair, &goal_left, &goal_right)?;
     // The centre point is observed like a feature (a marked point) at the start.
     let behind = || RigError::field("task.centre", "the centre point is behind a camera");
     let cl = sensor
@@ -294,12 +272,89 @@ fn prepare_with(scenario: &RigScenario, sensor: &mut Sensor) -> Result<PreparedT
     let cr = sensor
         .observe_point(1, &scenario.initial, &scenario.centre)
         .ok_or_else(behind)?;
+    let measured = MeasuredViews {
+        views: &views,
+        start_view: 0,
+        goal_left: &goal_left,
+        goal_right: &goal_right,
+        centre: (cl, cr),
+    };
+    plan_from_views(&measured, scenario.task, scenario.timing)
+}
+
+/// What the rig measured before a task: the rest views of the affine calibration and the goal.
+#[derive(Debug, Clone, Copy)]
+pub struct MeasuredViews<'a> {
+    /// (left, right) images of the target points (believed-normalised, same order in every
+    /// view) at rest: view 0, then one after each commanded pure translation of the rig.
+    pub views: &'a [(Vec<Vector2<f64>>, Vec<Vector2<f64>>)],
+    /// The view the task starts from (where the rig is when tracking begins).
+    pub start_view: usize,
+    /// The goal images, same points and order.
+    pub goal_left: &'a [Vector2<f64>],
+    pub goal_right: &'a [Vector2<f64>],
+    /// The centre point's images (left, right) at the start view.
+    pub centre: (Vector2<f64>, Vector2<f64>),
+}
+
+/// Perception and planning from measured views (the simulator's teleported views or the
+/// daemon's rest views): F from all views (Sec. 2.4; the rig is rigid, so every view constrains
+/// the same F), the canonical pair, the plane at infinity from the displacements view 0 ->
+/// view k, which are pure translations (Sec. 4.1), the start, goal and centre reconstructions
+/// and the task (Sec. 4.3-5).
+pub fn plan_from_views(
+    measured: &MeasuredViews,
+    kind: TaskKind,
+    timing: TaskTiming,
+) -> Result<PreparedTask, RigError> {
+    let views = measured.views;
+    if views.len() < 2 || measured.start_view >= views.len() {
+        return Err(RigError::field(
+            "affine_calibration.translations",
+            "needs at least one translation view and a start view among the views",
+        ));
+    }
+    let n = views[0].0.len();
+    if n == 0
+        || views.iter().any(|(l, r)| l.len() != n || r.len() != n)
+        || measured.goal_left.len() != n
+        || measured.goal_right.len() != n
+    {
+        return Err(RigError::field(
+            "views",
+            "every view and the goal must have the same points in both cameras",
+        ));
+    }
+    let (mut all_l, mut all_r) = (Vec::new(), Vec::new());
+    for (l, r) in views.iter().take((MAX_POINTS / n).max(1)) {
+        all_l.extend_from_slice(l);
+        all_r.extend_from_slice(r);
+    }
+    let fundamental =
+        eight_point(&all_l, &all_r).map_err(RigError::geometry("fundamental matrix"))?;
+    let pair =
+        CameraPair::from_fundamental(&fundamental).map_err(RigError::geometry("camera pair"))?;
+    let origin = triangulate(&pair, &views[0].0, &views[0].1)?;
+    let mut translations = Vec::with_capacity(views.len() - 1);
+    for (l, r) in &views[1..] {
+        let moved = triangulate(&pair, l, r)?;
+        translations.push(
+            estimate_displacement(&origin, &moved)
+                .map_err(RigError::geometry("calibration displacement"))?,
+        );
+    }
+    let calibration = calibrate_plane_at_infinity(&translations)
+        .map_err(RigError::geometry("plane at infinity"))?;
+    let (sl, sr) = &views[measured.start_view];
+    let start = triangulate(&pair, sl, sr)?;
+    let goal = triangulate(&pair, measured.goal_left, measured.goal_right)?;
+    let (cl, cr) = measured.centre;
     let centre = pair
         .triangulate(&cl, &cr)
         .map_err(RigError::geometry("centre point"))?;
     let task = StereoTask::plan(
-        scenario.task,
-        scenario.timing,
+        kind,
+        timing,
         &pair,
         &calibration.plane_at_infinity,
         &start,
@@ -312,8 +367,8 @@ fn prepare_with(scenario: &RigScenario, sensor: &mut Sensor) -> Result<PreparedT
         pair,
         calibration,
         task,
-        goal_left,
-        goal_right,
+        goal_left: measured.goal_left.to_vec(),
+        goal_right: measured.goal_right.to_vec(),
     })
 }
 
