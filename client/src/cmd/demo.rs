@@ -18,10 +18,13 @@ use viservo_geometry::{so3, Pose};
 use viservo_protocol::services;
 use viservo_protocol::{
     monotonic_ns, FeatureFrame, GoalRequest, GoalSpec, ImagePoints, LawKind, PlannerKind, PoseWire,
-    ScrewStatus, SimOp, VelocityScrew,
+    ScrewStatus, SimOp, StereoTaskKind, VelocityScrew,
 };
 
-use crate::cmd::goal::{apply_options, print_response, spec_from_frame, GoalOptionArgs};
+use crate::cmd::goal::{
+    apply_options, apply_stereo_options, print_response, spec_from_frame, valid_points,
+    GoalOptionArgs,
+};
 use crate::ipc::{pose_from_wire, pose_to_wire, pose_wire_from_args, Ipc, NotRunning};
 use crate::plots::{self, RunSeries};
 
@@ -35,7 +38,8 @@ pub struct Args {
     /// Print the summary as one JSON object.
     #[arg(long)]
     pub json: bool,
-    /// The sim's configuration (its start pose is the taught goal) [config/sim.toml].
+    /// The sim's configuration (its start pose is the taught goal) [config/sim.toml;
+    /// config/sim-stereo.toml with --law ruf-horaud].
     #[arg(long)]
     pub sim_config: Option<PathBuf>,
     /// The daemon's base configuration; the demo overrides its prefix, camera (the sim's,
@@ -98,6 +102,12 @@ pub struct Summary {
     /// The law and planner the daemon ran (FORMAT.md spellings).
     pub law: String,
     pub planner: String,
+    /// The Ruf-Horaud task (law ruf-horaud), else empty.
+    pub task: String,
+    /// The sim's true final pose against the taught goal pose: distance of the optical
+    /// centres (m) and the rotation left (deg).
+    pub true_final_distance_m: f64,
+    pub true_final_rotation_deg: f64,
 }
 
 pub fn run(args: Args) -> Result<i32> {
@@ -110,8 +120,13 @@ pub fn run(args: Args) -> Result<i32> {
     });
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
-    let sim_cfg = locate_config(args.sim_config.as_deref(), "sim.toml")?
-        .context("config/sim.toml not found: pass --sim-config")?;
+    let sim_name = if is_stereo(&args) {
+        "sim-stereo.toml"
+    } else {
+        "sim.toml"
+    };
+    let sim_cfg = locate_config(args.sim_config.as_deref(), sim_name)?
+        .with_context(|| format!("config/{sim_name} not found: pass --sim-config"))?;
     let daemon_base = locate_config(args.daemon_config.as_deref(), "daemon.toml")?;
     let sim_path = write_sim_config(&sim_cfg, &args, &prefix)?;
     let daemon_path = write_daemon_config(daemon_base.as_deref(), &sim_cfg, &args, &prefix)?;
@@ -166,6 +181,16 @@ fn print_summary(s: &Summary) {
     println!(
         "  cycle latency (receive -> publish) p50 {:.1} us  p99 {:.1} us  max {:.1} us   deadline misses {}   over budget {}   allocations in cycles {}",
         s.latency_p50_us, s.latency_p99_us, s.latency_max_us, s.deadline_misses, s.over_budget, s.allocations_in_cycles
+    );
+    println!(
+        "  true final pose: {:.2} mm, {:.3} deg from the goal{}",
+        s.true_final_distance_m * 1e3,
+        s.true_final_rotation_deg,
+        if s.task.is_empty() {
+            String::new()
+        } else {
+            format!("   ruf-horaud task {}", s.task)
+        }
     );
     for p in &s.plots {
         println!("  plot: {}", p.display());
@@ -267,6 +292,18 @@ fn write_daemon_config(
     );
     if let Some(r) = args.rate {
         section(&mut t, "schedule")?.insert("rate_hz".into(), r.into());
+    }
+    if let Some(st) = sim_t.get("stereo").and_then(|s| s.as_table()) {
+        // The rig's second camera as the sim has it (a calibrated rig, like [camera]).
+        let cam1 = st.get("camera").and_then(|c| c.as_table()).unwrap_or(cam);
+        let dst = section(&mut t, "stereo")?;
+        for key in ["fx", "fy", "cx", "cy", "skew"] {
+            if let Some(v) = cam1.get(key) {
+                dst.insert(key.into(), v.clone());
+            }
+        }
+        let rig = st.get("c0_m_c1").context("sim [stereo] has no c0_m_c1")?;
+        dst.insert("c0_m_c1".into(), rig.clone());
     }
     let path = args.out.join("daemon.toml");
     std::fs::write(&path, toml::to_string(&t)?)
@@ -374,6 +411,31 @@ fn retry<T>(timeout: Duration, mut f: impl FnMut() -> Result<T>) -> Result<T> {
     }
 }
 
+/// True when the demo runs a Ruf-Horaud stereo task.
+fn is_stereo(args: &Args) -> bool {
+    args.options.law.as_deref() == Some("ruf-horaud")
+}
+
+/// The default displacement c*Mc of a stereo task's start: a pure translation for the
+/// translation task (it keeps the orientation), 25 deg and 17 cm for the rotation tasks.
+pub fn stereo_displacement(task: StereoTaskKind) -> Pose {
+    let t = Vector3::new(0.08, -0.05, -0.15);
+    match task {
+        StereoTaskKind::Translation => Pose::from_translation_theta_u(&t, &Vector3::zeros()),
+        _ => {
+            let axis = Vector3::new(0.3, -0.5, 0.8).normalize();
+            Pose::from_translation_theta_u(&t, &(axis * 25f64.to_radians()))
+        }
+    }
+}
+
+/// The second camera's goal image as a spec of its own (for [`max_pixel_error`]).
+fn second_goal(spec: &GoalSpec) -> GoalSpec {
+    let mut s = *spec;
+    s.goal = spec.goal_second;
+    s
+}
+
 /// Largest pixel distance between a view and the goal over the goal's points (a goal point
 /// missing from the view counts as infinite).
 pub fn max_pixel_error(view: &FeatureFrame, goal: &GoalSpec) -> f64 {
@@ -409,6 +471,19 @@ fn servo(args: &Args, prefix: &str) -> Result<Summary> {
     );
     let goal_pose = pose_from_wire(&taught.pose);
     let mut spec = spec_from_frame(&taught.frames[0], "demo: taught at the sim's start pose")?;
+    let stereo = is_stereo(args);
+    if stereo {
+        anyhow::ensure!(
+            taught.n_frames == 2,
+            "law ruf-horaud needs the sim's stereo rig ([stereo] in the sim config)"
+        );
+        spec.goal_second = valid_points(&taught.frames[1])?;
+        apply_stereo_options(&mut spec.stereo, &args.options)?;
+        if args.options.duration.is_none() {
+            // The calibration takes a few seconds of its own; the path then runs 6 s.
+            spec.options.planner_duration_s = 6.0;
+        }
+    }
     // Defaults of the demo: 2.5D, gain 1 (the daemon saturates the screw), d-hat* = the taught
     // depth of the target origin, 0.5 px threshold; each overridable by a flag.
     spec.options.gain = 1.0;
@@ -418,9 +493,11 @@ fn servo(args: &Args, prefix: &str) -> Result<Summary> {
     let planner = PlannerKind::from_u32(spec.options.planner).unwrap_or(PlannerKind::None);
     let threshold = spec.options.convergence_px;
 
+    let task = StereoTaskKind::from_u32(spec.stereo.task).unwrap_or(StereoTaskKind::Translation);
     // Move away: the start pose, checked to show every goal point.
     let start = match &args.start {
         Some(v) => pose_from_wire(&pose_wire_from_args(v)?),
+        None if stereo => start_pose(&goal_pose, &stereo_displacement(task)),
         None => start_pose(&goal_pose, &default_displacement()),
     };
     let shown = ipc.sim_request(SimOp::RenderAtPose, pose_to_wire(&start))?;
@@ -434,6 +511,12 @@ fn servo(args: &Args, prefix: &str) -> Result<Summary> {
         visible.is_finite(),
         "a goal point is not visible from the start pose"
     );
+    if stereo {
+        anyhow::ensure!(
+            shown.n_frames == 2 && max_pixel_error(&shown.frames[1], &second_goal(&spec)).is_finite(),
+            "a goal point is not visible by camera 1 from the start pose"
+        );
+    }
     let displacement = goal_pose.compose(&start.inverse()); // c*Mc
     if planner == PlannerKind::Relay {
         // One relay image, taken half-way (half the translation and half the rotation of the
@@ -583,7 +666,15 @@ fn servo(args: &Args, prefix: &str) -> Result<Summary> {
 
     // Ground truth: the noise-free view at the sim's true pose against the goal.
     let truth = ipc.sim_request(SimOp::RenderCurrent, PoseWire::default())?;
-    let true_error = max_pixel_error(&truth.frames[0], &spec);
+    let mut true_error = max_pixel_error(&truth.frames[0], &spec);
+    if stereo {
+        let second = truth
+            .frames()
+            .get(1)
+            .map_or(f64::INFINITY, |f| max_pixel_error(f, &second_goal(&spec)));
+        true_error = true_error.max(second);
+    }
+    let residual = goal_pose.compose(&pose_from_wire(&truth.pose).inverse());
     let status = ipc.status(Duration::from_secs(2)).unwrap_or(first_status);
     let stop = ipc.goal_request(GoalRequest::new(viservo_protocol::GoalOp::Stop));
     if let Err(e) = stop {
@@ -617,6 +708,13 @@ fn servo(args: &Args, prefix: &str) -> Result<Summary> {
             .map_or("?", |l| l.name())
             .into(),
         planner: planner.name().into(),
+        task: if stereo {
+            task.name().into()
+        } else {
+            String::new()
+        },
+        true_final_distance_m: residual.translation.norm(),
+        true_final_rotation_deg: so3::angle(&residual.rotation).to_degrees(),
     })
 }
 

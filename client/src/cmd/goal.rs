@@ -10,7 +10,7 @@ use viservo_protocol::text;
 use viservo_protocol::{
     EstimatorKind, FeatureFrame, FeaturePoint, GoalOp, GoalOptions, GoalRequest, GoalResponse,
     GoalSpec, ImagePoints, InteractionKind, LawKind, MezouarCriterion, PlannerKind, PoseWire,
-    SimOp, DEFAULT_PREFIX, MAX_RELAY_IMAGES,
+    SimOp, StereoOptions, StereoProfileKind, StereoTaskKind, DEFAULT_PREFIX, MAX_RELAY_IMAGES,
 };
 
 use crate::ipc::{exit_code, pose_wire_from_args, Ipc};
@@ -18,7 +18,8 @@ use crate::ipc::{exit_code, pose_wire_from_args, Ipc};
 /// Law and planner options shared by `goal`, `library add` and `demo`.
 #[derive(clap::Args, Debug, Clone, Default)]
 pub struct GoalOptionArgs {
-    /// Control law: ibvs, pbvs or 2.5d [2.5d; ibvs with a planner, which only it tracks].
+    /// Control law: ibvs, pbvs, 2.5d or ruf-horaud (the stereo rig's tasks) [2.5d; ibvs with a
+    /// planner, which only it tracks].
     #[arg(long)]
     pub law: Option<String>,
     /// Planner: none, mezouar, potential or relay [none].
@@ -45,6 +46,24 @@ pub struct GoalOptionArgs {
     /// Image error (px) under which the task counts as converged [daemon default].
     #[arg(long)]
     pub converge_px: Option<f64>,
+    /// Ruf-Horaud task (law ruf-horaud): translation, rotation-first or rotation-last
+    /// [translation].
+    #[arg(long)]
+    pub task: Option<String>,
+    /// Ruf-Horaud velocity profile: trapezoid or constant [trapezoid].
+    #[arg(long)]
+    pub profile: Option<String>,
+    /// Fractions of each phase accelerating / decelerating (trapezoid) [0.25 / 0.25].
+    #[arg(long)]
+    pub accel: Option<f64>,
+    #[arg(long)]
+    pub decel: Option<f64>,
+    /// Fraction of the duration spent rotating (rotation tasks) [0.5].
+    #[arg(long)]
+    pub rotation_fraction: Option<f64>,
+    /// Feature id of the Ruf-Horaud centre point [the first goal point].
+    #[arg(long)]
+    pub centre_id: Option<u32>,
 }
 
 /// Where the goal image comes from.
@@ -137,9 +156,15 @@ pub fn build_spec(ipc: &Ipc, source: &GoalSource, options: &GoalOptionArgs) -> R
             p.theta_u[1],
             p.theta_u[2]
         );
-        spec_from_frame(frame, &meta)?
+        let mut spec = spec_from_frame(frame, &meta)?;
+        if let Some(second) = answer.frames().get(1) {
+            // A stereo rig: the other camera's view is the second goal image.
+            spec.goal_second = valid_points(second)?;
+        }
+        spec
     };
     apply_options(&mut spec.options, options)?;
+    apply_stereo_options(&mut spec.stereo, options)?;
     Ok(spec)
 }
 
@@ -257,6 +282,7 @@ pub fn spec_from_goal_file(file: &GoalFile) -> Result<GoalSpec> {
         depth: o.depth_estimate,
         duration: o.duration,
         converge_px: o.converge_px,
+        ..Default::default()
     };
     apply_options(&mut spec.options, &flags)?;
     if let Some(c) = o.control_point {
@@ -281,6 +307,49 @@ fn parse_name<T: Copy>(what: &str, value: &str, table: &[(&str, T)]) -> Result<T
         })
 }
 
+/// The valid points of a frame (a point outside the view cannot be a goal).
+pub fn valid_points(frame: &FeatureFrame) -> Result<ImagePoints> {
+    let pts: Vec<FeaturePoint> = frame
+        .points()
+        .iter()
+        .filter(|p| p.is_valid())
+        .copied()
+        .collect();
+    Ok(ImagePoints::from_points(&pts)?)
+}
+
+/// Writes the Ruf-Horaud options into `s`; absent flags keep the defaults.
+pub fn apply_stereo_options(s: &mut StereoOptions, a: &GoalOptionArgs) -> Result<()> {
+    if let Some(v) = &a.task {
+        let t = [
+            ("translation", StereoTaskKind::Translation),
+            ("rotation-first", StereoTaskKind::RotationFirst),
+            ("rotation-last", StereoTaskKind::RotationLast),
+        ];
+        s.task = parse_name("task", v, &t)?.as_u32();
+    }
+    if let Some(v) = &a.profile {
+        let t = [
+            ("trapezoid", StereoProfileKind::Trapezoid),
+            ("constant", StereoProfileKind::Constant),
+        ];
+        s.profile = parse_name("profile", v, &t)?.as_u32();
+    }
+    if let Some(v) = a.accel {
+        s.accel = v;
+    }
+    if let Some(v) = a.decel {
+        s.decel = v;
+    }
+    if let Some(v) = a.rotation_fraction {
+        s.rotation_fraction = v;
+    }
+    if let Some(v) = a.centre_id {
+        s.centre_id = v;
+    }
+    Ok(())
+}
+
 /// Writes the named options into `o`; absent flags keep the daemon's defaults.
 pub fn apply_options(o: &mut GoalOptions, a: &GoalOptionArgs) -> Result<()> {
     if let Some(v) = &a.law {
@@ -288,6 +357,7 @@ pub fn apply_options(o: &mut GoalOptions, a: &GoalOptionArgs) -> Result<()> {
             ("ibvs", LawKind::Ibvs),
             ("pbvs", LawKind::Pbvs),
             ("2.5d", LawKind::Law25d),
+            ("ruf-horaud", LawKind::RufHoraud),
         ];
         o.law = parse_name("law", v, &t)?.as_u32();
     }
