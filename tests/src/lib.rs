@@ -177,9 +177,15 @@ impl World {
     /// Runs `viservo demo --json` at 250 Hz with the repository's configs and `extra` flags,
     /// asserts it exited 0 with a converged summary, and returns that summary.
     pub fn demo_json(&self, extra: &[&str]) -> serde_json::Value {
+        self.demo_json_with_sim("config/sim.toml", extra)
+    }
+
+    /// [`World::demo_json`] with another sim configuration (a path under the workspace root,
+    /// e.g. "config/sim-stereo.toml").
+    pub fn demo_json_with_sim(&self, sim_config: &str, extra: &[&str]) -> serde_json::Value {
         let root = workspace_root();
         let out = self.dir.join("out");
-        let sim_cfg = root.join("config/sim.toml");
+        let sim_cfg = root.join(sim_config);
         let mut args = vec![
             "demo".to_string(),
             "--json".into(),
