@@ -2,6 +2,7 @@
 //! fresh, held, invalid and stale frames, under the counting global allocator.
 
 mod common;
+mod rig;
 
 use common::*;
 use viservo_daemon::alloc_count::{
@@ -140,4 +141,50 @@ fn every_law_and_planner_cycle_allocates_nothing() {
         );
         assert_eq!(moving, 400, "{name}: the law ran on every cycle");
     }
+}
+
+/// A Ruf-Horaud stereo task through all its phases — calibration rests and moves, the
+/// hand-over of the views, waiting for the plan, tracking (rotation-last, the longest path
+/// map) — with both cameras' frames: no cycle allocates. The planning itself runs outside the
+/// counted regions, as on the goal thread.
+#[test]
+fn stereo_task_cycles_allocate_nothing() {
+    use viservo_daemon::task::{build_task, TaskDefaults};
+    let cfg = rig::rig_config();
+    let defaults = TaskDefaults::from_config(&cfg).unwrap();
+    let spec = rig::goal_at(&rig::goal_pose(), viservo_protocol::StereoTaskKind::RotationLast);
+    let mut task = Box::new(build_task(&spec, &defaults, 3).unwrap());
+    let mut planner = task.stereo_planner.take().unwrap();
+    let mut cycle = new_cycle();
+    cycle.set_task(task);
+    let mut pose = viservo_geometry::Pose::from_translation_theta_u(
+        &nalgebra::Vector3::new(-0.05, 0.04, 0.72),
+        &nalgebra::Vector3::new(-0.1, 0.2, -0.35),
+    );
+    let mut statuses = [0usize; 16];
+    let before = on_this_thread();
+    for k in 0..6000u64 {
+        let now = 1_000_000 + k * 1_000_000;
+        let [left, right] = rig::render(&pose, k + 1, now);
+        let screw: VelocityScrew = counted(|| {
+            cycle.observe_second(&right, now);
+            step(&mut cycle, now, Some(&left))
+        });
+        statuses[screw.status as usize] += 1;
+        planner.poll();
+        pose = integrate(&pose, &screw.screw, 1e-3);
+    }
+    let allocations = on_this_thread() - before;
+    assert_eq!(allocations, 0, "the stereo cycles allocated {allocations} times");
+    for s in [
+        ScrewStatus::Calibrating,
+        ScrewStatus::Planning,
+        ScrewStatus::Ok,
+    ] {
+        assert!(statuses[s as usize] > 0, "no {s:?} cycle: {statuses:?}");
+    }
+    assert!(
+        statuses[ScrewStatus::Ok as usize] > 2000,
+        "tracking ran: {statuses:?}"
+    );
 }
