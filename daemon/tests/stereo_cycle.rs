@@ -230,3 +230,79 @@ fn stereo_config_errors_name_their_field() {
         }
     }
 }
+
+#[test]
+fn a_rig_that_does_not_move_fails_its_calibration_with_zero_screws_and_the_loop_goes_on() {
+    // The commanded translations are never executed (the robot is held): every rest view is
+    // the same, so the plane at infinity cannot be calibrated (Sec. 4.1 needs translations).
+    let cfg = rig_config();
+    let defaults = TaskDefaults::from_config(&cfg).unwrap();
+    let spec = goal_at(&goal_pose(), StereoTaskKind::Translation);
+    let mut task = Box::new(build_task(&spec, &defaults, 7).unwrap());
+    let mut planner = task.stereo_planner.take().unwrap();
+    let mut cycle = new_cycle();
+    cycle.set_task(task);
+    let held = Pose::from_translation_theta_u(&Vector3::new(0.05, 0.0, 0.7), &Vector3::zeros());
+    let mut last = None;
+    let mut moved = false;
+    for k in 0..3000u64 {
+        let now = 1_000_000 + k * 1_000_000;
+        let [l, r] = render(&held, k + 1, now);
+        cycle.observe_second(&r, now);
+        let s = step(&mut cycle, now, Some(&l));
+        moved |= s.status() == Some(ScrewStatus::Calibrating) && s.screw != [0.0; 6];
+        planner.poll();
+        last = Some(s);
+    }
+    assert!(moved, "the calibration commanded its translations");
+    let last = last.unwrap();
+    // The geometry of the plan failed: the estimation-failed status, zero screw, every cycle.
+    assert_eq!(last.status(), Some(ScrewStatus::EstimationFailed));
+    assert_eq!(last.screw, [0.0; 6]);
+}
+
+#[test]
+fn a_stereo_goal_round_trips_through_the_library_and_activates() {
+    use crossbeam::channel::bounded;
+    use viservo_daemon::goals::{Command, GoalHandler};
+    use viservo_daemon::library::Library;
+    use viservo_protocol::{GoalOp, GoalRequest};
+    let dir = std::env::temp_dir().join(format!("viservo-c-stereo-lib-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let path = dir.join("goals.sqlite");
+    let mut spec = goal_at(&goal_pose(), StereoTaskKind::RotationFirst);
+    spec.stereo.accel = 0.2;
+    spec.stereo.decel = 0.3;
+    spec.stereo.centre_id = 4;
+    let defaults = TaskDefaults::from_config(&rig_config()).unwrap();
+    {
+        let (tx, _rx) = bounded(4);
+        let (_rtx, rrx) = bounded(4);
+        let mut h = GoalHandler::new(defaults, Library::open(&path).unwrap(), tx, rrx);
+        let add = h.handle(&GoalRequest {
+            spec,
+            ..GoalRequest::library(GoalOp::LibraryAdd, "stereo").unwrap()
+        });
+        assert!(add.is_accepted(), "{}", add.reason());
+    }
+    // Reopened (a restart): byte for byte, then activated as a stereo task.
+    let (tx, rx) = bounded(4);
+    let (_rtx, rrx) = bounded(4);
+    let mut h = GoalHandler::new(defaults, Library::open(&path).unwrap(), tx, rrx);
+    let show = h.handle(&GoalRequest::library(GoalOp::LibraryShow, "stereo").unwrap());
+    assert_eq!(show.spec.as_bytes(), spec.as_bytes());
+    let act = h.handle(&GoalRequest::library(GoalOp::LibraryActivate, "stereo").unwrap());
+    assert!(act.is_accepted(), "{}", act.reason());
+    match rx.try_recv() {
+        Ok(Command::SetTask(t)) => {
+            assert_eq!(t.law_kind, viservo_protocol::LawKind::RufHoraud);
+            assert_eq!(t.second.map(|s| s.0), Some(1));
+            // The planning end stayed with the goal thread.
+            assert!(t.stereo_planner.is_none());
+        }
+        _ => panic!("no task was sent"),
+    }
+    // Nothing to plan before the servo thread sends its views.
+    assert!(!h.poll_planning());
+    let _ = std::fs::remove_dir_all(&dir);
+}
