@@ -117,8 +117,14 @@ impl StereoSection {
                 format!("{n} translations: 2..={MAX_TRANSLATIONS} are accepted"),
             ));
         }
-        let d: Vec<Vector3<f64>> = self.translations.iter().map(|t| Vector3::from(*t)).collect();
-        if d.iter().any(|t| !t.iter().all(|v| v.is_finite()) || t.norm() < 1e-3) {
+        let d: Vec<Vector3<f64>> = self
+            .translations
+            .iter()
+            .map(|t| Vector3::from(*t))
+            .collect();
+        if d.iter()
+            .any(|t| !t.iter().all(|v| v.is_finite()) || t.norm() < 1e-3)
+        {
             return Err((
                 "stereo.translations",
                 "each translation must be finite and at least 1 mm".into(),

@@ -495,8 +495,14 @@ pub fn build_task_from_view(
                 )?,
                 saturation,
             };
-                // The stereo task carries its own law, second camera and planning end.
-            return crate::stereo::build_stereo_task(spec, defaults, goal_id, &goal_px[..n], &common);
+            // The stereo task carries its own law, second camera and planning end.
+            return crate::stereo::build_stereo_task(
+                spec,
+                defaults,
+                goal_id,
+                &goal_px[..n],
+                &common,
+            );
         }
         (LawKind::Ibvs, planner) => {
             let request = PlanRequest {

@@ -152,7 +152,10 @@ fn stereo_task_cycles_allocate_nothing() {
     use viservo_daemon::task::{build_task, TaskDefaults};
     let cfg = rig::rig_config();
     let defaults = TaskDefaults::from_config(&cfg).unwrap();
-    let spec = rig::goal_at(&rig::goal_pose(), viservo_protocol::StereoTaskKind::RotationLast);
+    let spec = rig::goal_at(
+        &rig::goal_pose(),
+        viservo_protocol::StereoTaskKind::RotationLast,
+    );
     let mut task = Box::new(build_task(&spec, &defaults, 3).unwrap());
     let mut planner = task.stereo_planner.take().unwrap();
     let mut cycle = new_cycle();
@@ -175,7 +178,10 @@ fn stereo_task_cycles_allocate_nothing() {
         pose = integrate(&pose, &screw.screw, 1e-3);
     }
     let allocations = on_this_thread() - before;
-    assert_eq!(allocations, 0, "the stereo cycles allocated {allocations} times");
+    assert_eq!(
+        allocations, 0,
+        "the stereo cycles allocated {allocations} times"
+    );
     for s in [
         ScrewStatus::Calibrating,
         ScrewStatus::Planning,

@@ -20,6 +20,8 @@ struct Run {
     statuses: Vec<ScrewStatus>,
     converged_at: Option<usize>,
     max_calibration_rotation: f64,
+    /// (seconds since tracking began, c0Mo) of every tracking cycle.
+    tracking: Vec<(f64, Pose)>,
 }
 
 /// Runs the closed loop at 1 kHz for `seconds`; the goal side polls for planning every cycle.
@@ -27,7 +29,10 @@ fn run(spec: &GoalSpec, start: &Pose, seconds: f64) -> Run {
     let cfg = rig_config();
     let defaults = TaskDefaults::from_config(&cfg).unwrap();
     let mut task = Box::new(build_task(spec, &defaults, 7).unwrap());
-    let mut planner = task.stereo_planner.take().expect("a stereo task has a planner");
+    let mut planner = task
+        .stereo_planner
+        .take()
+        .expect("a stereo task has a planner");
     let mut cycle: ServoCycle = new_cycle();
     cycle.set_task(task);
     let dt = 1e-3;
@@ -35,6 +40,8 @@ fn run(spec: &GoalSpec, start: &Pose, seconds: f64) -> Run {
     let mut statuses = Vec::new();
     let mut converged_at = None;
     let mut max_calibration_rotation: f64 = 0.0;
+    let mut tracking = Vec::new();
+    let mut tracking_start = None;
     for k in 0..(seconds / dt) as usize {
         let now = 1_000_000 + k as u64 * 1_000_000;
         let [l, r] = render(&pose, k as u64 + 1, now);
@@ -48,6 +55,10 @@ fn run(spec: &GoalSpec, start: &Pose, seconds: f64) -> Run {
             let rot = so3::angle(&start.compose(&pose.inverse()).rotation);
             max_calibration_rotation = max_calibration_rotation.max(rot);
         }
+        if matches!(status, ScrewStatus::Ok | ScrewStatus::Converged) {
+            let t0 = *tracking_start.get_or_insert(k);
+            tracking.push(((k - t0) as f64 * dt, pose));
+        }
         if status == ScrewStatus::Converged && converged_at.is_none() {
             converged_at = Some(k);
         }
@@ -59,6 +70,55 @@ fn run(spec: &GoalSpec, start: &Pose, seconds: f64) -> Run {
         statuses,
         converged_at,
         max_calibration_rotation,
+        tracking,
+    }
+}
+
+/// The centre point (target point 0, the default centre) in camera 0's frame.
+fn centre_in_camera(pose: &Pose) -> Vector3<f64> {
+    pose.transform_point(&rig::target()[0])
+}
+
+/// The path properties of Ruf-Horaud Sec. 5 on the tracked rig (the plan lasts 4 s, half of it
+/// rotating): a translation keeps the orientation and moves the centre point on a straight
+/// line; a rotation-first (-last) rotation keeps the centre point where it starts (ends).
+fn check_path(task: StereoTaskKind, tracking: &[(f64, Pose)]) -> f64 {
+    let (duration, half) = (4.0, 2.0);
+    let at = |t: f64| {
+        tracking
+            .iter()
+            .find(|(s, _)| *s >= t)
+            .map(|(_, p)| *p)
+            .unwrap()
+    };
+    let path = |a: f64, b: f64| tracking.iter().filter(move |(t, _)| *t >= a && *t <= b);
+    match task {
+        StereoTaskKind::Translation => {
+            let (p0, p1) = (at(0.0), at(duration));
+            let (a, b) = (centre_in_camera(&p0), centre_in_camera(&p1));
+            let mut worst: f64 = 0.0;
+            for (_, p) in path(0.0, duration) {
+                let rot = so3::angle(&p0.compose(&p.inverse()).rotation).to_degrees();
+                assert!(rot < 0.2, "the translation task rotated by {rot} deg");
+                worst = worst.max(common::distance_to_segment(&centre_in_camera(p), &a, &b));
+            }
+            worst
+        }
+        StereoTaskKind::RotationFirst | StereoTaskKind::RotationLast => {
+            let (a, b) = if task == StereoTaskKind::RotationFirst {
+                (0.0, half)
+            } else {
+                (half, duration)
+            };
+            let fixed = centre_in_camera(&at(if task == StereoTaskKind::RotationFirst {
+                0.0
+            } else {
+                duration
+            }));
+            path(a, b)
+                .map(|(_, p)| (centre_in_camera(p) - fixed).norm())
+                .fold(0.0, f64::max)
+        }
     }
 }
 
@@ -66,6 +126,13 @@ fn check(task: StereoTaskKind, start: Pose) {
     let goal = goal_pose();
     let spec = goal_at(&goal, task);
     let out = run(&spec, &start, 12.0);
+    let deviation = check_path(task, &out.tracking);
+    eprintln!("{task:?}: centre deviation {:.3} mm", deviation * 1e3);
+    // At gain 4 the tracking lag of the stacked IBVS dominates (it scales as 1/gain).
+    assert!(
+        deviation < 3e-3,
+        "{task:?}: the centre point deviates {deviation} m"
+    );
     // Calibration, then planning, then tracking, then convergence, in this order.
     let order: Vec<_> = out
         .statuses

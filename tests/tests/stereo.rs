@@ -23,7 +23,11 @@ fn stereo_task_converges(name: &str, task: &str, start_rotation_deg: f64) {
     // Ground truth from the sim: the rig ends at the goal pose.
     let d = s["true_final_distance_m"].as_f64().unwrap();
     let a = s["true_final_rotation_deg"].as_f64().unwrap();
-    assert!(d < 3e-3, "{task}: the rig ends {:.2} mm from the goal", d * 1e3);
+    assert!(
+        d < 3e-3,
+        "{task}: the rig ends {:.2} mm from the goal",
+        d * 1e3
+    );
     assert!(a < 0.2, "{task}: the rig ends {a:.3} deg from the goal");
 }
 

@@ -485,8 +485,10 @@ fn servo(args: &Args, prefix: &str) -> Result<Summary> {
         }
     }
     // Defaults of the demo: 2.5D, gain 1 (the daemon saturates the screw), d-hat* = the taught
-    // depth of the target origin, 0.5 px threshold; each overridable by a flag.
-    spec.options.gain = 1.0;
+    // depth of the target origin, 0.5 px threshold; each overridable by a flag. The stereo
+    // tasks track a moving set-point: gain 4 keeps the tracking lag of the stacked IBVS to
+    // about a millimetre (it scales as 1/gain).
+    spec.options.gain = if stereo { 4.0 } else { 1.0 };
     spec.options.depth_estimate = goal_pose.translation.z;
     spec.options.convergence_px = 0.5;
     apply_options(&mut spec.options, &args.options)?;
@@ -513,7 +515,8 @@ fn servo(args: &Args, prefix: &str) -> Result<Summary> {
     );
     if stereo {
         anyhow::ensure!(
-            shown.n_frames == 2 && max_pixel_error(&shown.frames[1], &second_goal(&spec)).is_finite(),
+            shown.n_frames == 2
+                && max_pixel_error(&shown.frames[1], &second_goal(&spec)).is_finite(),
             "a goal point is not visible by camera 1 from the start pose"
         );
     }

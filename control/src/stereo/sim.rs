@@ -282,12 +282,15 @@ fn prepare_with(scenario: &RigScenario, sensor: &mut Sensor) -> Result<PreparedT
     plan_from_views(&measured, scenario.task, scenario.timing)
 }
 
+/// One stereo view: the (left, right) images of the target points.
+pub type StereoView = (Vec<Vector2<f64>>, Vec<Vector2<f64>>);
+
 /// What the rig measured before a task: the rest views of the affine calibration and the goal.
 #[derive(Debug, Clone, Copy)]
 pub struct MeasuredViews<'a> {
     /// (left, right) images of the target points (believed-normalised, same order in every
     /// view) at rest: view 0, then one after each commanded pure translation of the rig.
-    pub views: &'a [(Vec<Vector2<f64>>, Vec<Vector2<f64>>)],
+    pub views: &'a [StereoView],
     /// The view the task starts from (where the rig is when tracking begins).
     pub start_view: usize,
     /// The goal images, same points and order.

@@ -6,7 +6,9 @@ use nalgebra::Vector3;
 use viservo_daemon::config::Config;
 use viservo_daemon::stereo::StereoSection;
 use viservo_geometry::{CameraIntrinsics, Pose};
-use viservo_protocol::{FeatureFrame, FeaturePoint, GoalSpec, ImagePoints, LawKind, StereoTaskKind};
+use viservo_protocol::{
+    FeatureFrame, FeaturePoint, GoalSpec, ImagePoints, LawKind, StereoTaskKind,
+};
 
 /// A non-planar target (the projective reconstruction needs depth), ids 0..12.
 pub fn target() -> Vec<Vector3<f64>> {
@@ -33,7 +35,7 @@ pub fn rig_config() -> Config {
     let mut cfg = Config::default();
     cfg.camera.fx = 350.0;
     cfg.camera.fy = 350.0;
-    cfg.control.gain = 1.0;
+    cfg.control.gain = 4.0;
     cfg.safety.max_linear = 0.3;
     cfg.stereo = Some(StereoSection {
         camera_id: 1,
