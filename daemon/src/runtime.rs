@@ -405,7 +405,11 @@ fn servo_thread(
         }
         if !matches!(
             status,
-            ScrewStatus::Ok | ScrewStatus::Converged | ScrewStatus::NoGoal
+            ScrewStatus::Ok
+                | ScrewStatus::Converged
+                | ScrewStatus::NoGoal
+                | ScrewStatus::Calibrating
+                | ScrewStatus::Planning
         ) {
             shared.last_fault.store(status.as_u32(), Relaxed);
             shared.last_fault_ns.store(screw.publish_ns, Relaxed);
