@@ -220,6 +220,14 @@ pub struct FileOptions {
     pub reference_points: Option<[u32; 3]>,
     pub max_linear: Option<f64>,
     pub max_angular: Option<f64>,
+    /// Ruf-Horaud (law ruf-horaud): as the flags `--task`, `--profile`, `--accel`, `--decel`,
+    /// `--rotation-fraction`, `--centre-id`.
+    pub task: Option<String>,
+    pub profile: Option<String>,
+    pub accel: Option<f64>,
+    pub decel: Option<f64>,
+    pub rotation_fraction: Option<f64>,
+    pub centre_id: Option<u32>,
 }
 
 /// The goal file format.
@@ -229,6 +237,9 @@ pub struct GoalFile {
     #[serde(default)]
     pub camera_id: u32,
     pub points: Vec<FilePoint>,
+    /// The stereo rig's other camera's goal image, same ids (law ruf-horaud).
+    #[serde(default)]
+    pub points_second: Vec<FilePoint>,
     #[serde(default)]
     pub relays: Vec<Vec<FilePoint>>,
     #[serde(default)]
@@ -282,9 +293,16 @@ pub fn spec_from_goal_file(file: &GoalFile) -> Result<GoalSpec> {
         depth: o.depth_estimate,
         duration: o.duration,
         converge_px: o.converge_px,
-        ..Default::default()
+        task: o.task.clone(),
+        profile: o.profile.clone(),
+        accel: o.accel,
+        decel: o.decel,
+        rotation_fraction: o.rotation_fraction,
+        centre_id: o.centre_id,
     };
     apply_options(&mut spec.options, &flags)?;
+    apply_stereo_options(&mut spec.stereo, &flags)?;
+    spec.goal_second = image_points(&file.points_second, "points_second")?;
     if let Some(c) = o.control_point {
         spec.options.control_point = c;
     }
@@ -441,6 +459,37 @@ mod tests {
     }
 
     #[test]
+    fn a_stereo_goal_file_carries_both_images_and_the_task() {
+        let json = r#"{"points": [{"id": 3, "u": 100.5, "v": 200.0}],
+            "points_second": [{"id": 3, "u": 80.0, "v": 201.0}],
+            "options": {"law": "ruf-horaud", "task": "rotation-last", "profile": "trapezoid",
+                        "accel": 0.1, "decel": 0.2, "rotation_fraction": 0.4, "centre_id": 3}}"#;
+        let file: GoalFile = serde_json::from_str(json).unwrap();
+        let spec = spec_from_goal_file(&file).unwrap();
+        assert_eq!(spec.options.law, LawKind::RufHoraud.as_u32());
+        assert_eq!(
+            spec.goal_second.points(),
+            &[FeaturePoint::new(3, 80.0, 201.0)]
+        );
+        let s = spec.stereo;
+        assert_eq!(s.task, StereoTaskKind::RotationLast.as_u32());
+        assert_eq!(s.profile, StereoProfileKind::Trapezoid.as_u32());
+        assert_eq!((s.accel, s.decel, s.rotation_fraction), (0.1, 0.2, 0.4));
+        assert_eq!(s.centre_id, 3);
+        let bad = GoalOptionArgs {
+            task: Some("sideways".into()),
+            ..Default::default()
+        };
+        let e = apply_stereo_options(&mut StereoOptions::default(), &bad)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("sideways") && e.contains("rotation-first"),
+            "{e}"
+        );
+    }
+
+    #[test]
     fn a_planner_without_a_law_is_tracked_by_ibvs() {
         let mut o = GoalOptions::DEFAULT;
         let planned = GoalOptionArgs {
@@ -485,6 +534,7 @@ mod tests {
         let file = GoalFile {
             camera_id: 0,
             points: pts,
+            points_second: vec![],
             relays: vec![],
             options: FileOptions::default(),
             metadata: String::new(),

@@ -6,7 +6,8 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use viservo_protocol::{
     EstimatorKind, GoalOp, GoalRequest, GoalSpec, ImagePoints, InteractionKind, LawKind,
-    MezouarCriterion, PlannerKind, DEFAULT_PREFIX,
+    MezouarCriterion, PlannerKind, StereoOptions, StereoProfileKind, StereoTaskKind,
+    DEFAULT_PREFIX,
 };
 
 use crate::cmd::goal::{
@@ -129,9 +130,14 @@ pub fn goal_file_of(spec: &GoalSpec) -> GoalFile {
     let o = &spec.options;
     let index = |i: u32| (i != viservo_protocol::goal::INDEX_DEFAULT).then_some(i);
     let refs = o.reference_points;
+    // The stereo options are shown for stereo goals (or when they differ from the defaults).
+    let st = spec.stereo;
+    let stereo =
+        (o.law == LawKind::RufHoraud.as_u32() || st != StereoOptions::DEFAULT).then_some(st);
     GoalFile {
         camera_id: spec.camera_id,
         points: file_points(&spec.goal),
+        points_second: file_points(&spec.goal_second),
         relays: spec.relays().iter().map(file_points).collect(),
         options: FileOptions {
             law: LawKind::from_u32(o.law).map(|k| k.name().to_string()),
@@ -150,6 +156,16 @@ pub fn goal_file_of(spec: &GoalSpec) -> GoalFile {
             reference_points: refs.iter().all(|&r| index(r).is_some()).then_some(refs),
             max_linear: positive(o.max_linear),
             max_angular: positive(o.max_angular),
+            task: stereo
+                .and_then(|s| StereoTaskKind::from_u32(s.task))
+                .map(|k| k.name().to_string()),
+            profile: stereo
+                .and_then(|s| StereoProfileKind::from_u32(s.profile))
+                .map(|k| format!("{k:?}").to_lowercase()),
+            accel: stereo.map(|s| s.accel),
+            decel: stereo.map(|s| s.decel),
+            rotation_fraction: stereo.map(|s| s.rotation_fraction),
+            centre_id: stereo.and_then(|s| index(s.centre_id)),
         },
         metadata: spec.metadata().unwrap_or("").to_string(),
     }
@@ -159,6 +175,21 @@ pub fn goal_file_of(spec: &GoalSpec) -> GoalFile {
 mod tests {
     use super::*;
     use crate::cmd::goal::spec_from_goal_file;
+
+    #[test]
+    fn shown_stereo_goal_file_rebuilds_the_same_spec() {
+        let json = r#"{"points": [{"id": 3, "u": 100.5, "v": 200.25}],
+            "points_second": [{"id": 3, "u": 90.0, "v": 201.0}],
+            "options": {"law": "ruf-horaud", "task": "rotation-first", "profile": "constant",
+                        "accel": 0.0, "decel": 0.1, "rotation_fraction": 0.3, "centre_id": 3}}"#;
+        let file: GoalFile = serde_json::from_str(json).unwrap();
+        let mut a = spec_from_goal_file(&file).unwrap();
+        let mut b = spec_from_goal_file(&goal_file_of(&a)).unwrap();
+        a.created_unix_s = 0;
+        b.created_unix_s = 0;
+        assert_eq!(a.as_bytes(), b.as_bytes());
+        assert_eq!(b.stereo.centre_id, 3);
+    }
 
     #[test]
     fn shown_goal_file_rebuilds_the_same_spec() {
