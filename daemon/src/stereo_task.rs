@@ -381,3 +381,140 @@ impl ServoLaw for StereoServo {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crossbeam::channel::bounded;
+    use nalgebra::Vector3;
+
+    fn servo() -> (
+        StereoServo,
+        Receiver<Box<CalibrationViews>>,
+        Sender<Box<CalibrationViews>>,
+    ) {
+        let camera = CameraIntrinsics::new(350.0, 350.0, 320.0, 240.0, 0.0).unwrap();
+        let mut translations = [Vector3::zeros(); crate::stereo::MAX_TRANSLATIONS];
+        translations[0] = Vector3::new(0.1, 0.0, 0.0);
+        translations[1] = Vector3::new(0.0, 0.08, 0.0);
+        let rig = StereoDefaults {
+            camera_id: 1,
+            camera,
+            c0_m_c1: Pose::from_translation_theta_u(
+                &Vector3::new(0.1, 0.0, 0.0),
+                &Vector3::zeros(),
+            ),
+            translations,
+            n_translations: 2,
+            move_ns: 500_000_000,
+            settle_ns: 50_000_000,
+            frames: 5,
+        };
+        let config = StereoServoConfig {
+            rig,
+            first_camera: camera,
+            gain: 2.0,
+            depth_fallback: 0.7,
+            saturation: Saturation::new(1.0, 1.0).unwrap(),
+        };
+        let goal: Vec<_> = (0..8)
+            .map(|i| Vector2::new(0.01 * i as f64, -0.02))
+            .collect();
+        let (req_tx, req_rx) = bounded(1);
+        let (rep_tx, rep_rx) = bounded(1);
+        let s = StereoServo::new(
+            config,
+            &goal,
+            &goal,
+            CalibrationViews::new(8),
+            req_tx,
+            rep_rx,
+        )
+        .unwrap();
+        (s, req_rx, rep_tx)
+    }
+
+    #[test]
+    fn calibration_rests_moves_by_the_configured_translations_and_hands_over_its_views() {
+        let (mut s, requests, replies) = servo();
+        let left: Vec<_> = (0..8).map(|i| Vector2::new(0.02 * i as f64, 0.1)).collect();
+        let right: Vec<_> = (0..8)
+            .map(|i| Vector2::new(0.02 * i as f64 - 0.1, 0.1))
+            .collect();
+        let mut displacement = Vector3::zeros();
+        let mut rests_completed = Vec::new();
+        let dt = 1e-3;
+        let mut k = 0u64;
+        while s.phase() != StereoPhase::Planning {
+            assert!(k < 10_000, "the calibration never ended: {:?}", s.phase());
+            let now = 1_000_000 + k * 1_000_000;
+            let before = s.phase();
+            let mut out = LawOutput::default();
+            s.step_stereo(now, k + 1, &left, &right, &mut out).unwrap();
+            assert_eq!(out.status, Some(ScrewStatus::Calibrating));
+            // Pure translations only.
+            assert_eq!(&out.screw[3..], &[0.0; 3]);
+            displacement += Vector3::new(out.screw[0], out.screw[1], out.screw[2]) * dt;
+            if matches!(before, StereoPhase::Resting { .. })
+                && !matches!(s.phase(), StereoPhase::Resting { .. })
+            {
+                rests_completed.push(displacement);
+            }
+            k += 1;
+        }
+        // Three rest views: at the start, after t1, after t2 (the moves are t1 then t2 - t1).
+        assert_eq!(rests_completed.len(), 3);
+        let expected = [
+            Vector3::zeros(),
+            Vector3::new(0.1, 0.0, 0.0),
+            Vector3::new(0.0, 0.08, 0.0),
+        ];
+        for (got, want) in rests_completed.iter().zip(&expected) {
+            // Within one cycle of motion (1 ms at 0.2 m/s).
+            assert!((got - want).norm() < 2.5e-4, "{got:?} vs {want:?}");
+        }
+        let views = requests.try_recv().expect("the views were handed over");
+        assert_eq!(views.n_views, 3);
+        for v in 0..3 {
+            for i in 0..8 {
+                assert!((views.left[v][i] - left[i]).norm() < 1e-15);
+                assert!((views.right[v][i] - right[i]).norm() < 1e-15);
+            }
+        }
+        // Waiting for the plan: zero screw, Planning.
+        let mut out = LawOutput::default();
+        s.step_stereo(9e9 as u64, 1, &left, &right, &mut out)
+            .unwrap();
+        assert_eq!(out.status, Some(ScrewStatus::Planning));
+        assert_eq!(out.screw, [0.0; 6]);
+        // A failed plan: every later step fails with its reason (the cycle zeroes the screw).
+        let mut views = views;
+        let failure = ControlError::Planner { reason: "test" };
+        views.plan = Some(Err(failure));
+        replies.try_send(views).unwrap();
+        s.step_stereo(9.001e9 as u64, 2, &left, &right, &mut out)
+            .unwrap();
+        assert_eq!(s.phase(), StereoPhase::Failed(failure));
+        assert_eq!(
+            s.step_stereo(9.002e9 as u64, 3, &left, &right, &mut out),
+            Err(failure)
+        );
+    }
+
+    #[test]
+    fn non_finite_or_short_features_are_refused() {
+        let (mut s, _requests, _replies) = servo();
+        let mut left: Vec<_> = (0..8).map(|i| Vector2::new(0.02 * i as f64, 0.1)).collect();
+        let right = left.clone();
+        let mut out = LawOutput::default();
+        assert!(matches!(
+            s.step_stereo(1, 1, &left[..7], &right, &mut out),
+            Err(ControlError::TooFewFeatures { .. })
+        ));
+        left[2].y = f64::NAN;
+        assert_eq!(
+            s.step_stereo(1, 1, &left, &right, &mut out),
+            Err(ControlError::NotFinite { index: 2 })
+        );
+    }
+}
