@@ -237,7 +237,14 @@ impl StereoPlanner {
         let Ok(mut views) = self.requests.try_recv() else {
             return false;
         };
-        views.plan = Some(self.plan(&views));
+        let started = std::time::Instant::now();
+        let plan = self.plan(&views);
+        let ms = started.elapsed().as_secs_f64() * 1e3;
+        match &plan {
+            Ok(_) => tracing::info!(ms, "stereo task planned from the calibration views"),
+            Err(e) => tracing::warn!(ms, "stereo planning failed: {e}"),
+        }
+        views.plan = Some(plan);
         // A full or closed channel means the task is gone: the views are dropped here.
         self.replies.try_send(views).is_ok()
     }
