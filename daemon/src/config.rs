@@ -199,6 +199,8 @@ pub struct Config {
     pub telemetry: TelemetrySection,
     pub library: LibrarySection,
     pub arm: ArmSection,
+    /// The stereo rig's second camera, for Ruf-Horaud goals; absent = no stereo goals.
+    pub stereo: Option<crate::stereo::StereoSection>,
 }
 
 impl Default for ServiceSection {
@@ -472,6 +474,11 @@ impl Config {
         }
         if !positive(a.joint_state_timeout_ms) {
             return bad("arm.joint_state_timeout_ms", "must be finite and > 0");
+        }
+        if let Some(st) = &self.stereo {
+            if let Err((field, reason)) = st.validate(c.id) {
+                return bad(field, &reason);
+            }
         }
         Ok(())
     }

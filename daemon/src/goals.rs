@@ -38,6 +38,8 @@ pub struct GoalHandler {
     joint_timeout_ns: u64,
     /// Match-graph threshold of relays from the library (`library.relay_min_shared`).
     relay_min_shared: usize,
+    /// The planning end of the active stereo task, if any.
+    stereo_planner: Option<crate::stereo::StereoPlanner>,
 }
 
 fn unix_ns() -> u64 {
@@ -74,6 +76,7 @@ impl GoalHandler {
             joints: None,
             joint_timeout_ns: 500_000_000,
             relay_min_shared: 8,
+            stereo_planner: None,
         }
     }
 
@@ -122,6 +125,12 @@ impl GoalHandler {
         let fresh = self.view_receive_ns != 0
             && monotonic_ns().saturating_sub(self.view_receive_ns) <= self.view_timeout_ns;
         fresh.then_some(&*self.view)
+    }
+
+    /// Plans the active stereo task's calibration views if they have arrived (Ruf-Horaud
+    /// Sec. 2.4-5, tens of ms at most); true when a plan was sent back.
+    pub fn poll_planning(&mut self) -> bool {
+        self.stereo_planner.as_mut().is_some_and(|p| p.poll())
     }
 
     /// Drops the tasks the servo thread handed back (here, off the servo thread).
@@ -239,7 +248,7 @@ impl GoalHandler {
         };
         let spec = relays.as_ref().map_or(spec, |r| &r.spec);
         let joints = self.fresh_joints();
-        let task = build_task_with_joints(
+        let mut task = build_task_with_joints(
             spec,
             &self.defaults,
             goal_id,
@@ -247,10 +256,17 @@ impl GoalHandler {
             joints.as_ref(),
         )?;
         let (n, law, planner) = (task.n, task.law_kind.name(), task.planner);
+        let stereo_planner = task.stereo_planner.take();
+        let stereo = task.second.is_some();
         self.collect_retired();
         self.send(Command::SetTask(Box::new(task)))?;
         self.last_goal_id = goal_id;
+        // The previous stereo task's planning end (if any) goes with its task.
+        self.stereo_planner = stereo_planner;
         let summary = match planner {
+            _ if stereo => format!(
+                "calibrating, then tracking the stereo task to {n} points with the {law} law"
+            ),
             viservo_protocol::PlannerKind::None => {
                 format!("servoing to {n} points with the {law} law")
             }

@@ -11,7 +11,7 @@ use viservo_protocol::text;
 use viservo_protocol::{
     EstimatorKind, FeatureFrame, FeaturePoint, GoalOp, GoalOptions, GoalRequest, GoalResponse,
     GoalSpec, ImagePoints, InteractionKind, LawKind, MezouarCriterion, PlannerKind, PoseWire,
-    SimOp, DEFAULT_PREFIX, MAX_RELAY_IMAGES,
+    SimOp, StereoOptions, StereoProfileKind, StereoTaskKind, DEFAULT_PREFIX, MAX_RELAY_IMAGES,
 };
 
 use crate::ipc::{exit_code, pose_wire_from_args, Ipc};
@@ -19,7 +19,8 @@ use crate::ipc::{exit_code, pose_wire_from_args, Ipc};
 /// Law and planner options shared by `goal`, `library add` and `demo`.
 #[derive(clap::Args, Debug, Clone, Default)]
 pub struct GoalOptionArgs {
-    /// Control law: ibvs, pbvs or 2.5d [2.5d; ibvs with a planner, which only it tracks].
+    /// Control law: ibvs, pbvs, 2.5d or ruf-horaud (the stereo rig's tasks) [2.5d; ibvs with a
+    /// planner, which only it tracks].
     #[arg(long)]
     pub law: Option<String>,
     /// Planner: none, mezouar, potential or relay [none].
@@ -58,6 +59,24 @@ pub struct GoalOptionArgs {
     /// `library` (retrieved by the daemon from its goal library, Mezouar Sec. 7.1) [goal].
     #[arg(long)]
     pub relays: Option<String>,
+    /// Ruf-Horaud task (law ruf-horaud): translation, rotation-first or rotation-last
+    /// [translation].
+    #[arg(long)]
+    pub task: Option<String>,
+    /// Ruf-Horaud velocity profile: trapezoid or constant [trapezoid].
+    #[arg(long)]
+    pub profile: Option<String>,
+    /// Fractions of each phase accelerating / decelerating (trapezoid) [0.25 / 0.25].
+    #[arg(long)]
+    pub accel: Option<f64>,
+    #[arg(long)]
+    pub decel: Option<f64>,
+    /// Fraction of the duration spent rotating (rotation tasks) [0.5].
+    #[arg(long)]
+    pub rotation_fraction: Option<f64>,
+    /// Feature id of the Ruf-Horaud centre point [the first goal point].
+    #[arg(long)]
+    pub centre_id: Option<u32>,
 }
 
 /// Where the goal image comes from.
@@ -157,9 +176,15 @@ pub fn build_spec(ipc: &Ipc, source: &GoalSource, options: &GoalOptionArgs) -> R
             p.theta_u[1],
             p.theta_u[2]
         );
-        spec_from_frame(frame, &meta)?
+        let mut spec = spec_from_frame(frame, &meta)?;
+        if let Some(second) = answer.frames().get(1) {
+            // A stereo rig: the other camera's view is the second goal image.
+            spec.goal_second = valid_points(second)?;
+        }
+        spec
     };
     apply_options(&mut spec.options, options)?;
+    apply_stereo_options(&mut spec.stereo, options)?;
     Ok(spec)
 }
 
@@ -219,6 +244,14 @@ pub struct FileOptions {
     pub joint_limits: Option<bool>,
     /// As `--relays`: "goal" or "library".
     pub relays: Option<String>,
+    /// Ruf-Horaud (law ruf-horaud): as the flags `--task`, `--profile`, `--accel`, `--decel`,
+    /// `--rotation-fraction`, `--centre-id`.
+    pub task: Option<String>,
+    pub profile: Option<String>,
+    pub accel: Option<f64>,
+    pub decel: Option<f64>,
+    pub rotation_fraction: Option<f64>,
+    pub centre_id: Option<u32>,
 }
 
 /// The goal file format.
@@ -228,6 +261,9 @@ pub struct GoalFile {
     #[serde(default)]
     pub camera_id: u32,
     pub points: Vec<FilePoint>,
+    /// The stereo rig's other camera's goal image, same ids (law ruf-horaud).
+    #[serde(default)]
+    pub points_second: Vec<FilePoint>,
     #[serde(default)]
     pub relays: Vec<Vec<FilePoint>>,
     #[serde(default)]
@@ -284,8 +320,16 @@ pub fn spec_from_goal_file(file: &GoalFile) -> Result<GoalSpec> {
         reference_points: o.reference_points.map(|r| r.to_vec()),
         joint_limits: o.joint_limits.unwrap_or(false),
         relays: o.relays.clone(),
+        task: o.task.clone(),
+        profile: o.profile.clone(),
+        accel: o.accel,
+        decel: o.decel,
+        rotation_fraction: o.rotation_fraction,
+        centre_id: o.centre_id,
     };
     apply_options(&mut spec.options, &flags)?;
+    apply_stereo_options(&mut spec.stereo, &flags)?;
+    spec.goal_second = image_points(&file.points_second, "points_second")?;
     if let Some(c) = o.control_point {
         spec.options.control_point = c;
     }
@@ -308,6 +352,49 @@ fn parse_name<T: Copy>(what: &str, value: &str, table: &[(&str, T)]) -> Result<T
         })
 }
 
+/// The valid points of a frame (a point outside the view cannot be a goal).
+pub fn valid_points(frame: &FeatureFrame) -> Result<ImagePoints> {
+    let pts: Vec<FeaturePoint> = frame
+        .points()
+        .iter()
+        .filter(|p| p.is_valid())
+        .copied()
+        .collect();
+    Ok(ImagePoints::from_points(&pts)?)
+}
+
+/// Writes the Ruf-Horaud options into `s`; absent flags keep the defaults.
+pub fn apply_stereo_options(s: &mut StereoOptions, a: &GoalOptionArgs) -> Result<()> {
+    if let Some(v) = &a.task {
+        let t = [
+            ("translation", StereoTaskKind::Translation),
+            ("rotation-first", StereoTaskKind::RotationFirst),
+            ("rotation-last", StereoTaskKind::RotationLast),
+        ];
+        s.task = parse_name("task", v, &t)?.as_u32();
+    }
+    if let Some(v) = &a.profile {
+        let t = [
+            ("trapezoid", StereoProfileKind::Trapezoid),
+            ("constant", StereoProfileKind::Constant),
+        ];
+        s.profile = parse_name("profile", v, &t)?.as_u32();
+    }
+    if let Some(v) = a.accel {
+        s.accel = v;
+    }
+    if let Some(v) = a.decel {
+        s.decel = v;
+    }
+    if let Some(v) = a.rotation_fraction {
+        s.rotation_fraction = v;
+    }
+    if let Some(v) = a.centre_id {
+        s.centre_id = v;
+    }
+    Ok(())
+}
+
 /// Writes the named options into `o`; absent flags keep the daemon's defaults.
 pub fn apply_options(o: &mut GoalOptions, a: &GoalOptionArgs) -> Result<()> {
     if let Some(v) = &a.law {
@@ -315,6 +402,7 @@ pub fn apply_options(o: &mut GoalOptions, a: &GoalOptionArgs) -> Result<()> {
             ("ibvs", LawKind::Ibvs),
             ("pbvs", LawKind::Pbvs),
             ("2.5d", LawKind::Law25d),
+            ("ruf-horaud", LawKind::RufHoraud),
         ];
         o.law = parse_name("law", v, &t)?.as_u32();
     }
@@ -413,6 +501,37 @@ mod tests {
     }
 
     #[test]
+    fn a_stereo_goal_file_carries_both_images_and_the_task() {
+        let json = r#"{"points": [{"id": 3, "u": 100.5, "v": 200.0}],
+            "points_second": [{"id": 3, "u": 80.0, "v": 201.0}],
+            "options": {"law": "ruf-horaud", "task": "rotation-last", "profile": "trapezoid",
+                        "accel": 0.1, "decel": 0.2, "rotation_fraction": 0.4, "centre_id": 3}}"#;
+        let file: GoalFile = serde_json::from_str(json).unwrap();
+        let spec = spec_from_goal_file(&file).unwrap();
+        assert_eq!(spec.options.law, LawKind::RufHoraud.as_u32());
+        assert_eq!(
+            spec.goal_second.points(),
+            &[FeaturePoint::new(3, 80.0, 201.0)]
+        );
+        let s = spec.stereo;
+        assert_eq!(s.task, StereoTaskKind::RotationLast.as_u32());
+        assert_eq!(s.profile, StereoProfileKind::Trapezoid.as_u32());
+        assert_eq!((s.accel, s.decel, s.rotation_fraction), (0.1, 0.2, 0.4));
+        assert_eq!(s.centre_id, 3);
+        let bad = GoalOptionArgs {
+            task: Some("sideways".into()),
+            ..Default::default()
+        };
+        let e = apply_stereo_options(&mut StereoOptions::default(), &bad)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("sideways") && e.contains("rotation-first"),
+            "{e}"
+        );
+    }
+
+    #[test]
     fn a_planner_without_a_law_is_tracked_by_ibvs() {
         let mut o = GoalOptions::DEFAULT;
         let planned = GoalOptionArgs {
@@ -482,6 +601,7 @@ mod tests {
         let file = GoalFile {
             camera_id: 0,
             points: pts,
+            points_second: vec![],
             relays: vec![],
             options: FileOptions::default(),
             metadata: String::new(),
