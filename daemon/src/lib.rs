@@ -17,5 +17,6 @@ pub mod plan;
 pub mod rate;
 pub mod rt;
 pub mod runtime;
+pub mod servo_io;
 pub mod stats;
 pub mod task;

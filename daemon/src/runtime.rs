@@ -24,6 +24,7 @@ use crate::goals::{Command, GoalHandler};
 use crate::library::{Library, LibraryError};
 use crate::rate::RateLimiter;
 use crate::rt::{self, RtError, RtReport};
+use crate::servo_io::ServoIo;
 use crate::stats::Shared;
 use crate::task::{Task, TaskDefaults};
 
@@ -231,21 +232,8 @@ fn servo_thread(
         "daemon-servo",
         SignalHandlingMode::Disabled,
     )?;
-    let frames = services::frames(&node, names)?;
-    let subscriber = frames
-        .subscriber_builder()
-        .create()
-        .map_err(|e| ipc("frame subscriber")(&e))?;
-    let screws = services::screws(&node, names)?;
-    let publisher = screws
-        .publisher_builder()
-        .create()
-        .map_err(|e| ipc("screw publisher")(&e))?;
-    let screw_event = services::wake_event(&node, &names.screw())?;
-    let notifier = screw_event
-        .notifier_builder()
-        .create()
-        .map_err(|e| ipc("screw notifier")(&e))?;
+    let io = ServoIo::new(&node, names)?;
+    let subscriber = &io.frames;
     let mut wait = FrameWait::BusyPoll;
     // Never spin under SCHED_FIFO (the kernel throttles a spinning FIFO thread): a busy-poll
     // configuration whose FIFO request succeeded waits on the frame event instead.
@@ -344,13 +332,7 @@ fn servo_thread(
         };
 
         alloc_count::set_in_region(true);
-        let mut n_new = 0u64;
-        while let Ok(Some(sample)) = subscriber.receive() {
-            if sample.camera_id == camera_id {
-                frame = *sample;
-                n_new += 1;
-            }
-        }
+        let n_new = io.receive_newest(camera_id, &mut frame);
         let receive_ns = monotonic_ns();
         let deadline_ns = if cfg.schedule.mode == Mode::Frame && n_new > 0 && frame.publish_ns != 0
         {
@@ -367,13 +349,7 @@ fn servo_thread(
         };
         let status = cycle.step(&input, &mut screw, &mut record);
         screw.publish_ns = monotonic_ns();
-        let sent = match publisher.loan_uninit() {
-            Ok(sample) => sample.write_payload(screw).send().is_ok(),
-            Err(_) => false,
-        };
-        if sent {
-            let _ = notifier.notify();
-        }
+        io.publish(&screw);
         alloc_count::set_in_region(false);
 
         record.times.publish_ns = screw.publish_ns;

@@ -12,7 +12,7 @@ use iceoryx2::prelude::*;
 use viservo_daemon::config::Config;
 use viservo_protocol::services;
 use viservo_protocol::{
-    monotonic_ns, DaemonState, GoalOp, GoalRequest, ScrewStatus, ServiceNames, VelocityScrew,
+    monotonic_ns, DaemonState, GoalOp, GoalRequest, ScrewReader, ScrewStatus, ServiceNames,
 };
 
 struct Daemon(Child);
@@ -73,21 +73,14 @@ fn daemon_servos_over_ipc_stops_on_stale_frames_and_exits_cleanly_on_sigterm() {
     let node = services::create_node::<ipc::Service>(&names, "test").unwrap();
     let frames = services::frames(&node, &names).unwrap();
     let frame_pub = frames.publisher_builder().create().unwrap();
-    let screws = services::screws(&node, &names).unwrap();
-    let screw_sub = screws.subscriber_builder().create().unwrap();
+    let mut screws = ScrewReader::new(&services::screw_board(&node, &names).unwrap()).unwrap();
     let status = services::status(&node, &names).unwrap();
     let status_sub = status.subscriber_builder().create().unwrap();
-    let latest = |sub: &iceoryx2::port::subscriber::Subscriber<ipc::Service, VelocityScrew, ()>| {
-        let mut last = None;
-        while let Ok(Some(s)) = sub.receive() {
-            last = Some(*s);
-        }
-        last
-    };
+    let latest = |r: &mut ScrewReader<ipc::Service>| r.latest().map(|(_, s)| s);
 
     // Before any goal: zero screws with NoGoal.
     let s = wait_for("a first screw", Duration::from_secs(10), || {
-        latest(&screw_sub)
+        latest(&mut screws)
     });
     assert_eq!(s.status(), Some(ScrewStatus::NoGoal));
     assert!(s.is_zero());
@@ -121,7 +114,7 @@ fn daemon_servos_over_ipc_stops_on_stale_frames_and_exits_cleanly_on_sigterm() {
         f.publish_ns = monotonic_ns();
         frame_pub.send_copy(f).unwrap();
         std::thread::sleep(Duration::from_millis(3));
-        latest(&screw_sub).filter(|s| s.status() == Some(ScrewStatus::Ok))
+        latest(&mut screws).filter(|s| s.status() == Some(ScrewStatus::Ok))
     });
     assert!(!servo.is_zero());
     assert_eq!(servo.goal_id, ack.goal_id);
@@ -133,7 +126,7 @@ fn daemon_servos_over_ipc_stops_on_stale_frames_and_exits_cleanly_on_sigterm() {
 
     // Frames stop: after the timeout, zero screws with StaleFrame.
     let stale = wait_for("a stale-frame screw", Duration::from_secs(5), || {
-        latest(&screw_sub).filter(|s| s.status() == Some(ScrewStatus::StaleFrame))
+        latest(&mut screws).filter(|s| s.status() == Some(ScrewStatus::StaleFrame))
     });
     assert!(stale.is_zero());
 
@@ -172,7 +165,7 @@ fn daemon_servos_over_ipc_stops_on_stale_frames_and_exits_cleanly_on_sigterm() {
         daemon.0.try_wait().unwrap()
     });
     assert_eq!(code.code(), Some(0));
-    let last = latest(&screw_sub).expect("screws published while shutting down");
+    let last = latest(&mut screws).expect("screws published while shutting down");
     assert_eq!(last.status(), Some(ScrewStatus::ShuttingDown));
     assert!(last.is_zero());
 
@@ -209,8 +202,7 @@ fn frame_mode_answers_each_notified_frame() {
     let frame_pub = frames.publisher_builder().create().unwrap();
     let frame_event = services::wake_event(&node, &names.frames()).unwrap();
     let notifier = frame_event.notifier_builder().create().unwrap();
-    let screws = services::screws(&node, &names).unwrap();
-    let screw_sub = screws.subscriber_builder().create().unwrap();
+    let mut screws = ScrewReader::new(&services::screw_board(&node, &names).unwrap()).unwrap();
     let goal_service = wait_for("the goal service", Duration::from_secs(10), || {
         services::goal_client_side(&node, &names).ok()
     });
@@ -232,13 +224,10 @@ fn frame_mode_answers_each_notified_frame() {
         frame_pub.send_copy(f).unwrap();
         notifier.notify().unwrap();
         let s = wait_for("the answer to a frame", Duration::from_secs(5), || {
-            let mut hit = None;
-            while let Ok(Some(s)) = screw_sub.receive() {
-                if s.frame_sequence == seq {
-                    hit = Some(*s);
-                }
-            }
-            hit
+            screws
+                .latest()
+                .map(|(_, s)| s)
+                .filter(|s| s.frame_sequence == seq)
         });
         if s.status() == Some(ScrewStatus::Ok) {
             answered += 1;
@@ -287,8 +276,9 @@ fn restart_after_sigkill_takes_over_and_keeps_the_library() {
     drop(client);
 
     let _second = start(&prefix, &dir, &[]);
-    let screws = services::screws(&node, &names).unwrap();
-    let screw_sub = screws.subscriber_builder().create().unwrap();
+    // The board may still hold the killed daemon's last screw: only newer ones count.
+    let killed_ns = monotonic_ns();
+    let mut screws = ScrewReader::new(&services::screw_board(&node, &names).unwrap()).unwrap();
     let client = goal_service.client_builder().create().unwrap();
     let show = services::call(
         &client,
@@ -299,13 +289,15 @@ fn restart_after_sigkill_takes_over_and_keeps_the_library() {
     assert!(show.is_accepted(), "{}", show.reason());
     assert_eq!(show.spec.as_bytes(), spec.as_bytes());
     let first_seq = wait_for("screws of the new daemon", Duration::from_secs(10), || {
-        screw_sub.receive().ok().flatten().map(|s| s.sequence)
+        screws
+            .next()
+            .filter(|s| s.publish_ns > killed_ns)
+            .map(|s| s.sequence)
     });
     let later = wait_for("more screws", Duration::from_secs(10), || {
-        screw_sub
-            .receive()
-            .ok()
-            .flatten()
+        screws
+            .next()
+            .filter(|s| s.publish_ns > killed_ns)
             .map(|s| s.sequence)
             .filter(|&s| s > first_seq + 5)
     });

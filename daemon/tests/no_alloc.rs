@@ -141,3 +141,78 @@ fn every_law_and_planner_cycle_allocates_nothing() {
         assert_eq!(moving, 400, "{name}: the law ran on every cycle");
     }
 }
+
+/// The servo thread's whole counted region over real iceoryx2 ports: frame receive (the
+/// runtime's `ServoIo::receive_newest`), the 2.5D cycle, and the screw publish with its
+/// wake-up (`ServoIo::publish`, the screw blackboard) allocate nothing, and every screw
+/// reaches a reader with the frame it answers.
+#[test]
+fn cycles_with_the_ipc_receive_and_publish_allocate_nothing() {
+    use iceoryx2::prelude::ipc;
+    use viservo_daemon::cycle::CycleInput;
+    use viservo_daemon::servo_io::ServoIo;
+    use viservo_protocol::services::{self, ScrewReader};
+    use viservo_protocol::{monotonic_ns, FeatureFrame, ServiceNames};
+    use viservo_telemetry::TelemetryRecord;
+
+    iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Error);
+    let names =
+        ServiceNames::new(&format!("noalloc{}-{}", std::process::id(), monotonic_ns())).unwrap();
+    let node = services::create_node::<ipc::Service>(&names, "test").unwrap();
+    let frame_pub = services::frames(&node, &names)
+        .unwrap()
+        .publisher_builder()
+        .create()
+        .unwrap();
+    let io = ServoIo::new(&node, &names).unwrap();
+    let mut reader = ScrewReader::new(&services::screw_board(&node, &names).unwrap()).unwrap();
+
+    let cfg = Config::default();
+    let cam = camera(&cfg);
+    let spec = goal_spec(&cam, &desired_pose());
+    let mut cycle = new_cycle();
+    cycle.set_task(task_for(&cfg, &spec));
+    let mut pose = start_pose();
+    let (mut held, mut screw, mut record) = (
+        FeatureFrame::EMPTY,
+        VelocityScrew::zero(ScrewStatus::NoGoal),
+        TelemetryRecord::EMPTY,
+    );
+    let mut moving = 0;
+    let before = on_this_thread();
+    for k in 1..=3000u64 {
+        let now = monotonic_ns();
+        // The sender's side (the sim's), outside the counted region.
+        frame_pub.send_copy(render(&cam, &pose, k, now)).unwrap();
+        counted(|| {
+            let n_new = io.receive_newest(0, &mut held);
+            let t = monotonic_ns();
+            let input = CycleInput {
+                deadline_ns: t,
+                cycle_start_ns: t,
+                receive_ns: t,
+                frame: (n_new > 0).then_some(&held),
+                shutting_down: false,
+            };
+            cycle.step(&input, &mut screw, &mut record);
+            screw.sequence = k;
+            screw.publish_ns = monotonic_ns();
+            io.publish(&screw);
+        });
+        let got = reader.next().expect("every screw is new to the reader");
+        assert_eq!((got.sequence, got.frame_sequence), (k, k));
+        if matches!(got.status(), Some(ScrewStatus::Ok | ScrewStatus::Converged)) {
+            moving += 1;
+        }
+        pose = integrate(&pose, &got.screw, 0.01);
+    }
+    let allocations = on_this_thread() - before;
+    assert_eq!(
+        allocations, 0,
+        "{allocations} allocations in 3000 IPC cycles"
+    );
+    assert!(
+        moving > 2900,
+        "the law ran on the received frames: {moving}"
+    );
+}

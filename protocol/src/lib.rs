@@ -32,7 +32,7 @@ pub use goal::{
     InteractionKind, LawKind, MezouarCriterion, PlannerKind, RejectCode,
 };
 pub use screw::{ScrewStatus, VelocityScrew};
-pub use services::{ServiceLimits, ServiceNames, DEFAULT_PREFIX};
+pub use services::{ScrewReader, ScrewWriter, ServiceLimits, ServiceNames, DEFAULT_PREFIX};
 pub use sim::{PoseWire, SimControlRequest, SimControlResponse, SimOp, SimTruePose};
 pub use status::{CycleStats, DaemonState, DaemonStatus, ScheduleMode};
 

@@ -3,19 +3,30 @@
 //! process must build its services through these functions, never with its own builder.
 //!
 //! Names: `<prefix>/frames`, `<prefix>/screw`, `<prefix>/goal`, `<prefix>/status`,
-//! `<prefix>/sim/control`, `<prefix>/sim/pose`; each pub-sub / request-response service has an
-//! event service of the same name for wake-ups (subscribers and servers cannot be waited on).
+//! `<prefix>/sim/control`, `<prefix>/sim/pose`; each pub-sub / request-response / blackboard
+//! service has an event service of the same name for wake-ups (subscribers and servers cannot
+//! be waited on).
+//!
+//! The velocity screw is not a pub-sub: iceoryx2 0.10's `Publisher::loan_uninit` (and with it
+//! `loan`, `loan_slice` and `send_copy`, for `ipc` and `ipc_threadsafe` alike) allocates one
+//! `Rc`/`Arc` per sample (`ChunkMutSharedState::new`), and the servo cycle allocates nothing.
+//! A screw is latest-value state (the sim's watchdog judges it by its stamp), so it lives in a
+//! blackboard, whose `update_with_copy` is a copy into shared memory and one atomic add:
+//! see [`ScrewWriter`] and [`ScrewReader`].
 //! The prefix (default [`DEFAULT_PREFIX`]) lets several robots, or parallel tests, share a host.
 
 use iceoryx2::node::Node;
+use iceoryx2::port::reader::{BlackboardValue, EntryHandle, Reader};
+use iceoryx2::port::writer::{EntryHandleMut, EntryHandleMutError, Writer};
 use iceoryx2::prelude::{NodeBuilder, NodeName, ServiceName};
-use iceoryx2::service::port_factory::{event, publish_subscribe, request_response};
+use iceoryx2::service::builder::blackboard::{BlackboardCreateError, BlackboardOpenError};
+use iceoryx2::service::port_factory::{blackboard, event, publish_subscribe, request_response};
 use iceoryx2::service::Service;
 
 use crate::error::ProtocolError;
 use crate::frame::FeatureFrame;
 use crate::goal::{GoalRequest, GoalResponse};
-use crate::screw::VelocityScrew;
+use crate::screw::{ScrewStatus, VelocityScrew};
 use crate::sim::{SimControlRequest, SimControlResponse, SimTruePose};
 use crate::status::DaemonStatus;
 
@@ -32,12 +43,13 @@ pub mod limits {
     pub const FRAME_SUBSCRIBERS: usize = 8;
     /// Two cameras x two frames, overwritten oldest-first: the daemon keeps the newest.
     pub const FRAME_BUFFER: usize = 4;
-    /// Screw publishers: the daemon, a successor starting before the dead one is cleaned, a
-    /// test injector.
-    pub const SCREW_PUBLISHERS: usize = 4;
-    pub const SCREW_SUBSCRIBERS: usize = 8;
-    /// Subscribers polling slower than the cycle (bench, status tools) still see a window.
-    pub const SCREW_BUFFER: usize = 16;
+    /// Slots of the screw blackboard ([`super::screw_board`]): each daemon writes one. A
+    /// daemon killed by SIGKILL keeps its slot until no process has the board open any more
+    /// (iceoryx2 0.10 does not release a dead writer's entry), so this many SIGKILLs in a row
+    /// with screw readers running throughout are survived.
+    pub const SCREW_SLOTS: u64 = 16;
+    /// Screw readers: the sim, clients, the bench, tests.
+    pub const SCREW_READERS: usize = 16;
     pub const STATUS_PUBLISHERS: usize = 2;
     pub const STATUS_SUBSCRIBERS: usize = 16;
     pub const STATUS_BUFFER: usize = 2;
@@ -190,22 +202,178 @@ pub fn frames<S: Service>(
         .map_err(|e| failed(&name, e))
 }
 
-/// The velocity-screw pub-sub (history 1: a late subscriber sees the latest command).
-pub fn screws<S: Service>(
+/// The velocity-screw blackboard: keys `0..SCREW_SLOTS`, each a [`VelocityScrew`] starting
+/// as a never-written zero screw (`publish_ns == 0`). Opened when it exists, else created
+/// (whoever comes first, daemon or reader); a concurrent creation is waited out.
+pub fn screw_board<S: Service>(
     node: &Node<S>,
     names: &ServiceNames,
-) -> Result<publish_subscribe::PortFactory<S, VelocityScrew, ()>, ProtocolError> {
+) -> Result<blackboard::PortFactory<S, u64>, ProtocolError> {
     let name = names.screw();
-    node.service_builder(&service_name(&name)?)
-        .publish_subscribe::<VelocityScrew>()
-        .max_publishers(limits::SCREW_PUBLISHERS)
-        .max_subscribers(limits::SCREW_SUBSCRIBERS)
-        .subscriber_max_buffer_size(limits::SCREW_BUFFER)
-        .history_size(1)
-        .enable_safe_overflow(true)
-        .max_nodes(limits::MAX_NODES)
-        .open_or_create()
-        .map_err(|e| failed(&name, e))
+    let service = service_name(&name)?;
+    // A service being created or removed by another process is a transient state.
+    for _ in 0..2000 {
+        match node
+            .service_builder(&service)
+            .blackboard_opener::<u64>()
+            .open()
+        {
+            Ok(f) => return Ok(f),
+            Err(BlackboardOpenError::DoesNotExist) => {}
+            Err(BlackboardOpenError::IsMarkedForDestruction) => {
+                std::thread::sleep(core::time::Duration::from_millis(1));
+                continue;
+            }
+            Err(e) => return Err(failed(&name, e)),
+        }
+        let mut creator = node
+            .service_builder(&service)
+            .blackboard_creator::<u64>()
+            .max_readers(limits::SCREW_READERS)
+            .max_nodes(limits::MAX_NODES);
+        for slot in 0..limits::SCREW_SLOTS {
+            creator = creator.add::<VelocityScrew>(slot, VelocityScrew::zero(ScrewStatus::NoGoal));
+        }
+        match creator.create() {
+            Ok(f) => return Ok(f),
+            Err(
+                BlackboardCreateError::AlreadyExists
+                | BlackboardCreateError::IsBeingCreatedByAnotherInstance,
+            ) => std::thread::sleep(core::time::Duration::from_millis(1)),
+            Err(e) => return Err(failed(&name, e)),
+        }
+    }
+    Err(failed(&name, "neither opened nor created within 2 s"))
+}
+
+/// The daemon's side of the screw board: one slot, written by [`ScrewWriter::publish`],
+/// which allocates nothing, takes no lock and cannot fail.
+pub struct ScrewWriter<S: Service> {
+    // Declared before the writer: the entry handle is dropped (its slot released) first.
+    entry: EntryHandleMut<S, u64, VelocityScrew>,
+    _writer: Writer<S, u64>,
+    slot: u64,
+}
+
+impl<S: Service> ScrewWriter<S> {
+    /// Takes the first free slot. Fails when another live writer holds the board (a second
+    /// daemon on the same prefix) or when every slot is held.
+    pub fn new(board: &blackboard::PortFactory<S, u64>) -> Result<Self, ProtocolError> {
+        let name = format!(
+            "{}",
+            iceoryx2::service::port_factory::PortFactory::name(board)
+        );
+        let writer = board.writer_builder().create().map_err(|e| {
+            failed(
+                &name,
+                format!("{e:?}: another daemon is writing screws on this prefix"),
+            )
+        })?;
+        for slot in 0..limits::SCREW_SLOTS {
+            match writer.entry::<VelocityScrew>(&slot) {
+                Ok(entry) => {
+                    return Ok(Self {
+                        entry,
+                        _writer: writer,
+                        slot,
+                    })
+                }
+                Err(EntryHandleMutError::HandleAlreadyExists) => continue,
+                Err(e) => return Err(failed(&name, e)),
+            }
+        }
+        Err(failed(
+            &name,
+            format!(
+                "all {} screw slots are held by daemons killed while screw readers kept the \
+                 board open: restart the screw readers (sim, clients)",
+                limits::SCREW_SLOTS
+            ),
+        ))
+    }
+
+    /// The slot this writer owns.
+    pub fn slot(&self) -> u64 {
+        self.slot
+    }
+
+    /// Makes `screw` the latest value of this writer's slot.
+    #[inline]
+    pub fn publish(&self, screw: VelocityScrew) {
+        self.entry.update_with_copy(screw);
+    }
+}
+
+/// A reader of the screw board: the newest screw over all slots (the largest `publish_ns`;
+/// a dead daemon's last screw is older than its successor's), and whether it is new.
+pub struct ScrewReader<S: Service> {
+    // Declared before the reader port they borrow from.
+    entries: Vec<EntryHandle<S, u64, VelocityScrew>>,
+    last_values: Vec<Option<BlackboardValue<VelocityScrew>>>,
+    _reader: Reader<S, u64>,
+    /// (slot, sequence, publish_ns) of the screw [`ScrewReader::next`] returned last.
+    last_returned: Option<(u64, u64, u64)>,
+}
+
+impl<S: Service> ScrewReader<S> {
+    pub fn new(board: &blackboard::PortFactory<S, u64>) -> Result<Self, ProtocolError> {
+        let name = format!(
+            "{}",
+            iceoryx2::service::port_factory::PortFactory::name(board)
+        );
+        let reader = board
+            .reader_builder()
+            .create()
+            .map_err(|e| failed(&name, e))?;
+        let entries = (0..limits::SCREW_SLOTS)
+            .map(|slot| {
+                reader
+                    .entry::<VelocityScrew>(&slot)
+                    .map_err(|e| failed(&name, e))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Self {
+            last_values: entries.iter().map(|_| None).collect(),
+            entries,
+            _reader: reader,
+            last_returned: None,
+        })
+    }
+
+    /// The newest screw ever written on the board, with its slot (`None` before the first).
+    /// Allocates nothing; re-reads only the slots that changed since the previous call.
+    pub fn latest(&mut self) -> Option<(u64, VelocityScrew)> {
+        let mut best: Option<(u64, VelocityScrew)> = None;
+        for (slot, (entry, last)) in self.entries.iter().zip(&mut self.last_values).enumerate() {
+            let fresh = match last {
+                Some(v) if entry.is_up_to_date(v) => false,
+                _ => true,
+            };
+            if fresh {
+                *last = Some(entry.get());
+            }
+            if let Some(v) = last {
+                let s: VelocityScrew = **v;
+                if s.publish_ns != 0 && best.is_none_or(|(_, b)| s.publish_ns > b.publish_ns) {
+                    best = Some((slot as u64, s));
+                }
+            }
+        }
+        best
+    }
+
+    /// The newest screw if it differs from the one this method returned last. A reader
+    /// polling slower than the daemon's cycle misses screws: their count is the gap in
+    /// `sequence` (per slot; a new daemon restarts it).
+    pub fn next(&mut self) -> Option<VelocityScrew> {
+        let (slot, s) = self.latest()?;
+        let id = (slot, s.sequence, s.publish_ns);
+        if self.last_returned == Some(id) {
+            return None;
+        }
+        self.last_returned = Some(id);
+        Some(s)
+    }
 }
 
 /// The daemon-status pub-sub (history 1).

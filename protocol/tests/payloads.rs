@@ -186,15 +186,35 @@ fn every_service_round_trips_in_process() {
     fpub.send_copy(frame).unwrap();
     assert_eq!(*fsub.receive().unwrap().unwrap(), frame);
 
-    let screws = services::screws(&node, &names).unwrap();
-    let spub = screws.publisher_builder().create().unwrap();
+    let board = services::screw_board(&node, &names).unwrap();
+    let mut reader = services::ScrewReader::new(&board).unwrap();
+    assert_eq!(reader.next(), None, "nothing before the first screw");
+    let writer = services::ScrewWriter::new(&board).unwrap();
+    assert_eq!(writer.slot(), 0);
     let mut screw = VelocityScrew::zero(ScrewStatus::Ok);
     screw.screw = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
-    spub.send_copy(screw).unwrap();
-    // history 1: a subscriber created after the send still gets the latest screw.
-    let ssub = screws.subscriber_builder().create().unwrap();
-    spub.update_connections().unwrap();
-    assert_eq!(*ssub.receive().unwrap().unwrap(), screw);
+    screw.sequence = 1;
+    screw.publish_ns = 10;
+    writer.publish(screw);
+    assert_eq!(reader.next(), Some(screw));
+    assert_eq!(reader.next(), None, "the same screw is not new twice");
+    // A reader opened later sees the latest value (the board holds it).
+    let opened = services::screw_board(&node, &names).unwrap();
+    assert_eq!(
+        services::ScrewReader::new(&opened).unwrap().next(),
+        Some(screw)
+    );
+    // One live writer per board: a second daemon on the prefix is refused.
+    assert!(services::ScrewWriter::new(&opened).is_err());
+    // A successor of a cleanly stopped writer gets the slot back; its screws (newer stamps,
+    // sequence restarted) are new to the reader.
+    drop(writer);
+    let successor = services::ScrewWriter::new(&board).unwrap();
+    assert_eq!(successor.slot(), 0);
+    screw.sequence = 1;
+    screw.publish_ns = 20;
+    successor.publish(screw);
+    assert_eq!(reader.next(), Some(screw));
 
     let status = services::status(&node, &names).unwrap();
     let stpub = status.publisher_builder().create().unwrap();

@@ -14,8 +14,8 @@ use iceoryx2::prelude::*;
 use nalgebra::Vector6;
 use viservo_protocol::services;
 use viservo_protocol::{
-    monotonic_ns, sleep_until, ServiceNames, SimControlRequest, SimControlResponse, SimOp,
-    SimTruePose, VelocityScrew, PROTOCOL_VERSION,
+    monotonic_ns, sleep_until, ScrewReader, ServiceNames, SimControlRequest, SimControlResponse,
+    SimOp, SimTruePose, VelocityScrew, PROTOCOL_VERSION,
 };
 use viservo_sim::robot::WatchdogState;
 use viservo_sim::wire::{image_to_frame, pose_from_wire, pose_to_wire};
@@ -114,11 +114,9 @@ fn run(cfg: &SimConfig) -> Result<()> {
         .notifier_builder()
         .create()
         .context("frame notifier")?;
-    let screws = services::screws(&node, &names)?;
-    let screw_sub = screws
-        .subscriber_builder()
-        .create()
-        .context("screw subscriber")?;
+    // The screw is a latest-value blackboard entry: a new screw is one with a new sequence
+    // (or from a new daemon); the watchdog below judges its age by the arrival time.
+    let mut screw_reader = ScrewReader::new(&services::screw_board(&node, &names)?)?;
     let poses = services::sim_pose(&node, &names)?;
     let pose_pub = poses
         .publisher_builder()
@@ -144,6 +142,7 @@ fn run(cfg: &SimConfig) -> Result<()> {
         "viservo-sim running"
     );
 
+    let watchdog_ns = (cfg.watchdog.timeout_ms * 1e6) as u64;
     let start = monotonic_ns();
     let (mut next_step, mut next_frame, mut next_pose) = (start, start, start);
     // Frame sequences start at 1: 0 means "no frame" in a screw's `frame_sequence`.
@@ -164,10 +163,11 @@ fn run(cfg: &SimConfig) -> Result<()> {
             }
             last_state = state;
         }
-        let mut newest: Option<VelocityScrew> = None;
-        while let Some(sample) = screw_sub.receive().context("receiving screws")? {
-            newest = Some(*sample);
-        }
+        // A screw older than the watchdog timeout (a dead daemon's last value, still on the
+        // board) is no command.
+        let newest: Option<VelocityScrew> = screw_reader
+            .next()
+            .filter(|s| now.saturating_sub(s.publish_ns) <= watchdog_ns);
         if let Some(s) = newest {
             if s.version == PROTOCOL_VERSION {
                 let v = Vector6::from(s.screw);

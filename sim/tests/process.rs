@@ -9,8 +9,8 @@ use iceoryx2::node::Node;
 use iceoryx2::prelude::*;
 use viservo_protocol::services;
 use viservo_protocol::{
-    monotonic_ns, PoseWire, ScrewStatus, ServiceNames, SimControlRequest, SimControlResponse,
-    SimOp, SimTruePose, VelocityScrew,
+    monotonic_ns, PoseWire, ScrewStatus, ScrewWriter, ServiceNames, SimControlRequest,
+    SimControlResponse, SimOp, SimTruePose, VelocityScrew,
 };
 
 struct Sim {
@@ -222,15 +222,18 @@ fn render_at_pose_does_not_move_set_pose_teleports_and_bad_requests_are_refused(
 #[test]
 fn robot_follows_screws_and_the_watchdog_stops_it_when_they_stop() {
     let sim = start("watchdog", "");
-    let screws = services::screws(&sim.node, &sim.names).unwrap();
-    let publisher = screws.publisher_builder().create().unwrap();
+    let publisher =
+        ScrewWriter::new(&services::screw_board(&sim.node, &sim.names).unwrap()).unwrap();
     let start_pose = latest_pose(&sim, 0);
     // 0.1 m/s towards the target, for about half a second.
     let mut s = VelocityScrew::zero(ScrewStatus::Ok);
     s.screw = [0.0, 0.0, 0.1, 0.0, 0.0, 0.0];
     let t0 = Instant::now();
     while t0.elapsed() < Duration::from_millis(500) {
-        publisher.send_copy(s).unwrap();
+        // Each screw is new: the next sequence, a fresh stamp.
+        s.sequence += 1;
+        s.publish_ns = monotonic_ns();
+        publisher.publish(s);
         std::thread::sleep(Duration::from_millis(4));
     }
     let moving = latest_pose(&sim, monotonic_ns());
@@ -246,7 +249,9 @@ fn robot_follows_screws_and_the_watchdog_stops_it_when_they_stop() {
     assert_eq!(b.applied_screw, [0.0; 6]);
     // A NaN screw is refused and stops the robot at once.
     s.screw = [f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0];
-    publisher.send_copy(s).unwrap();
+    s.sequence += 1;
+    s.publish_ns = monotonic_ns();
+    publisher.publish(s);
     std::thread::sleep(Duration::from_millis(100));
     let c = latest_pose(&sim, monotonic_ns());
     assert_eq!(c.pose, b.pose);

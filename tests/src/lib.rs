@@ -14,7 +14,9 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::node::Node;
 use iceoryx2::prelude::*;
-use viservo_protocol::{services, DaemonStatus, ServiceNames, SimTruePose, VelocityScrew};
+use viservo_protocol::{
+    services, DaemonStatus, ScrewReader, ServiceNames, SimTruePose, VelocityScrew,
+};
 
 /// The workspace root (this crate lives in `<root>/tests`).
 pub fn workspace_root() -> PathBuf {
@@ -335,28 +337,62 @@ pub fn wait_for<T>(timeout: Duration, mut f: impl FnMut() -> Option<T>) -> Optio
     }
 }
 
-/// Screw subscriber that keeps everything it receives.
+/// Screw reader that keeps every screw it sees. The screw is a latest-value blackboard
+/// entry, so a thread of its own reads it every 100 us (a 1 kHz daemon's screws are all seen
+/// unless this process is descheduled; gaps show in `sequence`).
 pub struct ScrewLog {
-    sub: iceoryx2::port::subscriber::Subscriber<ipc::Service, VelocityScrew, ()>,
+    pending: std::sync::Arc<std::sync::Mutex<Vec<VelocityScrew>>>,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    reader: Option<std::thread::JoinHandle<()>>,
     pub all: Vec<VelocityScrew>,
 }
 
 impl ScrewLog {
     pub fn new(bus: &Bus) -> Self {
-        let svc = services::screws(&bus.node, &bus.names).expect("screw service");
+        let pending = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let (names, out, quit) = (bus.names.clone(), pending.clone(), stop.clone());
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+        // iceoryx2 ipc ports are not Send: the thread builds its own node and reader.
+        let reader = std::thread::spawn(move || {
+            let node = NodeBuilder::new()
+                .name(
+                    &names
+                        .node("test-screws")
+                        .as_str()
+                        .try_into()
+                        .expect("node name"),
+                )
+                .signal_handling_mode(SignalHandlingMode::Disabled)
+                .create::<ipc::Service>()
+                .expect("screw reader node");
+            let board = services::screw_board(&node, &names).expect("screw board");
+            let mut reader = ScrewReader::new(&board).expect("screw reader");
+            let _ = ready_tx.send(());
+            while !quit.load(Ordering::Relaxed) {
+                if let Some(s) = reader.next() {
+                    out.lock().expect("screw log").push(s);
+                }
+                std::thread::sleep(Duration::from_micros(100));
+            }
+        });
+        ready_rx
+            .recv_timeout(Duration::from_secs(10))
+            .expect("screw reader thread started");
         Self {
-            sub: svc.subscriber_builder().create().expect("screw subscriber"),
+            pending,
+            stop,
+            reader: Some(reader),
             all: Vec::new(),
         }
     }
 
     /// Receives what is pending; returns how many arrived.
     pub fn poll(&mut self) -> usize {
-        let before = self.all.len();
-        while let Ok(Some(s)) = self.sub.receive() {
-            self.all.push(*s);
-        }
-        self.all.len() - before
+        let mut pending = self.pending.lock().expect("screw log");
+        let n = pending.len();
+        self.all.append(&mut pending);
+        n
     }
 
     /// Polls until a screw satisfies `pred` (returning it) or `timeout` passes.
@@ -372,6 +408,15 @@ impl ScrewLog {
             seen = self.all.len();
             hit
         })
+    }
+}
+
+impl Drop for ScrewLog {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.reader.take() {
+            let _ = t.join();
+        }
     }
 }
 

@@ -461,11 +461,10 @@ fn servo(args: &Args, prefix: &str) -> Result<Summary> {
     let moved_ns = monotonic_ns();
 
     // Subscribe before the goal is set so the whole run is seen.
-    let screws = services::screws(ipc.node(), ipc.names())?;
-    let screw_sub = screws
-        .subscriber_builder()
-        .create()
-        .context("screw subscriber")?;
+    // The screw is a latest-value blackboard entry: polled every millisecond, the demo sees
+    // most screws; the cycle count comes from the sequence numbers, not from what was seen.
+    let mut screw_reader =
+        viservo_protocol::ScrewReader::new(&services::screw_board(ipc.node(), ipc.names())?)?;
     let frames = services::frames(ipc.node(), ipc.names())?;
     let frame_sub = frames
         .subscriber_builder()
@@ -516,6 +515,7 @@ fn servo(args: &Args, prefix: &str) -> Result<Summary> {
     let mut latest_frame: Option<FeatureFrame> = None;
     let (mut iterations, mut converged_since, mut last_screw) =
         (0u64, None::<u64>, None::<VelocityScrew>);
+    let mut first_sequence: Option<u64> = None;
     let mut pts: Vec<(u32, [f64; 2], [f64; 2])> = Vec::new();
     let deadline = Instant::now() + Duration::from_secs_f64(args.timeout.max(1.0));
     let mut reason = String::from("timed out");
@@ -528,12 +528,12 @@ fn servo(args: &Args, prefix: &str) -> Result<Summary> {
             let centre = -(pose.rotation.transpose() * pose.translation);
             series.push_camera(secs(p.stamp_ns), centre.into());
         }
-        while let Some(s) = screw_sub.receive()? {
-            let s = *s;
+        while let Some(s) = screw_reader.next() {
             if s.goal_id != goal_id {
                 continue;
             }
-            iterations += 1;
+            let first = *first_sequence.get_or_insert(s.sequence);
+            iterations = s.sequence.saturating_sub(first) + 1;
             let lat = (s.receive_ns > 0 && s.publish_ns >= s.receive_ns)
                 .then(|| (s.publish_ns - s.receive_ns) as f64 / 1e3);
             if let Some(l) = lat {

@@ -3,16 +3,19 @@
 //!
 //! For each scheduling mode (frame busy-poll, frame event, clock) it starts `viservo-daemon`
 //! and a frame source (`viservo bench-source`) as separate processes under a fresh service
-//! prefix, submits a goal for the source's synthetic target, and measures here, on the
-//! receiving side, from the CLOCK_MONOTONIC stamps the payloads carry: frame publish -> screw
-//! receive (end to end), the daemon's stage breakdown, the cycle period, the lateness, the
-//! deadline misses and skipped frames (from the daemon's status), and allocations per cycle.
-//! Then the same payloads ping-pong with an echo process doing no work (raw iceoryx2 round
-//! trip, busy-poll and event), and the daemon's rate limiter runs alone
+//! prefix and submits a goal for the source's synthetic target. The source is the receiving
+//! side: it publishes a frame, waits for the screw answering it and measures from the
+//! CLOCK_MONOTONIC stamps the payloads carry (frame publish -> screw receive, the daemon's
+//! stage breakdown, the cycle period), then sleeps to its next deadline; it hands its
+//! histograms to this process, which only sleeps, reads the daemon's status (deadline misses,
+//! skipped frames, allocations per cycle) and samples the daemon's RSS. Then the same payloads
+//! ping-pong over the same transports (frame pub-sub, screw board) with an echo process doing
+//! no work, in the same placement (the pinging side sleeps between pings, only the echo
+//! spins): the raw round trip, busy-poll and event. And the daemon's rate limiter runs alone
 //! (`viservo-daemon --bare-loop`), so the daemon's figures are ratios to the transport and
 //! to the machine. Speed is measured and reported here, never asserted in a test.
 
-mod measure;
+pub(super) mod measure;
 mod procs;
 mod report;
 mod results;
@@ -29,8 +32,8 @@ use iceoryx2::prelude::*;
 use serde_json::Value;
 use viservo_protocol::services::{self, ServiceNames};
 use viservo_protocol::{
-    monotonic_ns, DaemonStatus, FeatureFrame, GoalOptions, GoalRequest, GoalSpec, ImagePoints,
-    LawKind,
+    monotonic_ns, sleep_until, DaemonStatus, FeatureFrame, GoalOptions, GoalRequest, GoalSpec,
+    ImagePoints, LawKind, ScrewReader,
 };
 
 use super::source::{self, Scene};
@@ -191,10 +194,6 @@ fn check_args(args: &Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn period_ns(args: &Args) -> u64 {
-    (1e9 / args.rate).round() as u64
-}
-
 /// The daemon configuration of one mode (written into the run's directory).
 fn daemon_config(args: &Args, mode: Mode, prefix: &str, dir: &Path) -> String {
     let (sched, wake) = mode.config();
@@ -327,10 +326,6 @@ fn run_mode(
         "bench",
         SignalHandlingMode::Disabled,
     )?;
-    let screw_sub = services::screws(&node, &names)?
-        .subscriber_builder()
-        .create()
-        .context("creating the screw subscriber")?;
     let status_sub = services::status(&node, &names)?
         .subscriber_builder()
         .create()
@@ -339,6 +334,19 @@ fn run_mode(
     let mut cmd = Command::new(daemon_bin);
     cmd.arg("--config").arg(&cfg_path);
     let mut daemon = Child::spawn("daemon", cmd, &dir)?;
+    submit_goal(&prefix, goal_spec(args, scene)?, &mut daemon)?;
+
+    // The measured window, on the clock every process shares; before it, warm-up (caches,
+    // page faults, the source's start).
+    let window_start = monotonic_ns() + ((args.warmup + 0.5) * 1e9) as u64;
+    let window_end = window_start + (args.seconds * 1e9) as u64;
+    let report_path = dir.join("source-report.json");
+    let _ = std::fs::remove_file(&report_path);
+    let wait = if mode == Mode::FrameBusyPoll {
+        "spin"
+    } else {
+        "event"
+    };
     let mut src_cmd = Command::new(me);
     src_cmd
         .arg("bench-source")
@@ -346,31 +354,49 @@ fn run_mode(
         .args(["--rate", &args.rate.to_string()])
         .args(["--points", &args.points.to_string()])
         .args(["--seed", &args.seed.to_string()])
+        .args(["--wait", wait])
+        .args(["--window-start-ns", &window_start.to_string()])
+        .args(["--seconds", &args.seconds.to_string()])
+        .arg("--report")
+        .arg(&report_path)
         .args([
             "--max-seconds",
             &(args.seconds + args.warmup + 60.0).to_string(),
         ]);
     let mut src = Child::spawn("source", src_cmd, &dir)?;
-    submit_goal(&prefix, goal_spec(args, scene)?, &mut daemon)?;
 
-    // Warm-up: caches, page faults, the first plans; then the measured window.
-    std::thread::sleep(Duration::from_secs_f64(args.warmup));
+    sleep_until(window_start);
     daemon.ensure_running()?;
     src.ensure_running()?;
     let mut latest = None;
     let before = latest_status(&status_sub, 0, Duration::from_millis(500), &mut latest)?;
-    let window_start = monotonic_ns();
+    // This process only sleeps while the source measures: the progress bar, the RSS sample
+    // after 10 s, and a check that both children live.
     let label = format!("daemon {}", mode.slug());
-    let next = if mode == Mode::Clock {
-        measure::NextScrew::AfterNextCycle
-    } else {
-        measure::NextScrew::AfterNextFrame
-    };
-    let samples =
-        measure::collect_screws(&screw_sub, period_ns(args), next, args.seconds, &mut |f| {
-            progress.draw(&label, f)
-        })?;
-    let window_end = monotonic_ns();
+    let rss_at = (window_start + 10_000_000_000).min(window_end);
+    let mut rss_after_10s = None;
+    let give_up = window_end + 30_000_000_000;
+    while !report_path.exists() {
+        let now = monotonic_ns();
+        if now >= give_up {
+            bail!(
+                "the frame source wrote no report within 30 s of the window's end; see {}",
+                src.log_path().display()
+            );
+        }
+        if rss_after_10s.is_none() && now >= rss_at {
+            rss_after_10s = daemon.rss_kib();
+        }
+        progress.draw(
+            &label,
+            (now.saturating_sub(window_start) as f64 / (window_end - window_start) as f64).min(1.0),
+        );
+        daemon.ensure_running()?;
+        src.ensure_running()?;
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let rss_end = daemon.rss_kib();
+    let samples = measure::ScrewSamples::read_report(&report_path)?;
     let after = latest_status(&status_sub, window_end, Duration::from_secs(2), &mut latest)?;
     daemon.ensure_running()?;
     src.stop(Duration::from_secs(3))?;
@@ -408,6 +434,8 @@ fn run_mode(
         lateness_source,
         status_delta,
         daemon_exit: exit.to_string(),
+        rss_after_10s_kib: rss_after_10s,
+        rss_end_kib: rss_end,
     })
 }
 
@@ -476,10 +504,7 @@ fn run_ping_pong(
         .notifier_builder()
         .create()
         .context("creating the ping notifier")?;
-    let subscriber = services::screws(&node, &names)?
-        .subscriber_builder()
-        .create()
-        .context("creating the pong subscriber")?;
+    let mut reader = ScrewReader::new(&services::screw_board(&node, &names)?)?;
     let listener = services::wake_event(&node, &names.screw())?
         .listener_builder()
         .create()
@@ -511,14 +536,14 @@ fn run_ping_pong(
     let mut template = FeatureFrame::EMPTY;
     let (r, t) = Scene::pose_at(0.0);
     scene.project(&r, &t, &mut template);
-    let ports = measure::PingPorts {
+    let mut ports = measure::PingPorts {
         publisher: &publisher,
         frame_notifier: &frame_notifier,
-        subscriber: &subscriber,
+        reader: &mut reader,
         listener: event.then_some(&listener),
     };
-    measure::ping_pong(&ports, &template, args.rate, args.warmup, &mut |_| {})?;
-    let result = measure::ping_pong(&ports, &template, args.rate, args.seconds, &mut |f| {
+    measure::ping_pong(&mut ports, &template, args.rate, args.warmup, &mut |_| {})?;
+    let result = measure::ping_pong(&mut ports, &template, args.rate, args.seconds, &mut |f| {
         progress.draw(slug, f)
     })?;
     echo.ensure_running()?;

@@ -4,11 +4,16 @@
 //! target seen from a camera that moves smoothly around the goal pose (so the daemon's
 //! homography estimation and law do real work every cycle), published on `<prefix>/frames`
 //! with CLOCK_MONOTONIC capture and publish stamps, followed by a wake-up on the frame event.
-//! It ignores the screws (an open loop: the stream is the same whatever the daemon does).
+//! The stream is an open loop (the same whatever the daemon does). With `--wait` the source is
+//! also the bench's receiving side: after each frame it waits for the screw answering it
+//! (spinning or on the screw event), records its stamps over the window `--window-start-ns`
+//! + `--seconds`, writes the histograms to `--report` when the window ends, and goes on
+//! publishing until stopped (the parent reads the daemon's status after the window).
 //!
 //! `--echo` role: the transport baseline. Every frame received on `<prefix>/frames` is answered
-//! at once with a screw on `<prefix>/screw` carrying the frame's stamps, with no computation,
-//! so the pinging side measures iceoryx2's own round trip for the daemon's payloads.
+//! at once with a screw on the screw board carrying the frame's stamps, with no computation,
+//! so the pinging side measures iceoryx2's own round trip for the daemon's payloads and
+//! transports.
 
 use std::time::Duration;
 
@@ -17,10 +22,24 @@ use iceoryx2::prelude::*;
 use nalgebra::{Rotation3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use std::path::PathBuf;
+
 use viservo_protocol::services::{self, ServiceNames};
 use viservo_protocol::{
-    monotonic_ns, sleep_until, FeatureFrame, FeaturePoint, ScrewStatus, VelocityScrew,
+    monotonic_ns, sleep_until, FeatureFrame, FeaturePoint, ScrewReader, ScrewStatus, ScrewWriter,
+    VelocityScrew,
 };
+
+use super::runtime::measure::{await_answer, AnswerWait, ScrewSamples};
+
+/// How the source waits for the screw answering each frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Wait {
+    /// Busy-poll the screw board (frame busy-poll mode, like the raw busy-poll ping).
+    Spin,
+    /// Sleep on the screw event.
+    Event,
+}
 
 /// Intrinsics of the synthetic camera; the bench writes the same values into the daemon's
 /// configuration.
@@ -54,6 +73,21 @@ pub struct Args {
     /// In echo mode, sleep on the frame event instead of busy-polling.
     #[arg(long)]
     pub event: bool,
+    /// Wait for the answer to each frame and measure (without it: an open-loop stream).
+    #[arg(long, value_enum)]
+    pub wait: Option<Wait>,
+    /// Start of the measured window (CLOCK_MONOTONIC ns; frames before it warm up).
+    #[arg(long, default_value_t = 0)]
+    pub window_start_ns: u64,
+    /// Length of the measured window (s).
+    #[arg(long, default_value_t = 10.0)]
+    pub seconds: f64,
+    /// Span of the window's first and last parts whose compute time is kept apart (s).
+    #[arg(long, default_value_t = 60.0)]
+    pub edge_seconds: f64,
+    /// Where to write the measurement when the window ends (needs `--wait`).
+    #[arg(long)]
+    pub report: Option<PathBuf>,
 }
 
 /// The synthetic scene: a planar target (object frame, z = 0) and a camera trajectory.
@@ -159,13 +193,17 @@ fn generate(node: &Node<ipc::Service>, names: &ServiceNames, args: &Args) -> any
         .context("creating the frame notifier")?;
     let scene = Scene::new(args.points, args.seed);
     let period_ns = (1e9 / args.rate).round() as u64;
+    let mut receiver = match args.wait {
+        Some(w) => Some(Receiver::new(node, names, args, w)?),
+        None => None,
+    };
     let start = monotonic_ns();
     let stop_at = start + (args.max_seconds * 1e9) as u64;
     let mut deadline = start + period_ns;
     let mut frame = FeatureFrame::EMPTY;
     let mut seq = 0u64;
-    // Pure sleep (no spin): the stream's own jitter does not matter, every latency is measured
-    // from the publish stamp, and a spinning source would steal a core from the daemon.
+    // Pure sleep between frames (no spin): every latency is measured from the publish stamp,
+    // and only the daemon should spin while no frame is due.
     while deadline < stop_at && !terminated(node) {
         sleep_until(deadline);
         let now = monotonic_ns();
@@ -184,11 +222,82 @@ fn generate(node: &Node<ipc::Service>, names: &ServiceNames, args: &Args) -> any
             .send()
             .context("sending a frame")?;
         notifier.notify().context("notifying the frame event")?;
+        if let Some(rx) = receiver.as_mut() {
+            rx.answer(&frame)?;
+        }
         // Keep the phase; after a stall skip the missed frames instead of bursting.
         let behind = monotonic_ns().saturating_sub(deadline) / period_ns;
         deadline += (behind + 1) * period_ns;
     }
     Ok(0)
+}
+
+/// The source's receiving side (`--wait`).
+struct Receiver {
+    reader: ScrewReader<ipc::Service>,
+    listener: Option<iceoryx2::port::listener::Listener<ipc::Service>>,
+    samples: ScrewSamples,
+    last: Option<VelocityScrew>,
+    window: (u64, u64),
+    report: Option<PathBuf>,
+}
+
+impl Receiver {
+    fn new(
+        node: &Node<ipc::Service>,
+        names: &ServiceNames,
+        args: &Args,
+        wait: Wait,
+    ) -> anyhow::Result<Self> {
+        let reader = ScrewReader::new(&services::screw_board(node, names)?)?;
+        let listener = match wait {
+            Wait::Spin => None,
+            Wait::Event => Some(
+                services::wake_event(node, &names.screw())?
+                    .listener_builder()
+                    .create()
+                    .context("creating the screw listener")?,
+            ),
+        };
+        let start = args.window_start_ns;
+        let end = start + (args.seconds * 1e9) as u64;
+        let edge = (args.edge_seconds.min(args.seconds) * 1e9) as u64;
+        Ok(Receiver {
+            reader,
+            listener,
+            samples: ScrewSamples::new(start + edge, end - edge)?,
+            last: None,
+            window: (start, end),
+            report: args.report.clone(),
+        })
+    }
+
+    /// Waits up to 100 ms for the screw answering `frame`, records it when the frame is in the
+    /// window, and writes the report once the window has ended.
+    fn answer(&mut self, frame: &FeatureFrame) -> anyhow::Result<()> {
+        let wait = match &self.listener {
+            Some(l) => AnswerWait::Event(l),
+            None => AnswerWait::Spin,
+        };
+        let until = frame.publish_ns + 100_000_000;
+        let answer = await_answer(&mut self.reader, wait, frame.sequence, until)?;
+        let (start, end) = self.window;
+        if frame.publish_ns < start {
+            return Ok(());
+        }
+        if frame.publish_ns < end {
+            match answer {
+                Some((s, received)) => {
+                    self.samples.add(&s, received, self.last.as_ref());
+                    self.last = Some(s);
+                }
+                None => self.samples.answers_timed_out += 1,
+            }
+        } else if let Some(path) = self.report.take() {
+            self.samples.write_report(&path)?;
+        }
+        Ok(())
+    }
 }
 
 fn echo(node: &Node<ipc::Service>, names: &ServiceNames, args: &Args) -> anyhow::Result<i32> {
@@ -197,11 +306,7 @@ fn echo(node: &Node<ipc::Service>, names: &ServiceNames, args: &Args) -> anyhow:
         .subscriber_builder()
         .create()
         .context("creating the frame subscriber")?;
-    let screws = services::screws(node, names)?;
-    let publisher = screws
-        .publisher_builder()
-        .create()
-        .context("creating the screw publisher")?;
+    let writer = ScrewWriter::new(&services::screw_board(node, names)?)?;
     let frame_wake = services::wake_event(node, &names.frames())?;
     let listener = frame_wake
         .listener_builder()
@@ -231,8 +336,7 @@ fn echo(node: &Node<ipc::Service>, names: &ServiceNames, args: &Args) -> anyhow:
             s.frame_publish_ns = f.publish_ns;
             s.receive_ns = monotonic_ns();
             s.publish_ns = s.receive_ns;
-            let out = publisher.loan_uninit().context("loaning a screw sample")?;
-            out.write_payload(s).send().context("sending a screw")?;
+            writer.publish(s);
             notifier.notify().context("notifying the screw event")?;
             answered = true;
         }

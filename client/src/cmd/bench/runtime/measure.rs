@@ -1,25 +1,24 @@
-//! The receiving side of the bench: collects the daemon's screws (end-to-end latency and the
-//! per-stage breakdown from the stamps they carry) and runs the raw iceoryx2 ping-pong.
+//! The receiving side of the bench: the frame source's wait for the screw answering each
+//! frame (end-to-end latency and the per-stage breakdown from the stamps the screw carries),
+//! its report to the bench parent, and the raw iceoryx2 ping-pong.
 //!
-//! The receiver must not steal the core the daemon spins on, so it sleeps until shortly before
-//! the next screw can exist and spins only from there: in frame modes the next screw answers
-//! the next frame, which the source publishes no earlier than its capture deadline (previous
-//! capture + one period); in clock mode the next cycle starts about one period after the
-//! previous one. A screw already waiting when the receiver wakes was observed late; those are
-//! counted (`observed_late`) so a figure inflated by the receiver itself is visible, and the
-//! receiver-independent part (frame publish -> screw publish, both stamped by the senders) is
-//! reported beside the end-to-end figure.
+//! Placement: the frame source is the receiver, as the pinging side of the raw round trip
+//! is: it publishes a frame, waits for the screw answering it (spinning in busy-poll mode,
+//! sleeping on the screw event otherwise), records, then sleeps to its next absolute
+//! deadline. So only the daemon spins between frames, as only the echo does in the raw
+//! baseline; the bench parent sleeps and reads the source's report at the end.
 
 use std::collections::BTreeMap;
+use std::path::Path;
 use std::time::Duration;
 
 use anyhow::Context;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::ipc;
-use viservo_protocol::{monotonic_ns, FeatureFrame, ScrewStatus, VelocityScrew};
+use serde::{Deserialize, Serialize};
+use viservo_protocol::{monotonic_ns, FeatureFrame, ScrewReader, ScrewStatus, VelocityScrew};
 
 use super::stats::Latency;
 use viservo_protocol::sleep_until;
@@ -40,6 +39,9 @@ pub struct ScrewSamples {
     pub publish: Latency,
     /// Cycle start -> publish: the daemon's own work.
     pub compute: Latency,
+    /// The same over the window's first and last `edge` seconds (steadiness of long runs).
+    pub compute_first: Latency,
+    pub compute_last: Latency,
     /// Frame publish -> cycle start: how late the cycle started after its frame (frame mode).
     pub wake: Latency,
     /// Frame capture -> cycle start: the frame's age when the cycle used it (clock mode).
@@ -51,14 +53,20 @@ pub struct ScrewSamples {
     pub screws_missed: u64,
     /// Frames the daemon did not answer (gaps in the frame sequences it answered).
     pub frames_unanswered: u64,
-    /// Screws already waiting when the receiver woke up (their end-to-end is an upper bound).
-    pub observed_late: u64,
+    /// Frames whose answer did not come within the receiver's timeout (100 ms).
+    pub answers_timed_out: u64,
+    /// Publish stamps before which a screw counts in `compute_first`, from which in
+    /// `compute_last`.
+    first_until_ns: u64,
+    last_from_ns: u64,
     /// Screws by status name (the non-Ok ones carry no timing).
     pub by_status: BTreeMap<String, u64>,
 }
 
 impl ScrewSamples {
-    fn new() -> anyhow::Result<Self> {
+    /// Empty samples; screws published before `first_until_ns` also count in
+    /// `compute_first`, those from `last_from_ns` on in `compute_last`.
+    pub fn new(first_until_ns: u64, last_from_ns: u64) -> anyhow::Result<Self> {
         Ok(ScrewSamples {
             end_to_end: Latency::new()?,
             frame_to_screw_publish: Latency::new()?,
@@ -67,18 +75,22 @@ impl ScrewSamples {
             control: Latency::new()?,
             publish: Latency::new()?,
             compute: Latency::new()?,
+            compute_first: Latency::new()?,
+            compute_last: Latency::new()?,
             wake: Latency::new()?,
             frame_age: Latency::new()?,
             cycle_period: Latency::new()?,
             screws: 0,
             screws_missed: 0,
             frames_unanswered: 0,
-            observed_late: 0,
+            answers_timed_out: 0,
+            first_until_ns,
+            last_from_ns,
             by_status: BTreeMap::new(),
         })
     }
 
-    fn add(&mut self, s: &VelocityScrew, received_ns: u64, last: Option<&VelocityScrew>) {
+    pub fn add(&mut self, s: &VelocityScrew, received_ns: u64, last: Option<&VelocityScrew>) {
         self.screws += 1;
         let status = s.status();
         let name = status.map(|st| st.name()).unwrap_or("unknown");
@@ -113,130 +125,167 @@ impl ScrewSamples {
             .record_ns(d(s.estimation_done_ns, s.control_done_ns));
         self.publish.record_ns(d(s.control_done_ns, s.publish_ns));
         self.compute.record_ns(d(s.cycle_start_ns, s.publish_ns));
+        if s.publish_ns < self.first_until_ns {
+            self.compute_first
+                .record_ns(d(s.cycle_start_ns, s.publish_ns));
+        }
+        if s.publish_ns >= self.last_from_ns {
+            self.compute_last
+                .record_ns(d(s.cycle_start_ns, s.publish_ns));
+        }
         self.wake.record_ns(d(s.frame_publish_ns, s.cycle_start_ns));
         self.frame_age
             .record_ns(d(s.frame_capture_ns, s.cycle_start_ns));
     }
 }
 
-/// When the screw after `s` can first exist (CLOCK_MONOTONIC ns).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum NextScrew {
-    /// Frame modes: not before the next frame's capture deadline.
-    AfterNextFrame,
-    /// Clock mode: about one period after this cycle's start, less a typical lateness.
-    AfterNextCycle,
+/// The histograms by name, in a fixed order (the report's layout).
+macro_rules! histograms {
+    ($s:expr) => {
+        [
+            ("end_to_end", &$s.end_to_end),
+            ("frame_to_screw_publish", &$s.frame_to_screw_publish),
+            ("receive", &$s.receive),
+            ("estimation", &$s.estimation),
+            ("control", &$s.control),
+            ("publish", &$s.publish),
+            ("compute", &$s.compute),
+            ("compute_first", &$s.compute_first),
+            ("compute_last", &$s.compute_last),
+            ("wake", &$s.wake),
+            ("frame_age", &$s.frame_age),
+            ("cycle_period", &$s.cycle_period),
+        ]
+    };
 }
 
-impl NextScrew {
-    fn earliest_ns(self, s: &VelocityScrew, period_ns: u64) -> Option<u64> {
-        match self {
-            NextScrew::AfterNextFrame if s.frame_capture_ns != 0 => {
-                Some(s.frame_capture_ns + period_ns)
-            }
-            NextScrew::AfterNextCycle if s.cycle_start_ns != 0 => {
-                Some((s.cycle_start_ns + period_ns).saturating_sub(period_ns / 5))
-            }
-            _ => None,
+/// What the source hands the bench parent: the counters and every histogram in
+/// hdrhistogram's V2 format.
+#[derive(Serialize, Deserialize)]
+struct Report {
+    screws: u64,
+    screws_missed: u64,
+    frames_unanswered: u64,
+    answers_timed_out: u64,
+    by_status: BTreeMap<String, u64>,
+    /// name -> (V2 bytes, negative samples).
+    histograms: BTreeMap<String, (Vec<u8>, u64)>,
+}
+
+impl ScrewSamples {
+    /// Writes the report to `path` (through a temporary file and a rename, so the parent
+    /// never reads half of it).
+    pub fn write_report(&self, path: &Path) -> anyhow::Result<()> {
+        let mut histograms = BTreeMap::new();
+        for (name, l) in histograms!(self) {
+            histograms.insert(name.to_string(), (l.serialize()?, l.negative));
         }
+        let report = Report {
+            screws: self.screws,
+            screws_missed: self.screws_missed,
+            frames_unanswered: self.frames_unanswered,
+            answers_timed_out: self.answers_timed_out,
+            by_status: self.by_status.clone(),
+            histograms,
+        };
+        let tmp = path.with_extension("tmp");
+        std::fs::write(&tmp, serde_json::to_vec(&report)?)
+            .with_context(|| format!("writing {}", tmp.display()))?;
+        std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))?;
+        Ok(())
+    }
+
+    /// Reads a report written by [`ScrewSamples::write_report`].
+    pub fn read_report(path: &Path) -> anyhow::Result<Self> {
+        let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+        let report: Report = serde_json::from_slice(&bytes)
+            .with_context(|| format!("parsing the source's report {}", path.display()))?;
+        let mut out = ScrewSamples::new(0, u64::MAX)?;
+        out.screws = report.screws;
+        out.screws_missed = report.screws_missed;
+        out.frames_unanswered = report.frames_unanswered;
+        out.answers_timed_out = report.answers_timed_out;
+        out.by_status = report.by_status;
+        let mut missing = Vec::new();
+        let names: Vec<&str> = histograms!(out).iter().map(|(n, _)| *n).collect();
+        for name in names {
+            let Some((bytes, negative)) = report.histograms.get(name) else {
+                missing.push(name);
+                continue;
+            };
+            let l = Latency::deserialize(bytes, *negative)?;
+            match name {
+                "end_to_end" => out.end_to_end = l,
+                "frame_to_screw_publish" => out.frame_to_screw_publish = l,
+                "receive" => out.receive = l,
+                "estimation" => out.estimation = l,
+                "control" => out.control = l,
+                "publish" => out.publish = l,
+                "compute" => out.compute = l,
+                "compute_first" => out.compute_first = l,
+                "compute_last" => out.compute_last = l,
+                "wake" => out.wake = l,
+                "frame_age" => out.frame_age = l,
+                _ => out.cycle_period = l,
+            }
+        }
+        anyhow::ensure!(
+            missing.is_empty(),
+            "the source's report lacks the histograms {missing:?}"
+        );
+        Ok(out)
     }
 }
 
-/// One poll interval of the receiving side: yield the CPU rather than spin on it. With the
-/// daemon spinning on one of the machine's two vCPUs, a receiver that held the other would be
-/// the one preempted when the frame source wakes, and would see the screw a scheduler slice
-/// (hundreds of us) late; yielding lets the source run at once and the receiver right after.
-fn spin_politely() {
-    std::thread::yield_now();
+/// How the receiver waits for a screw: spinning on the board, or sleeping on the screw event
+/// (the daemon and the echo notify it after every screw).
+#[derive(Clone, Copy)]
+pub enum AnswerWait<'a> {
+    Spin,
+    Event(&'a Listener<ipc::Service>),
 }
 
-/// How long before the earliest arrival the receiver starts spinning (its own wake-up
-/// latency on this kind of VM is tens of us).
-fn spin_margin_ns(period_ns: u64) -> u64 {
-    (period_ns / 4).min(100_000)
-}
-
-/// Receives screws for `seconds`, sleeping until shortly before each can arrive.
-pub fn collect_screws(
-    subscriber: &Subscriber<ipc::Service, VelocityScrew, ()>,
-    period_ns: u64,
-    next: NextScrew,
-    seconds: f64,
-    progress: &mut dyn FnMut(f64),
-) -> anyhow::Result<ScrewSamples> {
-    let mut out = ScrewSamples::new()?;
-    // Drop what queued up during the warm-up.
-    while subscriber.receive().context("draining screws")?.is_some() {}
-    let start = monotonic_ns();
-    let end = start + (seconds * 1e9) as u64;
-    let margin = spin_margin_ns(period_ns);
-    let mut last: Option<VelocityScrew> = None;
-    let mut expected: Option<u64> = None;
-    let mut next_progress = start;
+/// Waits until the newest screw answers frame `sequence` (its `frame_sequence` is at least
+/// `sequence`: in clock mode the first cycle that used the frame) or `until_ns` passes.
+/// Returns the screw and when it was seen.
+pub fn await_answer(
+    reader: &mut ScrewReader<ipc::Service>,
+    wait: AnswerWait,
+    sequence: u64,
+    until_ns: u64,
+) -> anyhow::Result<Option<(VelocityScrew, u64)>> {
     loop {
-        let now = monotonic_ns();
-        if now >= end {
-            break;
-        }
-        if now >= next_progress {
-            progress((now - start) as f64 / (end - start) as f64);
-            next_progress = now + 100_000_000;
-        }
-        let mut slept = false;
-        if let Some(due) = expected {
-            if due > now + margin {
-                sleep_until(due - margin);
-                slept = true;
+        if let Some((_, s)) = reader.latest() {
+            if s.frame_sequence >= sequence {
+                return Ok(Some((s, monotonic_ns())));
             }
         }
-        // Spin until a screw arrives; give up on the prediction after two periods.
-        let give_up = monotonic_ns() + 2 * period_ns + margin;
-        let mut first_poll = true;
-        loop {
-            match subscriber.receive().context("receiving a screw")? {
-                Some(sample) => {
-                    let received = monotonic_ns();
-                    let s = *sample.payload();
-                    if slept && first_poll {
-                        out.observed_late += 1;
-                    }
-                    out.add(&s, received, last.as_ref());
-                    last = Some(s);
-                    expected = next.earliest_ns(&s, period_ns);
-                    // Several may be queued (after a stall): take them all before sleeping.
-                    first_poll = false;
-                    slept = false;
-                    continue;
-                }
-                None if !first_poll => break,
-                None => {
-                    // Nothing was waiting at the wake-up: from here on arrivals are seen live.
-                    slept = false;
-                    if monotonic_ns() > give_up {
-                        expected = None;
-                        break;
-                    }
-                    spin_politely();
-                }
+        let now = monotonic_ns();
+        if now >= until_ns {
+            return Ok(None);
+        }
+        match wait {
+            AnswerWait::Spin => std::hint::spin_loop(),
+            AnswerWait::Event(l) => {
+                l.timed_wait(|_| {}, Duration::from_nanos(until_ns - now))
+                    .context("waiting on the screw event")?;
             }
         }
     }
-    progress(1.0);
-    Ok(out)
 }
 
-/// The transport alone: ping (a FeatureFrame) -> echo process -> pong (a VelocityScrew).
+/// The transport alone: ping (a FeatureFrame) -> echo process -> pong (a VelocityScrew on
+/// the screw board), the daemon's two transports with no work between them.
 pub struct PingPong {
     pub rtt: Latency,
     pub lost: u64,
 }
 
 /// The pinging side's ports.
-#[derive(Clone, Copy)]
 pub struct PingPorts<'a> {
     pub publisher: &'a Publisher<ipc::Service, FeatureFrame, ()>,
     pub frame_notifier: &'a Notifier<ipc::Service>,
-    pub subscriber: &'a Subscriber<ipc::Service, VelocityScrew, ()>,
+    pub reader: &'a mut ScrewReader<ipc::Service>,
     /// Sleep on the pong event instead of busy-polling.
     pub listener: Option<&'a Listener<ipc::Service>>,
 }
@@ -244,18 +293,17 @@ pub struct PingPorts<'a> {
 /// Pings at `rate_hz` for `seconds`; each pong is awaited by busy-polling, or by sleeping on
 /// the screw event when the ports have a listener.
 pub fn ping_pong(
-    ports: &PingPorts,
+    ports: &mut PingPorts,
     template: &FeatureFrame,
     rate_hz: f64,
     seconds: f64,
     progress: &mut dyn FnMut(f64),
 ) -> anyhow::Result<PingPong> {
-    let PingPorts {
-        publisher,
-        frame_notifier,
-        subscriber,
-        listener,
-    } = *ports;
+    let (publisher, frame_notifier) = (ports.publisher, ports.frame_notifier);
+    let wait = match ports.listener {
+        Some(l) => AnswerWait::Event(l),
+        None => AnswerWait::Spin,
+    };
     let mut out = PingPong {
         rtt: Latency::new()?,
         lost: 0,
@@ -287,27 +335,11 @@ pub fn ping_pong(
             .context("sending a ping")?;
         frame_notifier.notify().context("notifying a ping")?;
         let timeout = frame.publish_ns + 100_000_000;
-        let mut answered = false;
-        while !answered && monotonic_ns() < timeout {
-            if let Some(l) = listener {
-                l.timed_wait(|_| {}, Duration::from_millis(100))
-                    .context("waiting on the pong event")?;
+        match await_answer(ports.reader, wait, seq, timeout)? {
+            Some((pong, received)) if pong.frame_sequence == seq => {
+                out.rtt.record_ns(received as i64 - frame.publish_ns as i64);
             }
-            while let Some(pong) = subscriber.receive().context("receiving a pong")? {
-                let received = monotonic_ns();
-                if pong.frame_sequence == seq {
-                    out.rtt.record_ns(received as i64 - frame.publish_ns as i64);
-                    answered = true;
-                }
-            }
-            if listener.is_none() {
-                // The raw baseline has no third process to let through: a plain spin, as the
-                // transport's best case.
-                std::hint::spin_loop();
-            }
-        }
-        if !answered {
-            out.lost += 1;
+            _ => out.lost += 1,
         }
         let behind = monotonic_ns().saturating_sub(deadline) / period_ns;
         deadline += (behind + 1) * period_ns;

@@ -73,6 +73,15 @@ impl Child {
     pub fn log_path(&self) -> &Path {
         &self.log
     }
+
+    /// The resident set size of the running child (VmRSS of /proc/<pid>/status), KiB.
+    pub fn rss_kib(&self) -> Option<u64> {
+        let status = std::fs::read_to_string(format!("/proc/{}/status", self.child.id())).ok()?;
+        status
+            .lines()
+            .find_map(|l| l.strip_prefix("VmRSS:"))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+    }
 }
 
 impl Drop for Child {

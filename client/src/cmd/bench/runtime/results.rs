@@ -22,6 +22,16 @@ pub struct ModeResult {
     pub lateness_source: &'static str,
     pub status_delta: StatusDelta,
     pub daemon_exit: String,
+    /// The daemon's VmRSS 10 s into the window (or at its end if shorter) and at the end, KiB.
+    pub rss_after_10s_kib: Option<u64>,
+    pub rss_end_kib: Option<u64>,
+}
+
+impl ModeResult {
+    /// RSS at the end minus RSS after 10 s, KiB (None when either sample is missing).
+    pub fn rss_growth_kib(&self) -> Option<i64> {
+        Some(self.rss_end_kib? as i64 - self.rss_after_10s_kib? as i64)
+    }
 }
 
 /// Counter increments of the daemon's status over the measured window.
@@ -113,7 +123,13 @@ fn mode_json(m: &ModeResult, raw_for_mode: &PingPong) -> Value {
         "screws": s.screws,
         "screws_by_status": s.by_status,
         "screws_missed_by_receiver": s.screws_missed,
-        "screws_observed_late": s.observed_late,
+        "answers_timed_out": s.answers_timed_out,
+        "compute_first_60s_us": s.compute_first.summary(),
+        "compute_last_60s_us": s.compute_last.summary(),
+        "daemon_rss_after_10s_kib": m.rss_after_10s_kib,
+        "daemon_rss_end_kib": m.rss_end_kib,
+        "daemon_rss_growth_kib": m.rss_growth_kib(),
+        "daemon_rss_steady_within_1mib": m.rss_growth_kib().map(|g| g.abs() <= 1024),
         "frames_unanswered": s.frames_unanswered,
         "status_seen": d.seen,
         "cycles": counter(d.cycles),
@@ -185,6 +201,10 @@ pub fn build_json(
         "deadline_misses": main_json["deadline_misses"],
         "frames_skipped": main_json["frames_skipped"],
         "allocations_per_cycle": main_json["allocations_per_cycle"],
+        "compute_first_60s_us": main_json["compute_first_60s_us"],
+        "compute_last_60s_us": main_json["compute_last_60s_us"],
+        "daemon_rss_after_10s_kib": main_json["daemon_rss_after_10s_kib"],
+        "daemon_rss_end_kib": main_json["daemon_rss_end_kib"],
         "raw_rtt_us": raw_busy.rtt.summary(),
         "raw_rtt_lost": raw_busy.lost,
         "raw_rtt_event_us": raw_event.rtt.summary(),
@@ -283,6 +303,14 @@ pub fn print_tables(
                 summary: s.publish.summary(),
             },
             Row {
+                label: "    first 60 s of the window",
+                summary: s.compute_first.summary(),
+            },
+            Row {
+                label: "    last 60 s of the window",
+                summary: s.compute_last.summary(),
+            },
+            Row {
                 label: "lateness",
                 summary: m.lateness,
             },
@@ -301,8 +329,17 @@ pub fn print_tables(
         writeln!(o, "  lateness: {}", m.lateness_source)?;
         writeln!(
             o,
-            "  screws {} {:?}; missed by receiver {}, observed late {}; frames unanswered {}",
-            s.screws, s.by_status, s.screws_missed, s.observed_late, s.frames_unanswered
+            "  screws {} {:?}; sequence gaps {}; frames unanswered {}, answers timed out {}",
+            s.screws, s.by_status, s.screws_missed, s.frames_unanswered, s.answers_timed_out
+        )?;
+        let kib = |v: Option<u64>| v.map_or("-".to_string(), |k| format!("{k} KiB"));
+        writeln!(
+            o,
+            "  daemon RSS after 10 s {}, at the end {} (growth {})",
+            kib(m.rss_after_10s_kib),
+            kib(m.rss_end_kib),
+            m.rss_growth_kib()
+                .map_or("-".to_string(), |g| format!("{g} KiB"))
         )?;
         if d.seen {
             writeln!(

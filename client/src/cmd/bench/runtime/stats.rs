@@ -1,7 +1,7 @@
 //! Latency distributions of the bench: HDR histograms in nanoseconds, summarised in
 //! microseconds as {p50, p90, p99, p999, max, count}.
 
-use hdrhistogram::serialization::{Serializer, V2Serializer};
+use hdrhistogram::serialization::{Deserializer, Serializer, V2Serializer};
 use hdrhistogram::Histogram;
 use serde::Serialize;
 
@@ -89,12 +89,19 @@ impl Latency {
             .map_err(|e| anyhow::anyhow!("serialising a histogram: {e:?}"))?;
         Ok(out)
     }
+
+    /// The inverse of [`Latency::serialize`], with the count of negative samples.
+    pub fn deserialize(bytes: &[u8], negative: u64) -> anyhow::Result<Self> {
+        let hist: Histogram<u64> = Deserializer::new()
+            .deserialize(&mut &bytes[..])
+            .map_err(|e| anyhow::anyhow!("reading a histogram: {e:?}"))?;
+        Ok(Latency { hist, negative })
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use hdrhistogram::serialization::Deserializer;
 
     #[test]
     fn summary_of_a_known_distribution() {
@@ -121,6 +128,9 @@ mod tests {
         let back: Histogram<u64> = Deserializer::new().deserialize(&mut &bytes[..]).unwrap();
         assert_eq!(back.len(), 5);
         assert_eq!(back.max(), l.hist.max());
+        let again = Latency::deserialize(&bytes, l.negative).unwrap();
+        assert_eq!(again.summary(), l.summary());
+        assert_eq!(again.negative, 1);
     }
 
     #[test]

@@ -1,0 +1,72 @@
+//! The servo thread's IPC: the frame subscriber, the screw writer and the screw wake-up. The
+//! runtime and the no-allocation test use this same code, so the test counts the real
+//! receive and publish paths.
+//!
+//! Both paths allocate nothing: a received sample only clones the subscriber's `Rc`; the screw
+//! goes to the blackboard ([`viservo_protocol::ScrewWriter`]) because a pub-sub publisher of
+//! iceoryx2 0.10 allocates one `Rc` per loaned sample; `Notifier::notify` writes into shared
+//! memory.
+
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::ipc;
+use viservo_protocol::services::{self, ScrewWriter};
+use viservo_protocol::{FeatureFrame, ProtocolError, ServiceNames, VelocityScrew};
+
+/// The servo thread's ports (iceoryx2 ipc ports are not `Send`: build them on that thread).
+pub struct ServoIo {
+    pub frames: Subscriber<ipc::Service, FeatureFrame, ()>,
+    screws: ScrewWriter<ipc::Service>,
+    screw_wake: Notifier<ipc::Service>,
+}
+
+fn port(what: &str, e: impl core::fmt::Debug) -> ProtocolError {
+    ProtocolError::Service {
+        name: what.to_owned(),
+        reason: format!("{e:?}"),
+    }
+}
+
+impl ServoIo {
+    pub fn new(
+        node: &iceoryx2::node::Node<ipc::Service>,
+        names: &ServiceNames,
+    ) -> Result<Self, ProtocolError> {
+        let frames = services::frames(node, names)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| port("frame subscriber", e))?;
+        let screws = ScrewWriter::new(&services::screw_board(node, names)?)?;
+        let screw_wake = services::wake_event(node, &names.screw())?
+            .notifier_builder()
+            .create()
+            .map_err(|e| port("screw notifier", e))?;
+        Ok(Self {
+            frames,
+            screws,
+            screw_wake,
+        })
+    }
+
+    /// Drains the subscriber; `frame` becomes the newest frame of `camera_id`. Returns how
+    /// many frames of that camera arrived.
+    #[inline]
+    pub fn receive_newest(&self, camera_id: u32, frame: &mut FeatureFrame) -> u64 {
+        let mut n_new = 0u64;
+        while let Ok(Some(sample)) = self.frames.receive() {
+            if sample.camera_id == camera_id {
+                *frame = *sample;
+                n_new += 1;
+            }
+        }
+        n_new
+    }
+
+    /// Publishes the screw and wakes the readers sleeping on the screw event (a failed
+    /// wake-up only delays a sleeping reader to its own timeout).
+    #[inline]
+    pub fn publish(&self, screw: &VelocityScrew) {
+        self.screws.publish(*screw);
+        let _ = self.screw_wake.notify();
+    }
+}
