@@ -79,6 +79,23 @@ fn bench_json_carries_every_figure() {
         "{}",
         v["allocations_per_cycle"]
     );
+    // The servo cycle, its frame receive and its screw publish allocate nothing (the daemon's
+    // counting allocator, reported in its status).
+    for mode in ["frame-event", "clock"] {
+        assert_eq!(
+            v["modes"][mode]["allocations_per_cycle"].as_f64(),
+            Some(0.0),
+            "{mode}: {}",
+            v["modes"][mode]
+        );
+    }
+    // Steadiness figures: the daemon's RSS sampled by the bench, the compute time of the
+    // window's first and last part.
+    for key in ["daemon_rss_after_10s_kib", "daemon_rss_end_kib"] {
+        assert!(v[key].as_u64().is_some_and(|k| k > 0), "{key}: {}", v[key]);
+    }
+    assert_distribution(&v, "compute_first_60s_us");
+    assert_distribution(&v, "compute_last_60s_us");
     assert_eq!(v["headline_mode"], "frame-event");
     let clock = &v["modes"]["clock"];
     assert_distribution(clock, "frame_age_us");

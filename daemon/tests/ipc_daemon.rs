@@ -290,13 +290,13 @@ fn restart_after_sigkill_takes_over_and_keeps_the_library() {
     assert_eq!(show.spec.as_bytes(), spec.as_bytes());
     let first_seq = wait_for("screws of the new daemon", Duration::from_secs(10), || {
         screws
-            .next()
+            .next_new()
             .filter(|s| s.publish_ns > killed_ns)
             .map(|s| s.sequence)
     });
     let later = wait_for("more screws", Duration::from_secs(10), || {
         screws
-            .next()
+            .next_new()
             .filter(|s| s.publish_ns > killed_ns)
             .map(|s| s.sequence)
             .filter(|&s| s > first_seq + 5)

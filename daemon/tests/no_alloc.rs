@@ -199,7 +199,7 @@ fn cycles_with_the_ipc_receive_and_publish_allocate_nothing() {
             screw.publish_ns = monotonic_ns();
             io.publish(&screw);
         });
-        let got = reader.next().expect("every screw is new to the reader");
+        let got = reader.next_new().expect("every screw is new to the reader");
         assert_eq!((got.sequence, got.frame_sequence), (k, k));
         if matches!(got.status(), Some(ScrewStatus::Ok | ScrewStatus::Converged)) {
             moving += 1;

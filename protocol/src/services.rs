@@ -311,7 +311,7 @@ pub struct ScrewReader<S: Service> {
     entries: Vec<EntryHandle<S, u64, VelocityScrew>>,
     last_values: Vec<Option<BlackboardValue<VelocityScrew>>>,
     _reader: Reader<S, u64>,
-    /// (slot, sequence, publish_ns) of the screw [`ScrewReader::next`] returned last.
+    /// (slot, sequence, publish_ns) of the screw [`ScrewReader::next_new`] returned last.
     last_returned: Option<(u64, u64, u64)>,
 }
 
@@ -345,10 +345,7 @@ impl<S: Service> ScrewReader<S> {
     pub fn latest(&mut self) -> Option<(u64, VelocityScrew)> {
         let mut best: Option<(u64, VelocityScrew)> = None;
         for (slot, (entry, last)) in self.entries.iter().zip(&mut self.last_values).enumerate() {
-            let fresh = match last {
-                Some(v) if entry.is_up_to_date(v) => false,
-                _ => true,
-            };
+            let fresh = !matches!(last, Some(v) if entry.is_up_to_date(v));
             if fresh {
                 *last = Some(entry.get());
             }
@@ -365,7 +362,7 @@ impl<S: Service> ScrewReader<S> {
     /// The newest screw if it differs from the one this method returned last. A reader
     /// polling slower than the daemon's cycle misses screws: their count is the gap in
     /// `sequence` (per slot; a new daemon restarts it).
-    pub fn next(&mut self) -> Option<VelocityScrew> {
+    pub fn next_new(&mut self) -> Option<VelocityScrew> {
         let (slot, s) = self.latest()?;
         let id = (slot, s.sequence, s.publish_ns);
         if self.last_returned == Some(id) {

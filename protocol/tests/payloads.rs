@@ -188,7 +188,7 @@ fn every_service_round_trips_in_process() {
 
     let board = services::screw_board(&node, &names).unwrap();
     let mut reader = services::ScrewReader::new(&board).unwrap();
-    assert_eq!(reader.next(), None, "nothing before the first screw");
+    assert_eq!(reader.next_new(), None, "nothing before the first screw");
     let writer = services::ScrewWriter::new(&board).unwrap();
     assert_eq!(writer.slot(), 0);
     let mut screw = VelocityScrew::zero(ScrewStatus::Ok);
@@ -196,12 +196,12 @@ fn every_service_round_trips_in_process() {
     screw.sequence = 1;
     screw.publish_ns = 10;
     writer.publish(screw);
-    assert_eq!(reader.next(), Some(screw));
-    assert_eq!(reader.next(), None, "the same screw is not new twice");
+    assert_eq!(reader.next_new(), Some(screw));
+    assert_eq!(reader.next_new(), None, "the same screw is not new twice");
     // A reader opened later sees the latest value (the board holds it).
     let opened = services::screw_board(&node, &names).unwrap();
     assert_eq!(
-        services::ScrewReader::new(&opened).unwrap().next(),
+        services::ScrewReader::new(&opened).unwrap().next_new(),
         Some(screw)
     );
     // One live writer per board: a second daemon on the prefix is refused.
@@ -214,7 +214,7 @@ fn every_service_round_trips_in_process() {
     screw.sequence = 1;
     screw.publish_ns = 20;
     successor.publish(screw);
-    assert_eq!(reader.next(), Some(screw));
+    assert_eq!(reader.next_new(), Some(screw));
 
     let status = services::status(&node, &names).unwrap();
     let stpub = status.publisher_builder().create().unwrap();

@@ -166,7 +166,7 @@ fn run(cfg: &SimConfig) -> Result<()> {
         // A screw older than the watchdog timeout (a dead daemon's last value, still on the
         // board) is no command.
         let newest: Option<VelocityScrew> = screw_reader
-            .next()
+            .next_new()
             .filter(|s| now.saturating_sub(s.publish_ns) <= watchdog_ns);
         if let Some(s) = newest {
             if s.version == PROTOCOL_VERSION {

@@ -370,7 +370,7 @@ impl ScrewLog {
             let mut reader = ScrewReader::new(&board).expect("screw reader");
             let _ = ready_tx.send(());
             while !quit.load(Ordering::Relaxed) {
-                if let Some(s) = reader.next() {
+                if let Some(s) = reader.next_new() {
                     out.lock().expect("screw log").push(s);
                 }
                 std::thread::sleep(Duration::from_micros(100));

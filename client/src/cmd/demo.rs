@@ -528,7 +528,7 @@ fn servo(args: &Args, prefix: &str) -> Result<Summary> {
             let centre = -(pose.rotation.transpose() * pose.translation);
             series.push_camera(secs(p.stamp_ns), centre.into());
         }
-        while let Some(s) = screw_reader.next() {
+        while let Some(s) = screw_reader.next_new() {
             if s.goal_id != goal_id {
                 continue;
             }

@@ -396,6 +396,8 @@ fn run_mode(
         std::thread::sleep(Duration::from_millis(100));
     }
     let rss_end = daemon.rss_kib();
+    // A window shorter than 10 s: the "after 10 s" sample is the end one.
+    let rss_after_10s = rss_after_10s.or(rss_end);
     let samples = measure::ScrewSamples::read_report(&report_path)?;
     let after = latest_status(&status_sub, window_end, Duration::from_secs(2), &mut latest)?;
     daemon.ensure_running()?;

@@ -6,8 +6,8 @@
 //! with CLOCK_MONOTONIC capture and publish stamps, followed by a wake-up on the frame event.
 //! The stream is an open loop (the same whatever the daemon does). With `--wait` the source is
 //! also the bench's receiving side: after each frame it waits for the screw answering it
-//! (spinning or on the screw event), records its stamps over the window `--window-start-ns`
-//! + `--seconds`, writes the histograms to `--report` when the window ends, and goes on
+//! (spinning or on the screw event), records its stamps over the window of `--seconds` from
+//! `--window-start-ns`, writes the histograms to `--report` when the window ends, and goes on
 //! publishing until stopped (the parent reads the daemon's status after the window).
 //!
 //! `--echo` role: the transport baseline. Every frame received on `<prefix>/frames` is answered
