@@ -265,6 +265,7 @@ fn servo_thread(
     let mut record = TelemetryRecord::EMPTY;
     // Frame mode: a frame missing for more than 1.5 periods is a missed cycle.
     let frame_wait_ns = period_ns + period_ns / 2;
+    let spin_ns = (cfg.schedule.spin_us * 1e3) as u64;
     let mut final_until_ns = 0u64;
 
     loop {
@@ -310,6 +311,17 @@ fn servo_thread(
                 }
                 let start = monotonic_ns();
                 let until = start + frame_wait_ns;
+                if matches!(w, FrameWait::BusyPoll) && frame.capture_ns != 0 && !shutting_down {
+                    // Sleep, then spin: the next frame is not due before the held one's capture
+                    // plus a period. Spinning only the last `spin_us` keeps this thread a
+                    // sleeper to the scheduler, so it preempts other work when it wakes; a
+                    // thread spinning all the time is a CPU hog that waits out other tasks'
+                    // time slices on a loaded machine.
+                    let wake_at = (frame.capture_ns + period_ns).saturating_sub(spin_ns);
+                    if wake_at > start {
+                        crate::rate::sleep_until(wake_at.min(until));
+                    }
+                }
                 let mut got = false;
                 while !got && !stop.load(Relaxed) {
                     got = subscriber.has_samples().unwrap_or(false);

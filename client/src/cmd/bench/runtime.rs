@@ -118,6 +118,22 @@ pub struct Args {
     /// Seed of the synthetic target.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Measured seconds of each baseline (the two raw round trips, the bare loop); default
+    /// `--seconds`. A long steadiness run of one mode needs no equally long baselines.
+    #[arg(long)]
+    pub baseline_seconds: Option<f64>,
+    /// How the receiving side (the frame source, and the pinging side of the raw round trip)
+    /// waits for each screw: sleeping on the screw event, or spinning on the screw board.
+    /// Spinning is the lower bound on an idle machine; on a loaded one the scheduler starves
+    /// a spinning process (it waits out other tasks' time slices), so `event` is the default.
+    #[arg(long, value_enum, default_value = "event")]
+    pub source_wait: super::source::Wait,
+}
+
+impl Args {
+    pub fn baseline_seconds(&self) -> f64 {
+        self.baseline_seconds.unwrap_or(self.seconds)
+    }
 }
 
 pub fn run(args: Args) -> anyhow::Result<i32> {
@@ -187,6 +203,11 @@ fn check_args(args: &Args) -> anyhow::Result<()> {
             viservo_protocol::MAX_FRAME_POINTS,
             args.points
         );
+    }
+    if let Some(b) = args.baseline_seconds {
+        if !(b.is_finite() && b > 0.0 && b <= 3600.0) {
+            bail!("--baseline-seconds must be in (0, 3600], got {b}");
+        }
     }
     if args.modes.is_empty() {
         bail!("--modes names no mode");
@@ -342,10 +363,9 @@ fn run_mode(
     let window_end = window_start + (args.seconds * 1e9) as u64;
     let report_path = dir.join("source-report.json");
     let _ = std::fs::remove_file(&report_path);
-    let wait = if mode == Mode::FrameBusyPoll {
-        "spin"
-    } else {
-        "event"
+    let wait = match args.source_wait {
+        super::source::Wait::Spin => "spin",
+        super::source::Wait::Event => "event",
     };
     let mut src_cmd = Command::new(me);
     src_cmd
@@ -515,9 +535,10 @@ fn run_ping_pong(
     cmd.arg("bench-source")
         .arg("--echo")
         .args(["--prefix", &prefix])
+        .args(["--rate", &args.rate.to_string()])
         .args([
             "--max-seconds",
-            &(args.seconds + args.warmup + 60.0).to_string(),
+            &(args.baseline_seconds() + args.warmup + 60.0).to_string(),
         ]);
     if event {
         cmd.arg("--event");
@@ -542,12 +563,18 @@ fn run_ping_pong(
         publisher: &publisher,
         frame_notifier: &frame_notifier,
         reader: &mut reader,
-        listener: event.then_some(&listener),
+        // The pinging side waits as the frame source does (the same placement); the event
+        // phase also has the echo sleep on the frame event.
+        listener: (event || args.source_wait == super::source::Wait::Event).then_some(&listener),
     };
     measure::ping_pong(&mut ports, &template, args.rate, args.warmup, &mut |_| {})?;
-    let result = measure::ping_pong(&mut ports, &template, args.rate, args.seconds, &mut |f| {
-        progress.draw(slug, f)
-    })?;
+    let result = measure::ping_pong(
+        &mut ports,
+        &template,
+        args.rate,
+        args.baseline_seconds(),
+        &mut |f| progress.draw(slug, f),
+    )?;
     echo.ensure_running()?;
     echo.stop(Duration::from_secs(3))?;
     Ok(result)
@@ -574,7 +601,11 @@ fn run_bare_loop(
     let output = Command::new(daemon_bin)
         .arg("--config")
         .arg(&cfg_path)
-        .args(["--bare-loop", &args.seconds.to_string(), "--json"])
+        .args([
+            "--bare-loop",
+            &args.baseline_seconds().to_string(),
+            "--json",
+        ])
         .env("IOX2_LOG_LEVEL", "error")
         .output()
         .with_context(|| format!("running {} --bare-loop", daemon_bin.display()))?;

@@ -300,6 +300,12 @@ impl Receiver {
     }
 }
 
+/// How long before a ping is due the busy-poll echo starts spinning: the bench daemon's
+/// `schedule.spin_us`, min(100 us, period / 10).
+fn spin_margin_ns(period_ns: u64) -> u64 {
+    (period_ns / 10).min(100_000)
+}
+
 fn echo(node: &Node<ipc::Service>, names: &ServiceNames, args: &Args) -> anyhow::Result<i32> {
     let frames = services::frames(node, names)?;
     let subscriber = frames
@@ -318,7 +324,9 @@ fn echo(node: &Node<ipc::Service>, names: &ServiceNames, args: &Args) -> anyhow:
         .create()
         .context("creating the screw notifier")?;
     let stop_at = monotonic_ns() + (args.max_seconds * 1e9) as u64;
+    let period_ns = (1e9 / args.rate).round() as u64;
     let mut idle_polls = 0u32;
+    let mut last_capture_ns = 0u64;
     loop {
         if args.event {
             // Sleep until a frame is announced (or 100 ms pass, to check for termination).
@@ -339,9 +347,19 @@ fn echo(node: &Node<ipc::Service>, names: &ServiceNames, args: &Args) -> anyhow:
             writer.publish(s);
             notifier.notify().context("notifying the screw event")?;
             answered = true;
+            last_capture_ns = f.capture_ns;
         }
         if answered {
             idle_polls = 0;
+            if !args.event {
+                // As the daemon's busy-poll does: sleep until the spin margin before the next
+                // ping is due (the pinger's deadline schedule), then spin.
+                let wake_at =
+                    (last_capture_ns + period_ns).saturating_sub(spin_margin_ns(period_ns));
+                if wake_at > monotonic_ns() {
+                    sleep_until(wake_at);
+                }
+            }
         } else {
             idle_polls += 1;
             std::hint::spin_loop();

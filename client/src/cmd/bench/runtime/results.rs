@@ -189,7 +189,8 @@ pub fn build_json(
     let (cpus, load) = machine();
     json!({
         "config": {
-            "rate_hz": args.rate, "seconds": args.seconds, "points": args.points,
+            "rate_hz": args.rate, "seconds": args.seconds, "baseline_seconds": args.baseline_seconds(),
+            "source_wait": format!("{:?}", args.source_wait).to_lowercase(), "points": args.points,
             "law": format!("{:?}", args.law), "warmup_s": args.warmup,
             "modes": args.modes.iter().map(|m| m.slug()).collect::<Vec<_>>(),
         },
@@ -238,11 +239,13 @@ pub fn print_tables(
 ) -> anyhow::Result<()> {
     writeln!(
         o,
-        "viservo bench: {} Hz, {} points, law {:?}, {} s per phase (machine: {} CPUs, load {})",
+        "viservo bench: {} Hz, {} points, law {:?}, {} s per mode, {} s per baseline, receiver waits by {} (machine: {} CPUs, load {})",
         args.rate,
         args.points,
         args.law,
         args.seconds,
+        args.baseline_seconds(),
+        summary["config"]["source_wait"].as_str().unwrap_or("?"),
         summary["machine"]["cpus"],
         summary["machine"]["loadavg_1min"]
     )?;
@@ -251,11 +254,11 @@ pub fn print_tables(
         "baselines",
         &[
             Row {
-                label: "raw iceoryx2 RTT, busy-poll",
+                label: "raw RTT, echo busy-polls",
                 summary: raw_busy.rtt.summary(),
             },
             Row {
-                label: "raw iceoryx2 RTT, event",
+                label: "raw RTT, echo on event",
                 summary: raw_event.rtt.summary(),
             },
             Row {
