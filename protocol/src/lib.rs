@@ -1,5 +1,6 @@
 //! viservo protocol: the wire types every viservo process exchanges over iceoryx2, and the one
-//! module ([`services`]) that builds every service with explicit limits.
+//! module ([`services`]) that builds every service with explicit limits (the velocity screw
+//! travels on a blackboard, [`ScrewWriter`] / [`ScrewReader`], whose write allocates nothing).
 //!
 //! Every payload is `#[repr(C)]`, `Copy`, [`ZeroCopySend`](iceoryx2::prelude::ZeroCopySend) with
 //! a `#[type_name]` (its wire identity, independent of the Rust path) and starts with a

@@ -78,6 +78,7 @@ pub fn to_json(s: &DaemonStatus) -> serde_json::Value {
         "stale_cycles": st.stale_cycles,
         "telemetry_dropped": st.telemetry_dropped,
         "allocations_in_cycles": st.allocations_in_cycles,
+        "allocations_per_cycle": allocations_per_cycle(st.allocations_in_cycles, st.cycles),
         "latency_p50_us": st.latency_p50_ns as f64 * 1e-3,
         "latency_p99_us": st.latency_p99_ns as f64 * 1e-3,
         "latency_max_us": st.latency_max_ns as f64 * 1e-3,
@@ -85,6 +86,15 @@ pub fn to_json(s: &DaemonStatus) -> serde_json::Value {
         "lateness_p99_us": st.lateness_p99_ns as f64 * 1e-3,
         "lateness_max_us": st.lateness_max_ns as f64 * 1e-3,
     })
+}
+
+/// Allocations per cycle since the daemon started (NaN, JSON null, before the first cycle).
+fn allocations_per_cycle(allocations: u64, cycles: u64) -> f64 {
+    if cycles == 0 {
+        f64::NAN
+    } else {
+        allocations as f64 / cycles as f64
+    }
 }
 
 fn print_text(s: &DaemonStatus) {
@@ -106,7 +116,7 @@ fn print_text(s: &DaemonStatus) {
         j["last_fault"].as_str().unwrap_or("?")
     );
     println!(
-        "  cycles {}  deadline misses {}  over budget {}  frames {} (skipped {}, invalid {})  stale cycles {}  allocations in cycles {}",
+        "  cycles {}  deadline misses {}  over budget {}  frames {} (skipped {}, invalid {})  stale cycles {}  allocations in cycles {} ({:.3} per cycle)",
         st.cycles,
         st.deadline_misses,
         st.over_budget,
@@ -114,7 +124,8 @@ fn print_text(s: &DaemonStatus) {
         st.frames_skipped,
         st.invalid_frames,
         st.stale_cycles,
-        st.allocations_in_cycles
+        st.allocations_in_cycles,
+        allocations_per_cycle(st.allocations_in_cycles, st.cycles)
     );
     println!(
         "  latency p50 {:.1} us  p99 {:.1} us  max {:.1} us   lateness p50 {:.1} us  p99 {:.1} us  max {:.1} us",

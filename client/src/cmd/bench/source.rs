@@ -239,6 +239,7 @@ struct Receiver {
     samples: ScrewSamples,
     last: Option<VelocityScrew>,
     window: (u64, u64),
+    period_ns: u64,
     report: Option<PathBuf>,
 }
 
@@ -268,6 +269,7 @@ impl Receiver {
             samples: ScrewSamples::new(start + edge, end - edge)?,
             last: None,
             window: (start, end),
+            period_ns: (1e9 / args.rate).round() as u64,
             report: args.report.clone(),
         })
     }
@@ -286,6 +288,12 @@ impl Receiver {
             return Ok(());
         }
         if frame.publish_ns < end {
+            // The frame's capture stamp is the source's deadline.
+            let late = frame.publish_ns.saturating_sub(frame.capture_ns);
+            self.samples.source_lateness.record_ns(late as i64);
+            if late > self.period_ns / 2 {
+                self.samples.source_late_frames += 1;
+            }
             match answer {
                 Some((s, received)) => {
                     self.samples.add(&s, received, self.last.as_ref());

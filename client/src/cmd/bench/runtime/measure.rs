@@ -55,6 +55,11 @@ pub struct ScrewSamples {
     pub frames_unanswered: u64,
     /// Frames whose answer did not come within the receiver's timeout (100 ms).
     pub answers_timed_out: u64,
+    /// The source's own lateness: frame deadline (its capture stamp) -> publish.
+    pub source_lateness: Latency,
+    /// Frames the source published more than half a period after their deadline (a frame-mode
+    /// daemon waiting 1.5 periods from its previous cycle counts a miss for such a frame).
+    pub source_late_frames: u64,
     /// Publish stamps before which a screw counts in `compute_first`, from which in
     /// `compute_last`.
     first_until_ns: u64,
@@ -84,6 +89,8 @@ impl ScrewSamples {
             screws_missed: 0,
             frames_unanswered: 0,
             answers_timed_out: 0,
+            source_lateness: Latency::new()?,
+            source_late_frames: 0,
             first_until_ns,
             last_from_ns,
             by_status: BTreeMap::new(),
@@ -155,6 +162,7 @@ macro_rules! histograms {
             ("wake", &$s.wake),
             ("frame_age", &$s.frame_age),
             ("cycle_period", &$s.cycle_period),
+            ("source_lateness", &$s.source_lateness),
         ]
     };
 }
@@ -167,6 +175,7 @@ struct Report {
     screws_missed: u64,
     frames_unanswered: u64,
     answers_timed_out: u64,
+    source_late_frames: u64,
     by_status: BTreeMap<String, u64>,
     /// name -> (V2 bytes, negative samples).
     histograms: BTreeMap<String, (Vec<u8>, u64)>,
@@ -185,6 +194,7 @@ impl ScrewSamples {
             screws_missed: self.screws_missed,
             frames_unanswered: self.frames_unanswered,
             answers_timed_out: self.answers_timed_out,
+            source_late_frames: self.source_late_frames,
             by_status: self.by_status.clone(),
             histograms,
         };
@@ -205,6 +215,7 @@ impl ScrewSamples {
         out.screws_missed = report.screws_missed;
         out.frames_unanswered = report.frames_unanswered;
         out.answers_timed_out = report.answers_timed_out;
+        out.source_late_frames = report.source_late_frames;
         out.by_status = report.by_status;
         let mut missing = Vec::new();
         let names: Vec<&str> = histograms!(out).iter().map(|(n, _)| *n).collect();
@@ -226,7 +237,8 @@ impl ScrewSamples {
                 "compute_last" => out.compute_last = l,
                 "wake" => out.wake = l,
                 "frame_age" => out.frame_age = l,
-                _ => out.cycle_period = l,
+                "cycle_period" => out.cycle_period = l,
+                _ => out.source_lateness = l,
             }
         }
         anyhow::ensure!(
@@ -346,4 +358,63 @@ pub fn ping_pong(
     }
     progress(1.0);
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn screw(sequence: u64, frame_sequence: u64, t0: u64) -> VelocityScrew {
+        let mut s = VelocityScrew::zero(ScrewStatus::Ok);
+        s.sequence = sequence;
+        s.frame_sequence = frame_sequence;
+        s.frame_capture_ns = t0;
+        s.frame_publish_ns = t0 + 1_000;
+        s.cycle_start_ns = t0 + 3_000;
+        s.receive_ns = t0 + 4_000;
+        s.estimation_done_ns = t0 + 9_000;
+        s.control_done_ns = t0 + 9_500;
+        // Compute time grows with the sequence: 7 us, 8 us, ...
+        s.publish_ns = t0 + 9_000 + sequence * 1_000;
+        s
+    }
+
+    #[test]
+    fn stamps_gaps_and_the_window_edges_are_counted_and_survive_the_report() {
+        // First part: screws published before 2.5 ms; last part: from 4.5 ms on.
+        let mut samples = ScrewSamples::new(2_500_000, 4_500_000).unwrap();
+        let mut last = None;
+        // Sequence 4 never arrives (a gap), frame 4 is never answered.
+        for (k, seq) in [1u64, 2, 3, 5, 6].iter().enumerate() {
+            let s = screw(*seq, *seq, (k as u64 + 1) * 1_000_000);
+            samples.add(&s, s.publish_ns + 2_000, last.as_ref());
+            last = Some(s);
+        }
+        assert_eq!(samples.screws, 5);
+        assert_eq!(samples.screws_missed, 1);
+        assert_eq!(samples.frames_unanswered, 1);
+        // end to end = frame publish -> receive = 10 us + sequence us.
+        assert_eq!(samples.end_to_end.len(), 5);
+        assert!((samples.end_to_end.summary().max - 16.0).abs() < 0.05);
+        // compute = cycle start -> publish = 6 us + sequence us; first part: sequences 1, 2.
+        assert_eq!(samples.compute_first.len(), 2);
+        assert!((samples.compute_first.summary().max - 8.0).abs() < 0.05);
+        assert_eq!(samples.compute_last.len(), 1);
+        assert!((samples.compute_last.summary().max - 12.0).abs() < 0.05);
+
+        let path = std::env::temp_dir().join(format!("viservo-report-{}.json", std::process::id()));
+        samples.write_report(&path).unwrap();
+        let back = ScrewSamples::read_report(&path).unwrap();
+        let _ = std::fs::remove_file(&path);
+        assert_eq!(back.screws, 5);
+        assert_eq!(back.screws_missed, 1);
+        assert_eq!(back.frames_unanswered, 1);
+        assert_eq!(back.by_status, samples.by_status);
+        for ((name, a), (_, b)) in histograms!(samples).iter().zip(histograms!(back).iter()) {
+            assert_eq!(a.len(), b.len(), "{name}");
+            if a.len() > 0 {
+                assert_eq!(a.summary(), b.summary(), "{name}");
+            }
+        }
+    }
 }

@@ -124,6 +124,8 @@ fn mode_json(m: &ModeResult, raw_for_mode: &PingPong) -> Value {
         "screws_by_status": s.by_status,
         "screws_missed_by_receiver": s.screws_missed,
         "answers_timed_out": s.answers_timed_out,
+        "source_lateness_us": s.source_lateness.summary(),
+        "source_frames_late_over_half_period": s.source_late_frames,
         "compute_first_60s_us": s.compute_first.summary(),
         "compute_last_60s_us": s.compute_last.summary(),
         "daemon_rss_after_10s_kib": m.rss_after_10s_kib,
@@ -321,6 +323,10 @@ pub fn print_tables(
                 label: "cycle period",
                 summary: s.cycle_period.summary(),
             },
+            Row {
+                label: "source lateness (deadline -> pub)",
+                summary: s.source_lateness.summary(),
+            },
         ];
         if m.mode == Mode::Clock {
             rows.push(Row {
@@ -332,8 +338,8 @@ pub fn print_tables(
         writeln!(o, "  lateness: {}", m.lateness_source)?;
         writeln!(
             o,
-            "  screws {} {:?}; sequence gaps {}; frames unanswered {}, answers timed out {}",
-            s.screws, s.by_status, s.screws_missed, s.frames_unanswered, s.answers_timed_out
+            "  screws {} {:?}; sequence gaps {}; frames unanswered {}, answers timed out {}; frames published > period/2 late by the source {}",
+            s.screws, s.by_status, s.screws_missed, s.frames_unanswered, s.answers_timed_out, s.source_late_frames
         )?;
         let kib = |v: Option<u64>| v.map_or("-".to_string(), |k| format!("{k} KiB"));
         writeln!(
