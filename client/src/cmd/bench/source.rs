@@ -335,6 +335,7 @@ fn echo(node: &Node<ipc::Service>, names: &ServiceNames, args: &Args) -> anyhow:
     let period_ns = (1e9 / args.rate).round() as u64;
     let mut idle_polls = 0u32;
     let mut last_capture_ns = 0u64;
+    let mut next_termination_check_ns = 0u64;
     loop {
         if args.event {
             // Sleep until a frame is announced (or 100 ms pass, to check for termination).
@@ -372,10 +373,18 @@ fn echo(node: &Node<ipc::Service>, names: &ServiceNames, args: &Args) -> anyhow:
             idle_polls += 1;
             std::hint::spin_loop();
         }
-        // Checking for SIGTERM is a syscall: do it when idle, not between a ping and its pong.
-        if (args.event || idle_polls.is_multiple_of(4096))
-            && (terminated(node) || monotonic_ns() >= stop_at)
-        {
+        // Checking for SIGTERM is a nanosleep(0), a scheduling point: on a loaded machine the
+        // spinning echo can lose its CPU for a time slice there. So it is done on event
+        // wake-ups, and while busy-polling only when idle and at most every 100 ms.
+        let check = args.event
+            || (idle_polls.is_multiple_of(4096) && {
+                let now = monotonic_ns();
+                now >= next_termination_check_ns && {
+                    next_termination_check_ns = now + 100_000_000;
+                    true
+                }
+            });
+        if check && (terminated(node) || monotonic_ns() >= stop_at) {
             return Ok(0);
         }
     }
