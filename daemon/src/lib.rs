@@ -18,6 +18,7 @@ pub mod plan;
 pub mod rate;
 pub mod rt;
 pub mod runtime;
+pub mod servo_io;
 pub mod stats;
 pub mod stereo;
 pub mod stereo_task;

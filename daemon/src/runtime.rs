@@ -24,6 +24,7 @@ use crate::goals::{Command, GoalHandler};
 use crate::library::{Library, LibraryError};
 use crate::rate::RateLimiter;
 use crate::rt::{self, RtError, RtReport};
+use crate::servo_io::ServoIo;
 use crate::stats::Shared;
 use crate::task::{Task, TaskDefaults};
 
@@ -243,21 +244,8 @@ fn servo_thread(
         "daemon-servo",
         SignalHandlingMode::Disabled,
     )?;
-    let frames = services::frames(&node, names)?;
-    let subscriber = frames
-        .subscriber_builder()
-        .create()
-        .map_err(|e| ipc("frame subscriber")(&e))?;
-    let screws = services::screws(&node, names)?;
-    let publisher = screws
-        .publisher_builder()
-        .create()
-        .map_err(|e| ipc("screw publisher")(&e))?;
-    let screw_event = services::wake_event(&node, &names.screw())?;
-    let notifier = screw_event
-        .notifier_builder()
-        .create()
-        .map_err(|e| ipc("screw notifier")(&e))?;
+    let io = ServoIo::new(&node, names)?;
+    let subscriber = &io.frames;
     let mut wait = FrameWait::BusyPoll;
     // Never spin under SCHED_FIFO (the kernel throttles a spinning FIFO thread): a busy-poll
     // configuration whose FIFO request succeeded waits on the frame event instead.
@@ -289,6 +277,7 @@ fn servo_thread(
     let mut record = TelemetryRecord::EMPTY;
     // Frame mode: a frame missing for more than 1.5 periods is a missed cycle.
     let frame_wait_ns = period_ns + period_ns / 2;
+    let spin_ns = (cfg.schedule.spin_us * 1e3) as u64;
     let mut final_until_ns = 0u64;
 
     loop {
@@ -334,6 +323,17 @@ fn servo_thread(
                 }
                 let start = monotonic_ns();
                 let until = start + frame_wait_ns;
+                if matches!(w, FrameWait::BusyPoll) && frame.capture_ns != 0 && !shutting_down {
+                    // Sleep, then spin: the next frame is not due before the held one's capture
+                    // plus a period. Spinning only the last `spin_us` keeps this thread a
+                    // sleeper to the scheduler, so it preempts other work when it wakes; a
+                    // thread spinning all the time is a CPU hog that waits out other tasks'
+                    // time slices on a loaded machine.
+                    let wake_at = (frame.capture_ns + period_ns).saturating_sub(spin_ns);
+                    if wake_at > start {
+                        crate::rate::sleep_until(wake_at.min(until));
+                    }
+                }
                 let mut got = false;
                 while !got && !stop.load(Relaxed) {
                     got = subscriber.has_samples().unwrap_or(false);
@@ -356,16 +356,10 @@ fn servo_thread(
         };
 
         alloc_count::set_in_region(true);
-        let mut n_new = 0u64;
-        while let Ok(Some(sample)) = subscriber.receive() {
-            if sample.camera_id == camera_id {
-                frame = *sample;
-                n_new += 1;
-            } else {
-                // The stereo rig's other camera (read by stereo tasks only).
-                cycle.observe_second(&sample, monotonic_ns());
-            }
-        }
+        // The stereo rig's other camera is read by stereo tasks only.
+        let n_new = io.receive_newest(camera_id, &mut frame, |other| {
+            cycle.observe_second(other, monotonic_ns())
+        });
         let receive_ns = monotonic_ns();
         let deadline_ns = if cfg.schedule.mode == Mode::Frame && n_new > 0 && frame.publish_ns != 0
         {
@@ -382,13 +376,7 @@ fn servo_thread(
         };
         let status = cycle.step(&input, &mut screw, &mut record);
         screw.publish_ns = monotonic_ns();
-        let sent = match publisher.loan_uninit() {
-            Ok(sample) => sample.write_payload(screw).send().is_ok(),
-            Err(_) => false,
-        };
-        if sent {
-            let _ = notifier.notify();
-        }
+        io.publish(&screw);
         alloc_count::set_in_region(false);
 
         record.times.publish_ns = screw.publish_ns;

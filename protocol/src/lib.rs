@@ -1,5 +1,6 @@
 //! viservo protocol: the wire types every viservo process exchanges over iceoryx2, and the one
-//! module ([`services`]) that builds every service with explicit limits.
+//! module ([`services`]) that builds every service with explicit limits (the velocity screw
+//! travels on a blackboard, [`ScrewWriter`] / [`ScrewReader`], whose write allocates nothing).
 //!
 //! Every payload is `#[repr(C)]`, `Copy`, [`ZeroCopySend`](iceoryx2::prelude::ZeroCopySend) with
 //! a `#[type_name]` (its wire identity, independent of the Rust path) and starts with a
@@ -35,7 +36,7 @@ pub use goal::{
 };
 pub use joints::{ArmJointState, ARM_JOINTS};
 pub use screw::{ScrewStatus, VelocityScrew};
-pub use services::{ServiceLimits, ServiceNames, DEFAULT_PREFIX};
+pub use services::{ScrewReader, ScrewWriter, ServiceLimits, ServiceNames, DEFAULT_PREFIX};
 pub use sim::{PoseWire, SimControlRequest, SimControlResponse, SimOp, SimTruePose};
 pub use status::{CycleStats, DaemonState, DaemonStatus, ScheduleMode};
 

@@ -22,6 +22,16 @@ pub struct ModeResult {
     pub lateness_source: &'static str,
     pub status_delta: StatusDelta,
     pub daemon_exit: String,
+    /// The daemon's VmRSS 10 s into the window (or at its end if shorter) and at the end, KiB.
+    pub rss_after_10s_kib: Option<u64>,
+    pub rss_end_kib: Option<u64>,
+}
+
+impl ModeResult {
+    /// RSS at the end minus RSS after 10 s, KiB (None when either sample is missing).
+    pub fn rss_growth_kib(&self) -> Option<i64> {
+        Some(self.rss_end_kib? as i64 - self.rss_after_10s_kib? as i64)
+    }
 }
 
 /// Counter increments of the daemon's status over the measured window.
@@ -113,7 +123,15 @@ fn mode_json(m: &ModeResult, raw_for_mode: &PingPong) -> Value {
         "screws": s.screws,
         "screws_by_status": s.by_status,
         "screws_missed_by_receiver": s.screws_missed,
-        "screws_observed_late": s.observed_late,
+        "answers_timed_out": s.answers_timed_out,
+        "source_lateness_us": s.source_lateness.summary(),
+        "source_frames_late_over_half_period": s.source_late_frames,
+        "compute_first_60s_us": s.compute_first.summary(),
+        "compute_last_60s_us": s.compute_last.summary(),
+        "daemon_rss_after_10s_kib": m.rss_after_10s_kib,
+        "daemon_rss_end_kib": m.rss_end_kib,
+        "daemon_rss_growth_kib": m.rss_growth_kib(),
+        "daemon_rss_steady_within_1mib": m.rss_growth_kib().map(|g| g.abs() <= 1024),
         "frames_unanswered": s.frames_unanswered,
         "status_seen": d.seen,
         "cycles": counter(d.cycles),
@@ -173,7 +191,8 @@ pub fn build_json(
     let (cpus, load) = machine();
     json!({
         "config": {
-            "rate_hz": args.rate, "seconds": args.seconds, "points": args.points,
+            "rate_hz": args.rate, "seconds": args.seconds, "baseline_seconds": args.baseline_seconds(),
+            "source_wait": format!("{:?}", args.source_wait).to_lowercase(), "points": args.points,
             "law": format!("{:?}", args.law), "warmup_s": args.warmup,
             "modes": args.modes.iter().map(|m| m.slug()).collect::<Vec<_>>(),
         },
@@ -185,6 +204,10 @@ pub fn build_json(
         "deadline_misses": main_json["deadline_misses"],
         "frames_skipped": main_json["frames_skipped"],
         "allocations_per_cycle": main_json["allocations_per_cycle"],
+        "compute_first_60s_us": main_json["compute_first_60s_us"],
+        "compute_last_60s_us": main_json["compute_last_60s_us"],
+        "daemon_rss_after_10s_kib": main_json["daemon_rss_after_10s_kib"],
+        "daemon_rss_end_kib": main_json["daemon_rss_end_kib"],
         "raw_rtt_us": raw_busy.rtt.summary(),
         "raw_rtt_lost": raw_busy.lost,
         "raw_rtt_event_us": raw_event.rtt.summary(),
@@ -218,11 +241,13 @@ pub fn print_tables(
 ) -> anyhow::Result<()> {
     writeln!(
         o,
-        "viservo bench: {} Hz, {} points, law {:?}, {} s per phase (machine: {} CPUs, load {})",
+        "viservo bench: {} Hz, {} points, law {:?}, {} s per mode, {} s per baseline, receiver waits by {} (machine: {} CPUs, load {})",
         args.rate,
         args.points,
         args.law,
         args.seconds,
+        args.baseline_seconds(),
+        summary["config"]["source_wait"].as_str().unwrap_or("?"),
         summary["machine"]["cpus"],
         summary["machine"]["loadavg_1min"]
     )?;
@@ -231,11 +256,11 @@ pub fn print_tables(
         "baselines",
         &[
             Row {
-                label: "raw iceoryx2 RTT, busy-poll",
+                label: "raw RTT, echo busy-polls",
                 summary: raw_busy.rtt.summary(),
             },
             Row {
-                label: "raw iceoryx2 RTT, event",
+                label: "raw RTT, echo on event",
                 summary: raw_event.rtt.summary(),
             },
             Row {
@@ -283,12 +308,24 @@ pub fn print_tables(
                 summary: s.publish.summary(),
             },
             Row {
+                label: "    first 60 s of the window",
+                summary: s.compute_first.summary(),
+            },
+            Row {
+                label: "    last 60 s of the window",
+                summary: s.compute_last.summary(),
+            },
+            Row {
                 label: "lateness",
                 summary: m.lateness,
             },
             Row {
                 label: "cycle period",
                 summary: s.cycle_period.summary(),
+            },
+            Row {
+                label: "source lateness (deadline -> pub)",
+                summary: s.source_lateness.summary(),
             },
         ];
         if m.mode == Mode::Clock {
@@ -301,8 +338,17 @@ pub fn print_tables(
         writeln!(o, "  lateness: {}", m.lateness_source)?;
         writeln!(
             o,
-            "  screws {} {:?}; missed by receiver {}, observed late {}; frames unanswered {}",
-            s.screws, s.by_status, s.screws_missed, s.observed_late, s.frames_unanswered
+            "  screws {} {:?}; sequence gaps {}; frames unanswered {}, answers timed out {}; frames published > period/2 late by the source {}",
+            s.screws, s.by_status, s.screws_missed, s.frames_unanswered, s.answers_timed_out, s.source_late_frames
+        )?;
+        let kib = |v: Option<u64>| v.map_or("-".to_string(), |k| format!("{k} KiB"));
+        writeln!(
+            o,
+            "  daemon RSS after 10 s {}, at the end {} (growth {})",
+            kib(m.rss_after_10s_kib),
+            kib(m.rss_end_kib),
+            m.rss_growth_kib()
+                .map_or("-".to_string(), |g| format!("{g} KiB"))
         )?;
         if d.seen {
             writeln!(
