@@ -19,13 +19,35 @@
 //! blocked Householder folding and inverse iteration brought it to 3.4 us
 //! (`viservo bench geometry`, release build, shared 2-core VM).
 
+mod normal_equations;
 mod null_space;
 
 use nalgebra::{Matrix3, Vector2, Vector3};
 
 use crate::error::{GeometryError, Result};
 
+pub use normal_equations::{refine_eigenvalue, symmetric3_eigenvalues, NormalEquations};
 pub use null_space::{NullSpace, NullVector, BLOCK};
+
+/// Where the rows of a homogeneous system go: the same row builder can fill the fast
+/// [`NormalEquations`] and, when those cannot certify their answer, the stable [`NullSpace`].
+pub trait RowSink<const C: usize> {
+    fn push(&mut self, row: [f64; C]);
+}
+
+impl<const C: usize> RowSink<C> for NullSpace<C> {
+    #[inline]
+    fn push(&mut self, row: [f64; C]) {
+        NullSpace::push(self, row)
+    }
+}
+
+impl<const C: usize> RowSink<C> for NormalEquations<C> {
+    #[inline]
+    fn push(&mut self, row: [f64; C]) {
+        NormalEquations::push(self, row)
+    }
+}
 
 /// Hartley's normalising similarity T: moves the centroid of `points` to the origin and scales
 /// them so that their mean distance to it is sqrt(2) (Hartley 1997, "In defense of the

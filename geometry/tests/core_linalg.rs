@@ -6,7 +6,8 @@ use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use viservo_geometry::linalg::{
-    apply_similarity, hartley_normalization, invert_similarity, svd3, NullSpace,
+    apply_similarity, hartley_normalization, invert_similarity, svd3, symmetric3_eigenvalues,
+    NormalEquations, NullSpace,
 };
 use viservo_geometry::GeometryError;
 
@@ -274,4 +275,155 @@ fn solve_vector_is_the_null_vector_of_solve() {
         NullSpace::<7>::new().solve_vector(),
         Err(GeometryError::TooFewPoints { needed: 6, got: 0 })
     );
+}
+
+#[test]
+fn symmetric3_eigenvalues_match_nalgebra() {
+    let mut rng = ChaCha8Rng::seed_from_u64(41);
+    for trial in 0..500 {
+        let a = DMatrix::<f64>::from_fn(3, 3, |_, _| rng.gen_range(-1.0..1.0));
+        let mut s = &a + a.transpose();
+        if trial % 5 == 0 {
+            // Repeated eigenvalues: Q diag(1, 1, x) Q^T.
+            let q = a.clone().qr().q();
+            let d = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![
+                1.0,
+                1.0,
+                rng.gen_range(-2.0..2.0),
+            ]));
+            s = &q * d * q.transpose();
+        }
+        let m = Matrix3::from_fn(|i, j| s[(i, j)]);
+        let Some(got) = symmetric3_eigenvalues(&m) else {
+            // Declined only for (nearly) repeated eigenvalues.
+            assert!(trial % 5 == 0, "declined a generic matrix");
+            continue;
+        };
+        let mut want: Vec<f64> = s
+            .clone()
+            .symmetric_eigen()
+            .eigenvalues
+            .iter()
+            .copied()
+            .collect();
+        want.sort_by(|x, y| y.total_cmp(x));
+        for k in 0..3 {
+            assert!(
+                (got[k] - want[k]).abs() < 1e-13 * (1.0 + want[0].abs()),
+                "{got:?} vs {want:?}"
+            );
+        }
+    }
+    assert!(symmetric3_eigenvalues(&Matrix3::from_element(f64::NAN)).is_none());
+    assert!(symmetric3_eigenvalues(&Matrix3::from_element(1e300)).is_none());
+    assert_eq!(symmetric3_eigenvalues(&(Matrix3::identity() * 2.0)), None);
+    // The Rayleigh refinement recovers the last digits near a double eigenvalue.
+    let q = svd3(&Matrix3::new(0.3, 1.0, -0.2, 0.5, 0.1, 0.9, -0.7, 0.4, 0.2))
+        .unwrap()
+        .u;
+    let m =
+        q * Matrix3::from_diagonal(&nalgebra::Vector3::new(1.0, 1.0 - 1e-5, 0.2)) * q.transpose();
+    let got = symmetric3_eigenvalues(&m).unwrap();
+    let refined = viservo_geometry::linalg::refine_eigenvalue(&m, got[2]).unwrap();
+    assert!((refined - 0.2).abs() < 1e-15, "{refined}");
+}
+
+/// rows x 3 with singular values 1, s2 in [0.03, 1] and s3 a random fraction (at most half)
+/// of s2: gaps the normal equations can certify.
+fn separated3(rng: &mut ChaCha8Rng, rows: usize) -> DMatrix<f64> {
+    let u = DMatrix::<f64>::from_fn(rows, 3, |_, _| rng.gen_range(-1.0..1.0))
+        .qr()
+        .q();
+    let v = DMatrix::<f64>::from_fn(3, 3, |_, _| rng.gen_range(-1.0..1.0))
+        .qr()
+        .q();
+    let s2 = 10f64.powf(-rng.gen_range(0.0..1.5));
+    let s3 = s2 * rng.gen_range(0.0..0.5) * if rng.gen_bool(0.2) { 0.0 } else { 1.0 };
+    let s = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![1.0, s2, s3]));
+    u * s * v.transpose()
+}
+
+/// Pushes the rows of `a` (3 columns) into normal equations.
+fn normal_of(a: &DMatrix<f64>) -> NormalEquations<3> {
+    let mut ne = NormalEquations::<3>::new();
+    for i in 0..a.nrows() {
+        ne.push([a[(i, 0)], a[(i, 1)], a[(i, 2)]]);
+    }
+    ne
+}
+
+#[test]
+fn normal_equations_agree_with_null_space_when_they_answer() {
+    let mut rng = ChaCha8Rng::seed_from_u64(42);
+    let mut answered = 0;
+    for _ in 0..300 {
+        let rows = rng.gen_range(3..40);
+        let a = separated3(&mut rng, rows);
+        let mut ns = NullSpace::<3>::new();
+        for i in 0..rows {
+            ns.push([a[(i, 0)], a[(i, 1)], a[(i, 2)]]);
+        }
+        let qr = ns.solve().unwrap();
+        if let Some(x) = normal_of(&a).solve(1e-4).unwrap() {
+            answered += 1;
+            assert!((x - qr.vector).norm() < 1e-11, "{x} vs {}", qr.vector);
+            // Certified: the QR's gap is at least as large.
+            assert!(qr.second * qr.second >= 1e-4 * qr.largest * qr.largest * 0.9);
+        }
+    }
+    assert!(answered > 250, "{answered}/300 answered");
+}
+
+#[test]
+fn normal_equations_refuse_what_they_cannot_certify() {
+    let mut rng = ChaCha8Rng::seed_from_u64(43);
+    for _ in 0..100 {
+        // A two-dimensional null space (every row along one direction): no unique answer.
+        let d = SVector::<f64, 3>::from_fn(|_, _| rng.gen_range(-1.0..1.0));
+        let mut ne = NormalEquations::<3>::new();
+        for _ in 0..10 {
+            let s = rng.gen_range(-2.0..2.0);
+            ne.push([d[0] * s, d[1] * s, d[2] * s]);
+        }
+        assert_eq!(ne.solve(1e-4).unwrap(), None);
+        // Two close small singular values (1e-3 and 2e-3 of the largest): gap below 1e-4.
+        let a = DMatrix::from_row_slice(3, 3, &[1.0, 0.0, 0.0, 0.0, 2e-3, 0.0, 0.0, 0.0, 1e-3]);
+        assert_eq!(normal_of(&a).solve(1e-4).unwrap(), None);
+    }
+    let mut bad = NormalEquations::<3>::new();
+    bad.push([1.0, 0.0, 0.0]);
+    assert!(matches!(
+        bad.solve(1e-4),
+        Err(GeometryError::TooFewPoints { .. })
+    ));
+    bad.push([0.0, f64::INFINITY, 0.0]);
+    assert!(matches!(
+        bad.solve(1e-4),
+        Err(GeometryError::NotFinite { index: 1 })
+    ));
+}
+
+#[test]
+fn solve_separated_agrees_with_solve() {
+    let mut rng = ChaCha8Rng::seed_from_u64(44);
+    for _ in 0..200 {
+        let rows = rng.gen_range(7..60);
+        let a = planted::<7>(&mut rng, rows);
+        let mut ns = NullSpace::<7>::new();
+        for i in 0..rows {
+            ns.push(std::array::from_fn(|j| a[(i, j)]));
+        }
+        let full = ns.solve().unwrap();
+        for ratio in [1e-5, 1e-4, 1e-3, 1e-2, 0.5] {
+            let (x, separated) = ns.solve_separated(ratio).unwrap();
+            assert!((x - full.vector).norm() < 1e-12);
+            let estimate = full.second / full.largest;
+            // The certificate is exact; the estimates of `solve` are within a few percent.
+            if estimate > 1.1 * ratio {
+                assert!(separated, "ratio {ratio}: estimate {estimate}");
+            } else if estimate < 0.9 * ratio {
+                assert!(!separated, "ratio {ratio}: estimate {estimate}");
+            }
+        }
+    }
 }

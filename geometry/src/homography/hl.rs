@@ -8,9 +8,13 @@
 //! 2. Each triple of epipolar lines l_j = m~_j x D m~*_j meets at the epipole, a cubic in
 //!    h = diag(D) with seven monomials (eq. 27, 30-31, `hl/cubic.rs`). The rows of a bounded
 //!    set of triples (`hl/triples.rs`, O(N) instead of the paper's O(N^3)) are folded into a
-//!    7-column QR (`linalg::NullSpace`; the normal equations C^T C were tried and lose too
-//!    much near zero parallax for the polish below to recover); the null vector x gives h by
-//!    eq. 32 (corrected).
+//!    7-column QR (`linalg::NullSpace`; the normal equations C^T C lose too much: the singular
+//!    values of C are graded, ~1, 1e-1..1e-2, 1e-3..1e-4, 0 on generic scenes, so squaring
+//!    them costs up to 1e-8); the null vector x gives h by eq. 32 (corrected).
+//!    The 3-column systems (the zero-parallax fit of step 4, eq. 32, the epipole) go through
+//!    the normal equations and a closed-form 3x3 eigen-solve when their gap is certified large
+//!    enough for that to be exact to ~1e-12 (`linalg::NormalEquations`), the QR otherwise;
+//!    `tests.rs` checks that both paths give the same H.
 //! 3. Small parallax (t -> 0, e.g. |t| < 1 mm). The linear system combines O(1) monomial
 //!    coefficients into a value O(parallax^2), so rounding alone costs ~1e-16 / parallax^2
 //!    (1e-7 at |t| = 0.7 mm). When the gap of the system says so, two Gauss-Newton steps
@@ -39,18 +43,21 @@ mod reference;
 mod triples;
 mod zero_parallax;
 
-use nalgebra::{Matrix2, Matrix3, SVector, Vector2, Vector3};
+use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 
 use crate::error::{GeometryError, Result, MAX_POINTS};
 use crate::homography::{
     dlt, normalize_euclidean, validate_correspondences, HomographyEstimate, Method,
 };
-use crate::linalg::NullSpace;
+use crate::linalg::{NormalEquations, NullSpace, NullVector, RowSink};
 
 use cubic::{concurrency_with_gradient, diagonal_from_monomials, triple_row, MONOMIALS};
 use frame::{validate_reference_points, ReferenceFrame};
 
 pub use reference::choose_reference_points;
+
+#[cfg(test)]
+mod tests;
 use triples::TripleSchedule;
 pub use triples::TripleSet;
 
@@ -73,7 +80,13 @@ pub fn estimate(
     current: &[Vector2<f64>],
     reference_points: Option<[usize; 3]>,
 ) -> Result<HomographyEstimate> {
-    estimate_with(desired, current, reference_points, TripleSet::Bounded)
+    estimate_with(
+        desired,
+        current,
+        reference_points,
+        TripleSet::Bounded,
+        Solver::Fast,
+    )
 }
 
 /// Malis HL with every triple of epipolar lines, exactly as printed (O(N^3) rows). For
@@ -83,7 +96,13 @@ pub fn estimate_all_triples(
     current: &[Vector2<f64>],
     reference_points: Option<[usize; 3]>,
 ) -> Result<HomographyEstimate> {
-    estimate_with(desired, current, reference_points, TripleSet::All)
+    estimate_with(
+        desired,
+        current,
+        reference_points,
+        TripleSet::All,
+        Solver::Fast,
+    )
 }
 
 /// Validated reference points: the given ones, or the largest desired triangle (which must
@@ -140,11 +159,69 @@ impl FramedPoints {
     }
 }
 
-fn estimate_with(
+/// Which solver runs the small null-vector problems of HL.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Solver {
+    /// Normal equations when their answer is certified accurate (`linalg::NormalEquations`),
+    /// the QR of `linalg::NullSpace` otherwise.
+    Fast,
+    /// Always the QR (the reference the fast path is tested against).
+    #[cfg_attr(not(test), allow(dead_code))]
+    Stable,
+}
+
+/// The 3-column fast path's answer is taken when the gap between the two smallest eigenvalues
+/// of the normal matrix is certified above this fraction of its trace: its error,
+/// ~eps / gap, is then ~1e-12, and every rank test made on the QR's spectrum (1e-9 and below on
+/// singular values, 1e-18 on eigenvalues) would pass.
+const FAST_GAP: f64 = 1e-4;
+
+/// Null vector of a 3-column system whose rows `fill` writes: normal equations first, the QR
+/// when they cannot certify their answer (or `Solver::Stable`). With the QR, its spectrum is
+/// returned too.
+pub(crate) fn null_vector3(
+    solver: Solver,
+    fill: impl Fn(&mut dyn RowSink<3>),
+) -> Result<(Vector3<f64>, Option<NullVector<3>>)> {
+    if solver == Solver::Fast {
+        let mut normal = NormalEquations::<3>::new();
+        fill(&mut normal);
+        if let Some(x) = normal.solve(FAST_GAP)? {
+            return Ok((x, None));
+        }
+    }
+    let mut qr = NullSpace::<3>::new();
+    fill(&mut qr);
+    let null = qr.solve()?;
+    Ok((null.vector, Some(null)))
+}
+
+/// Zero-parallax model rows: m~_j x D m~*_j = 0, three rows (rank 2) per point, linear in h.
+fn flat_rows(pts: &FramedPoints, sink: &mut dyn RowSink<3>) {
+    for j in 0..pts.len {
+        let (m, p) = (&pts.cur[j], &pts.des[j]);
+        sink.push([0.0, -m.z * p.y, m.y * p.z]);
+        sink.push([m.z * p.x, 0.0, -m.x * p.z]);
+        sink.push([-m.y * p.x, m.x * p.y, 0.0]);
+    }
+}
+
+/// The rows of C_h (eq. 30) over the scheduled triples.
+fn cubic_rows(pts: &FramedPoints, schedule: &TripleSchedule, sink: &mut NullSpace<MONOMIALS>) {
+    schedule.for_each(|j, k, l| {
+        sink.push(triple_row(
+            [&pts.cur[j], &pts.cur[k], &pts.cur[l]],
+            [&pts.des[j], &pts.des[k], &pts.des[l]],
+        ));
+    });
+}
+
+pub(crate) fn estimate_with(
     desired: &[Vector2<f64>],
     current: &[Vector2<f64>],
     reference_points: Option<[usize; 3]>,
     set: TripleSet,
+    solver: Solver,
 ) -> Result<HomographyEstimate> {
     validate_correspondences(desired, current, MIN_POINTS)?;
     let refs = resolve_reference_points(desired, current, reference_points)?;
@@ -152,40 +229,34 @@ fn estimate_with(
     let pts = FramedPoints::new(&frame, desired, current, &refs);
     let n = pts.len;
 
-    // Zero-parallax model: m~_j x D m~*_j = 0, three rows (rank 2) per point.
-    let mut flat = NullSpace::<3>::new();
-    for j in 0..n {
-        let (m, p) = (&pts.cur[j], &pts.des[j]);
-        flat.push([0.0, -m.z * p.y, m.y * p.z]);
-        flat.push([m.z * p.x, 0.0, -m.x * p.z]);
-        flat.push([-m.y * p.x, m.x * p.y, 0.0]);
-    }
-    let h_flat = flat.solve_vector()?;
+    // Zero-parallax model: its residual decides below whether one homography explains the data.
+    let (h_flat, _) = null_vector3(solver, |sink| flat_rows(&pts, sink))?;
     let homography_flat = frame.homography(&h_flat);
 
     // HL: eq. 30 over the chosen triples, then eq. 32.
     let schedule = TripleSchedule::new(&pts.des_raw[..n], set);
+    // Always the QR: the gap sigma_6 / sigma_1 of this system is 1e-4..1e-2 on generic scenes
+    // (`viservo bench geometry`), where the normal equations would lose up to 1e-8.
     let mut cubic = NullSpace::<MONOMIALS>::new();
-    schedule.for_each(|j, k, l| {
-        cubic.push(triple_row(
-            [&pts.cur[j], &pts.cur[k], &pts.cur[l]],
-            [&pts.des[j], &pts.des[k], &pts.des[l]],
-        ));
-    });
-    let null = cubic.solve()?;
-    let x: SVector<f64, MONOMIALS> = null.vector;
+    cubic_rows(&pts, &schedule, &mut cubic);
+    let (x, separated) = match solver {
+        Solver::Fast => cubic.solve_separated(POLISH_BELOW_GAP)?,
+        Solver::Stable => {
+            let null = cubic.solve()?;
+            (null.vector, null.second > POLISH_BELOW_GAP * null.largest)
+        }
+    };
     // Polish when rounding can matter (small gap: near zero parallax) or when few rows leave
     // the relaxed x far from any x(h) (N <= 9); otherwise the linear solution is the paper's.
-    let polish =
-        cubic.rows() < POLISH_BELOW_ROWS || !(null.second > POLISH_BELOW_GAP * null.largest);
-    let hl = diagonal_from_monomials(&x).and_then(|h| {
+    let polish = cubic.rows() < POLISH_BELOW_ROWS || !separated;
+    let hl = diagonal_from_monomials(&x, solver).and_then(|h| {
         let h = if polish {
             refine(&pts, &schedule, &h)
         } else {
             h
         };
         let homography = frame.homography(&h);
-        let epipole = epipole_of(&frame, &pts, &h)?;
+        let epipole = epipole_of(&frame, &pts, &h, solver)?;
         Ok((homography, epipole))
     });
 
@@ -309,23 +380,25 @@ fn epipole_of(
     frame: &ReferenceFrame,
     pts: &FramedPoints,
     h: &Vector3<f64>,
+    solver: Solver,
 ) -> Result<Vector3<f64>> {
     let d = Matrix3::from_diagonal(h);
-    let mut lines = NullSpace::<3>::new();
-    for j in 0..pts.len {
-        let l = pts.cur[j].cross(&(d * pts.des[j]));
-        let norm = l.norm();
-        if norm > 0.0 {
-            lines.push_row(&(l / norm));
+    let (e, spectrum) = null_vector3(solver, |sink: &mut dyn RowSink<3>| {
+        for j in 0..pts.len {
+            let l = pts.cur[j].cross(&(d * pts.des[j]));
+            let norm = l.norm();
+            if norm > 0.0 {
+                sink.push((l / norm).data.0[0]);
+            }
         }
-    }
-    let null = lines.solve()?;
-    if !(null.second > 1e-9 * null.largest) {
+    })?;
+    // A certified fast-path answer has its second eigenvalue far above this test's bound.
+    if spectrum.is_some_and(|null| !(null.second > 1e-9 * null.largest)) {
         return Err(GeometryError::Degenerate {
             reason: "the epipolar lines do not meet at one point",
         });
     }
-    let e = frame.current_from_frame(&null.vector);
+    let e = frame.current_from_frame(&e);
     let norm = e.norm();
     if !(norm > 0.0 && norm.is_finite()) {
         return Err(GeometryError::Numerical {

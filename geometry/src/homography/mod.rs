@@ -17,7 +17,7 @@ pub mod vp;
 use nalgebra::{Matrix3, Vector2, Vector3};
 
 use crate::error::{GeometryError, Result, MAX_POINTS};
-use crate::linalg::svd3;
+use crate::linalg::{refine_eigenvalue, svd3, symmetric3_eigenvalues};
 
 /// Fewest points for which `Auto` considers the non-planar estimators (HL needs 3 reference
 /// points and 5 off the plane, Malis Sec. 2.2.5).
@@ -94,18 +94,34 @@ pub fn max_transfer_error(
 /// Errors: a non-finite entry (`NotFinite`), rank below 3 (`Degenerate`: the plane would pass
 /// through a camera centre).
 pub fn normalize_euclidean(h: &Matrix3<f64>) -> Result<Matrix3<f64>> {
-    let svd = svd3(h)?;
-    let sigma = svd.singular_values;
-    if !(sigma[2] > 1e-12 * sigma[0]) {
+    if let Some(i) = h.iter().position(|x| !x.is_finite()) {
+        return Err(GeometryError::NotFinite { index: i });
+    }
+    // sigma_i^2 are the eigenvalues of H^T H. The middle one, from the closed form refined by
+    // its Rayleigh quotient, is accurate to ~eps sigma_1^2, i.e. relatively to
+    // ~eps (sigma_1 / sigma_2)^2, at a seventh of the cost of the Jacobi SVD, which remains for
+    // (nearly) repeated singular values (H ~ R at the goal). The smallest, too small to read
+    // from H^T H, comes from |det H| = sigma_1 sigma_2 sigma_3, which is accurate.
+    let gram = h.transpose() * h;
+    let closed_form = symmetric3_eigenvalues(&gram)
+        .and_then(|[l1, l2, _]| Some((l1, refine_eigenvalue(&gram, l2)?)));
+    let (sigma1, sigma2) = match closed_form {
+        Some((l1, l2)) => (l1.max(0.0).sqrt(), l2.max(0.0).sqrt()),
+        None => {
+            let sigma = svd3(h)?.singular_values;
+            (sigma[0], sigma[1])
+        }
+    };
+    let det = h.determinant();
+    if !(sigma2 > 1e-14 * sigma1) || !(det.abs() > 1e-12 * sigma1 * sigma1 * sigma2) {
         return Err(GeometryError::Degenerate {
             reason: "homography is singular",
         });
     }
-    let det = h.determinant();
     let scale = if det > 0.0 {
-        1.0 / sigma[1]
+        1.0 / sigma2
     } else {
-        -1.0 / sigma[1]
+        -1.0 / sigma2
     };
     Ok(h * scale)
 }

@@ -16,6 +16,7 @@
 use nalgebra::SVector;
 
 use super::jacobi_svd;
+use super::normal_equations::cholesky;
 use crate::error::{GeometryError, Result};
 
 /// Rows buffered before a Householder fold.
@@ -137,6 +138,49 @@ impl<const C: usize> NullSpace<C> {
     /// Errors: as [`NullSpace::solve`].
     pub fn solve_vector(&self) -> Result<SVector<f64, C>> {
         Ok(smallest_singular_vector(&self.factor()?, false).vector)
+    }
+
+    /// The null vector and whether the second smallest singular value of A exceeds `ratio`
+    /// times the largest, for callers whose only rank test is that one comparison.
+    ///
+    /// The comparison is first certified (`normal_equations::cholesky`'s interlacing test on
+    /// G = R^T R with mu = ratio^2 ||R||_F^2 >= ratio^2 sigma_1^2), which costs one C x C
+    /// product and Cholesky; only when that fails are the spectrum estimates of
+    /// [`NullSpace::solve`] computed, and compared as they would be there.
+    ///
+    /// Errors: as [`NullSpace::solve`].
+    pub fn solve_separated(&self, ratio: f64) -> Result<(SVector<f64, C>, bool)> {
+        let r = self.factor()?;
+        let frobenius_sq: f64 = r.iter().flat_map(|row| row.iter()).map(|v| v * v).sum();
+        if frobenius_sq > 0.0 && frobenius_sq.is_finite() {
+            let scale = r
+                .iter()
+                .flat_map(|row| row.iter())
+                .fold(0.0f64, |a, v| a.max(v.abs()));
+            let d = pivots(&r, scale);
+            let (x, converged) = inverse_iteration(&r, &d, start(0.0), MAX_STEPS, STEP_TOL);
+            if converged {
+                let mu = ratio * ratio * frobenius_sq;
+                let mut g = [[0.0f64; C]; C];
+                for i in 0..C {
+                    for j in i..C {
+                        // (R^T R)_ij = sum_k R_ki R_kj, k <= min(i, j) = i.
+                        let mut s = frobenius_sq * x[i] * x[j];
+                        for row in r.iter().take(i + 1) {
+                            s += row[i] * row[j];
+                        }
+                        g[i][j] = s;
+                        g[j][i] = s;
+                    }
+                    g[i][i] -= mu;
+                }
+                if cholesky(&g).is_some() {
+                    return Ok((canonical_sign(x), true));
+                }
+            }
+        }
+        let null = smallest_singular_vector(&r, true);
+        Ok((null.vector, null.second > ratio * null.largest))
     }
 
     /// R with the buffered rows folded in, after the checks of [`NullSpace::solve`].

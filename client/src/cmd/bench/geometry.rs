@@ -32,6 +32,9 @@ pub struct Args {
     /// Time only this estimator (dlt, hl, vp, el, decompose, hl+decompose), e.g. for a profiler.
     #[arg(long)]
     pub only: Option<String>,
+    /// Time only this point count (one of 8, 12, 28, 100), e.g. for a profiler.
+    #[arg(long)]
+    pub n: Option<usize>,
 }
 
 const POINT_COUNTS: [usize; 4] = [8, 12, 28, 100];
@@ -160,7 +163,16 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
     let mut rng = ChaCha8Rng::seed_from_u64(2026);
     let mut rows = Vec::new();
     let mut skipped = Vec::new();
-    for &n in &POINT_COUNTS {
+    if let Some(n) = args.n {
+        anyhow::ensure!(
+            POINT_COUNTS.contains(&n),
+            "--n must be one of {POINT_COUNTS:?}"
+        );
+    }
+    for &n in POINT_COUNTS
+        .iter()
+        .filter(|&&n| args.n.is_none_or(|m| m == n))
+    {
         let cube: Vec<Scene> = (0..SCENES).map(|_| scene(&mut rng, n, false)).collect();
         let plane: Vec<Scene> = (0..SCENES).map(|_| scene(&mut rng, n, true)).collect();
         let wanted = |name: &str| args.only.as_deref().is_none_or(|o| o == name);

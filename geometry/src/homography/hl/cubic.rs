@@ -18,7 +18,8 @@
 use nalgebra::{SVector, Vector3};
 
 use crate::error::{GeometryError, Result};
-use crate::linalg::NullSpace;
+use crate::homography::hl::{null_vector3, Solver};
+use crate::linalg::RowSink;
 
 /// Number of monomials of eq. 31.
 pub(crate) const MONOMIALS: usize = 7;
@@ -27,39 +28,68 @@ pub(crate) const MONOMIALS: usize = 7;
 /// x = [hu^2 hv, hv^2 hu, hu^2 hw, hv^2 hw, hw^2 hu, hw^2 hv, hu hv hw].
 const SQUARED: [(usize, usize); 6] = [(0, 1), (1, 0), (0, 2), (1, 2), (2, 0), (2, 1)];
 
-/// Sign of the permutation (a, b, c) of (0, 1, 2), and the third index of (a, b).
-#[inline]
-fn third(a: usize, b: usize) -> (usize, f64) {
-    let c = 3 - a - b;
-    let s = if (a + 1) % 3 == b { 1.0 } else { -1.0 };
-    (c, s)
+/// The six ordered pairs (a, b), a != b, with c the third index and s the sign of the
+/// permutation (a, b, c), in the slot order of `SQUARED` (x_slot = h_a^2 h_b).
+const PAIRS: [(usize, usize, usize, f64); 6] = [
+    (0, 1, 2, 1.0),
+    (1, 0, 2, -1.0),
+    (0, 2, 1, -1.0),
+    (1, 2, 0, 1.0),
+    (2, 0, 1, 1.0),
+    (2, 1, 0, -1.0),
+];
+const _: () = {
+    let mut i = 0;
+    while i < 6 {
+        assert!(PAIRS[i].0 == SQUARED[i].0 && PAIRS[i].1 == SQUARED[i].1);
+        i += 1;
+    }
+};
+
+/// p_b m_c for the six pairs b != c, indexed [b][c] (the diagonal is unused): the products of
+/// one point's two images that every coefficient below is built from.
+#[inline(always)]
+fn pm(p: &Vector3<f64>, m: &Vector3<f64>) -> [[f64; 3]; 3] {
+    [
+        [0.0, p[0] * m[1], p[0] * m[2]],
+        [p[1] * m[0], 0.0, p[1] * m[2]],
+        [p[2] * m[0], p[2] * m[1], 0.0],
+    ]
 }
 
 /// One row of C_h (eq. 30): the coefficients of det[l_j l_k l_l] in the monomials x.
 /// `m` are the current points m~ and `p` the desired points m~* of the triple (j, k, l).
+///
+/// The coefficients of the module doc, with the products regrouped so each is formed once:
+/// m . (e_b x e_a) = -s m_c, so for the slot (a, b)
+///   x_(a,b) coefficient = -s [E_a p_k,a p_l,b m_l,c - B_a p_k,b m_k,c + C_a p_j,b m_j,c]
+/// with E_a = p_j,a (P_jk)_a, B_a = p_j,a p_l,a (P_jl)_a, C_a = p_k,a p_l,a (P_kl)_a, and the
+/// h_u h_v h_w coefficient sum_(a,b) s p_k,b [p_l,c (P_kl)_c p_j,a m_j,c - E_a p_l,c m_l,a].
+#[inline]
 pub(crate) fn triple_row(m: [&Vector3<f64>; 3], p: [&Vector3<f64>; 3]) -> [f64; MONOMIALS] {
     let [mj, mk, ml] = m;
     let [pj, pk, pl] = p;
     let pjk = mj.cross(mk);
     let pjl = mj.cross(ml);
     let pkl = mk.cross(ml);
+    let (uj, uk, ul) = (pm(pj, mj), pm(pk, mk), pm(pl, ml));
+    let e = [pj[0] * pjk[0], pj[1] * pjk[1], pj[2] * pjk[2]];
+    let b = [
+        pj[0] * pl[0] * pjl[0],
+        pj[1] * pl[1] * pjl[1],
+        pj[2] * pl[2] * pjl[2],
+    ];
+    let c = [
+        pk[0] * pl[0] * pkl[0],
+        pk[1] * pl[1] * pkl[1],
+        pk[2] * pl[2] * pkl[2],
+    ];
+    let d = [pl[0] * pkl[0], pl[1] * pkl[1], pl[2] * pkl[2]];
     let mut row = [0.0; MONOMIALS];
-    for (slot, &(a, b)) in SQUARED.iter().enumerate() {
-        // m . (e_b x e_a) = -s_abc m_c.
-        let (c, s) = third(a, b);
-        let (dl, dk, dj) = (-s * ml[c], -s * mk[c], -s * mj[c]);
-        row[slot] = pj[a] * pk[a] * pl[b] * pjk[a] * dl - pj[a] * pk[b] * pl[a] * pjl[a] * dk
-            + pj[b] * pk[a] * pl[a] * pkl[a] * dj;
-    }
     let mut mixed = 0.0;
-    for a in 0..3 {
-        for b in 0..3 {
-            if a == b {
-                continue;
-            }
-            let (c, s) = third(a, b);
-            mixed += pj[a] * pk[b] * pl[c] * s * (mj[c] * pkl[c] - pjk[a] * ml[a]);
-        }
+    for (slot, &(a, bb, cc, s)) in PAIRS.iter().enumerate() {
+        row[slot] = -s * (e[a] * pk[a] * ul[bb][cc] - b[a] * uk[bb][cc] + c[a] * uj[bb][cc]);
+        mixed += s * pk[bb] * (d[cc] * uj[a][cc] - e[a] * ul[cc][a]);
     }
     row[6] = mixed;
     row
@@ -68,7 +98,10 @@ pub(crate) fn triple_row(m: [&Vector3<f64>; 3], p: [&Vector3<f64>; 3]) -> [f64; 
 /// Recovers h from a (noisy) monomial vector x by the homogeneous system of eq. 32, which
 /// the extraction printed with a wrong last column; re-derived here: each row equates two
 /// products that are equal for x = x(h), e.g. x1 h_v = x2 h_u = h_u^2 h_v^2.
-pub(crate) fn diagonal_from_monomials(x: &SVector<f64, MONOMIALS>) -> Result<Vector3<f64>> {
+pub(crate) fn diagonal_from_monomials(
+    x: &SVector<f64, MONOMIALS>,
+    solver: Solver,
+) -> Result<Vector3<f64>> {
     let rows: [[f64; 3]; 9] = [
         [-x[1], x[0], 0.0], // hv^2hu hu = hu^2hv hv
         [x[4], 0.0, -x[2]], // hw^2hu hu = hu^2hw hw
@@ -80,18 +113,18 @@ pub(crate) fn diagonal_from_monomials(x: &SVector<f64, MONOMIALS>) -> Result<Vec
         [x[5], 0.0, -x[6]], // hw^2hv hu = huhvhw hw
         [0.0, -x[5], x[3]], // hw^2hv hv = hv^2hw hw
     ];
-    let mut system = NullSpace::<3>::new();
-    for r in rows {
-        system.push(r);
-    }
-    let null = system.solve()?;
-    if !(null.second > 1e-12 * null.largest) {
+    let (h, spectrum) = null_vector3(solver, |sink: &mut dyn RowSink<3>| {
+        for r in rows {
+            sink.push(r);
+        }
+    })?;
+    // A certified fast-path answer has its second eigenvalue far above this test's bound.
+    if spectrum.is_some_and(|null| !(null.second > 1e-12 * null.largest)) {
         return Err(GeometryError::Degenerate {
             reason: "the monomial vector does not determine the homography",
         });
     }
-    let h = null.vector;
-    Ok(Vector3::new(h[0], h[1], h[2]))
+    Ok(h)
 }
 
 /// Value and gradient in h of the concurrency cubic f(h) = det[l_j l_k l_l] (eq. 27),
@@ -176,7 +209,7 @@ mod tests {
         let mut s = 11u64;
         for _ in 0..50 {
             let h = random_vec(&mut s) + Vector3::new(2.0, 2.0, 2.0);
-            let got = diagonal_from_monomials(&monomials(&h).normalize()).unwrap();
+            let got = diagonal_from_monomials(&monomials(&h).normalize(), Solver::Fast).unwrap();
             let want = h.normalize();
             let err = (got - want).norm().min((got + want).norm());
             assert!(err < 1e-12, "{err}");

@@ -88,10 +88,20 @@ impl TripleSchedule {
             }
             return;
         }
-        let order = &self.order;
+        let order = &self.order[..n];
         for &(a, b) in &self.offsets {
-            for j in 0..n {
-                f(order[j], order[(j + a) % n], order[(j + b) % n]);
+            // (j, j + a, j + b) mod n, with the wrap-around taken by hand (no division).
+            let (mut k, mut l) = (a, b);
+            for &oj in order {
+                f(oj, order[k], order[l]);
+                k += 1;
+                if k == n {
+                    k = 0;
+                }
+                l += 1;
+                if l == n {
+                    l = 0;
+                }
             }
         }
     }

@@ -1,0 +1,137 @@
+//! The fast paths of HL against the all-QR reference path, and the zero-parallax decision, on
+//! seeded noise-free scenes with known ground truth.
+
+use nalgebra::{Matrix3, Vector2, Vector3};
+use proptest::prelude::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::{estimate_with, Solver, TripleSet};
+use crate::so3;
+
+/// Noise-free scene: `n` points 0.6..1.4 m in front of the desired camera, the first three
+/// well spread on the plane z = 1 (the reference points), the others on that plane (`planar`)
+/// or up to 25 cm off it; the current camera X_cur = R X_des + t.
+fn scene(
+    rng: &mut ChaCha8Rng,
+    n: usize,
+    planar: bool,
+    r: &Matrix3<f64>,
+    t: &Vector3<f64>,
+) -> (Vec<Vector2<f64>>, Vec<Vector2<f64>>) {
+    loop {
+        let points: Vec<Vector3<f64>> = (0..n)
+            .map(|i| {
+                if i < 3 {
+                    let a = i as f64 * 2.0944 + rng.gen_range(-0.3..0.3);
+                    Vector3::new(0.3 * a.cos(), 0.3 * a.sin(), 1.0)
+                } else {
+                    let z = if planar {
+                        0.0
+                    } else {
+                        rng.gen_range(-0.25..0.25)
+                    };
+                    Vector3::new(rng.gen_range(-0.3..0.3), rng.gen_range(-0.3..0.3), 1.0 + z)
+                }
+            })
+            .collect();
+        let cur: Vec<Vector3<f64>> = points.iter().map(|p| r * p + t).collect();
+        if cur.iter().any(|p| p.z < 0.2) {
+            continue;
+        }
+        let project = |p: &Vector3<f64>| Vector2::new(p.x / p.z, p.y / p.z);
+        return (
+            points.iter().map(project).collect(),
+            cur.iter().map(project).collect(),
+        );
+    }
+}
+
+fn random_unit(rng: &mut ChaCha8Rng) -> Vector3<f64> {
+    loop {
+        let v = Vector3::new(
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+        );
+        if v.norm() > 0.1 && v.norm() <= 1.0 {
+            return v.normalize();
+        }
+    }
+}
+
+/// Distance between two homographies up to scale and sign.
+fn distance(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
+    let (a, b) = (a / a.norm(), b / b.norm());
+    (a - b).norm().min((a + b).norm())
+}
+
+/// The displacements of the checks: generic, sub-millimetre (the servo's last cycles), pure
+/// rotation, identity, and a planar target after a generic motion.
+#[derive(Debug, Clone, Copy)]
+enum Kind {
+    Generic,
+    SubMillimetre,
+    PureRotation,
+    Identity,
+    Planar,
+}
+
+fn displacement(rng: &mut ChaCha8Rng, kind: Kind) -> (Matrix3<f64>, Vector3<f64>, bool) {
+    let (angle, trans, planar) = match kind {
+        Kind::Generic => (0.6, 0.3, false),
+        Kind::SubMillimetre => (0.002, 7e-4, false),
+        Kind::PureRotation => (0.6, 0.0, false),
+        Kind::Identity => (0.0, 0.0, false),
+        Kind::Planar => (0.6, 0.3, true),
+    };
+    let r = so3::exp(&(random_unit(rng) * rng.gen_range(0.0..=angle)));
+    let t = random_unit(rng) * trans;
+    (r, t, planar)
+}
+
+const KINDS: [Kind; 5] = [
+    Kind::Generic,
+    Kind::SubMillimetre,
+    Kind::PureRotation,
+    Kind::Identity,
+    Kind::Planar,
+];
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(200))]
+
+    /// The fast path (normal equations, certified gaps) and the all-QR path give the same H
+    /// and the same zero-parallax decision on noise-free data of every kind and size.
+    #[test]
+    fn fast_path_matches_the_qr_path(seed in 0u64..1_000_000, kind in 0usize..5, n in 8usize..=60) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let (r, t, planar) = displacement(&mut rng, KINDS[kind]);
+        let (des, cur) = scene(&mut rng, n, planar, &r, &t);
+        let refs = Some([0, 1, 2]);
+        let fast = estimate_with(&des, &cur, refs, TripleSet::Bounded, Solver::Fast);
+        let stable = estimate_with(&des, &cur, refs, TripleSet::Bounded, Solver::Stable);
+        let (fast, stable) = (fast.unwrap(), stable.unwrap());
+        prop_assert_eq!(fast.epipole.is_some(), stable.epipole.is_some());
+        let d = distance(&fast.h, &stable.h);
+        prop_assert!(d < 1e-10, "{:?} n = {}: H differs by {:e}", KINDS[kind], n, d);
+    }
+
+    /// Zero parallax is detected exactly when it holds: no epipole (the one-homography
+    /// fallback) for pure rotations, the identity and planar targets; an epipole for generic
+    /// and sub-millimetre translations of a non-planar target. Either way H is exact.
+    #[test]
+    fn zero_parallax_detected_exactly_when_it_holds(seed in 0u64..1_000_000, kind in 0usize..5, n in 8usize..=60) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let kind = KINDS[kind];
+        let (r, t, planar) = displacement(&mut rng, kind);
+        let (des, cur) = scene(&mut rng, n, planar, &r, &t);
+        let est = estimate_with(&des, &cur, Some([0, 1, 2]), TripleSet::Bounded, Solver::Fast).unwrap();
+        let zero_parallax = matches!(kind, Kind::PureRotation | Kind::Identity | Kind::Planar);
+        prop_assert_eq!(est.epipole.is_none(), zero_parallax, "{:?} n = {}", kind, n);
+        // The reference plane is z = 1 in the desired frame: H = R + t n^T / d, n = e_z, d = 1.
+        let truth = r + t * Vector3::z().transpose();
+        let d = distance(&est.h, &truth);
+        prop_assert!(d < 1e-9, "{:?} n = {}: H error {:e}", kind, n, d);
+    }
+}
