@@ -121,27 +121,30 @@ pub(crate) fn resolve_reference_points(
 }
 
 /// The non-reference points in the reference frame: current m~ and desired m~* (unit norm),
-/// and the original points, in matching order.
-pub(crate) struct FramedPoints {
+/// and where the original points are, in matching order. (Indices rather than copies of the
+/// original points: writing the fixed-capacity arrays is a visible part of HL's cost.)
+pub(crate) struct FramedPoints<'a> {
     pub cur: [Vector3<f64>; MAX_POINTS],
     pub des: [Vector3<f64>; MAX_POINTS],
-    pub cur_raw: [Vector2<f64>; MAX_POINTS],
-    pub des_raw: [Vector2<f64>; MAX_POINTS],
+    index: [u16; MAX_POINTS],
+    desired: &'a [Vector2<f64>],
+    current: &'a [Vector2<f64>],
     pub len: usize,
 }
 
-impl FramedPoints {
+impl<'a> FramedPoints<'a> {
     pub(crate) fn new(
         frame: &ReferenceFrame,
-        desired: &[Vector2<f64>],
-        current: &[Vector2<f64>],
+        desired: &'a [Vector2<f64>],
+        current: &'a [Vector2<f64>],
         skip: &[usize],
     ) -> Self {
         let mut out = Self {
             cur: [Vector3::zeros(); MAX_POINTS],
             des: [Vector3::zeros(); MAX_POINTS],
-            cur_raw: [Vector2::zeros(); MAX_POINTS],
-            des_raw: [Vector2::zeros(); MAX_POINTS],
+            index: [0; MAX_POINTS],
+            desired,
+            current,
             len: 0,
         };
         for (i, (d, c)) in desired.iter().zip(current).enumerate().take(MAX_POINTS) {
@@ -151,11 +154,22 @@ impl FramedPoints {
             let n = out.len;
             out.cur[n] = frame.current(c);
             out.des[n] = frame.desired(d);
-            out.cur_raw[n] = *c;
-            out.des_raw[n] = *d;
+            out.index[n] = i as u16; // i < MAX_POINTS = 256
             out.len += 1;
         }
         out
+    }
+
+    /// The original current point of non-reference point j.
+    #[inline]
+    pub(crate) fn cur_raw(&self, j: usize) -> Vector2<f64> {
+        self.current[self.index[j] as usize]
+    }
+
+    /// The original desired point of non-reference point j.
+    #[inline]
+    pub(crate) fn des_raw(&self, j: usize) -> Vector2<f64> {
+        self.desired[self.index[j] as usize]
     }
 }
 
@@ -234,7 +248,7 @@ pub(crate) fn estimate_with(
     let homography_flat = frame.homography(&h_flat);
 
     // HL: eq. 30 over the chosen triples, then eq. 32.
-    let schedule = TripleSchedule::new(&pts.des_raw[..n], set);
+    let schedule = TripleSchedule::new(n, |j| pts.des_raw(j), set);
     // Always the QR: the gap sigma_6 / sigma_1 of this system is 1e-4..1e-2 on generic scenes
     // (`viservo bench geometry`), where the normal equations would lose up to 1e-8.
     let mut cubic = NullSpace::<MONOMIALS>::new();
@@ -422,8 +436,8 @@ fn transfer(h: &Matrix3<f64>, p: &Vector2<f64>) -> Option<Vector3<f64>> {
 fn transfer_residual(h: &Matrix3<f64>, pts: &FramedPoints) -> f64 {
     let mut sum = 0.0;
     for j in 0..pts.len {
-        sum += match transfer(h, &pts.des_raw[j]) {
-            Some(q) => (Vector2::new(q.x, q.y) - pts.cur_raw[j]).norm_squared(),
+        sum += match transfer(h, &pts.des_raw(j)) {
+            Some(q) => (Vector2::new(q.x, q.y) - pts.cur_raw(j)).norm_squared(),
             None => f64::INFINITY,
         };
     }
@@ -435,13 +449,13 @@ fn transfer_residual(h: &Matrix3<f64>, pts: &FramedPoints) -> f64 {
 fn epipolar_residual(h: &Matrix3<f64>, e: &Vector3<f64>, pts: &FramedPoints) -> f64 {
     let mut sum = 0.0;
     for j in 0..pts.len {
-        let Some(q) = transfer(h, &pts.des_raw[j]) else {
+        let Some(q) = transfer(h, &pts.des_raw(j)) else {
             return f64::INFINITY;
         };
         let line = e.cross(&q);
         let scale = line.x * line.x + line.y * line.y;
         if scale > 0.0 {
-            let m = pts.cur_raw[j];
+            let m = pts.cur_raw(j);
             let r = line.x * m.x + line.y * m.y + line.z;
             sum += r * r / scale;
         }

@@ -117,7 +117,7 @@ impl<const C: usize> NullSpace<C> {
         }
         self.buffered += 1;
         if self.buffered == BLOCK {
-            fold(&mut self.r, &mut self.block);
+            fold::<C, BLOCK>(&mut self.r, &mut self.block);
             self.buffered = 0;
         }
     }
@@ -196,23 +196,28 @@ impl<const C: usize> NullSpace<C> {
         }
         let mut r = self.r;
         let mut block = self.block;
-        if self.buffered > 0 {
-            fold(&mut r, &mut block);
+        // A partial last block costs what a full one does; up to half a block, half the work.
+        if self.buffered > BLOCK / 2 {
+            fold::<C, BLOCK>(&mut r, &mut block);
+        } else if self.buffered > 0 {
+            fold::<C, { BLOCK / 2 }>(&mut r, &mut block);
         }
         Ok(r)
     }
 }
 
-/// Folds the buffered rows into R: Householder QR of [R; B] column by column. Column k of
-/// the stack is (R_kk, 0, .., 0, B_0k, .., B_(BLOCK-1)k) (R is already triangular), so each
-/// reflection touches row k of R and the block only. Unused block rows are zero (the block
-/// is all zero after every fold), so the loops run over the whole fixed-size block, which
-/// the compiler vectorises; a partial block costs the same as a full one.
-fn fold<const C: usize>(r: &mut [[f64; C]; C], block: &mut [[f64; BLOCK]; C]) {
+/// Folds the buffered rows (the first L of the block) into R: Householder QR of [R; B]
+/// column by column. Column k of the stack is (R_kk, 0, .., 0, B_0k, .., B_(L-1)k) (R is
+/// already triangular), so each reflection touches row k of R and the block only. Unused block
+/// rows are zero (the block is all zero after every fold), so the loops run over a fixed
+/// length L, which the compiler vectorises: a full block, or half of one for a last block
+/// that fits in it.
+fn fold<const C: usize, const L: usize>(r: &mut [[f64; C]; C], block: &mut [[f64; BLOCK]; C]) {
+    debug_assert!(L <= BLOCK && L % 4 == 0);
     for k in 0..C {
         let (head, tail) = block.split_at_mut(k + 1);
         let bk = &mut head[k];
-        let tail_sq = dot_block(bk, bk);
+        let tail_sq = dot_block::<L>(bk, bk);
         if tail_sq == 0.0 {
             continue;
         }
@@ -220,8 +225,8 @@ fn fold<const C: usize>(r: &mut [[f64; C]; C], block: &mut [[f64; BLOCK]; C]) {
         let mut norm = (rkk * rkk + tail_sq).sqrt();
         if !norm.is_finite() {
             // Squares overflowed (entries above ~1e154): scale, then the same.
-            let s = bk.iter().fold(rkk.abs(), |a, v| a.max(v.abs()));
-            let scaled: f64 = bk.iter().map(|v| (v / s).powi(2)).sum();
+            let s = bk[..L].iter().fold(rkk.abs(), |a, v| a.max(v.abs()));
+            let scaled: f64 = bk[..L].iter().map(|v| (v / s).powi(2)).sum();
             norm = s * ((rkk / s).powi(2) + scaled).sqrt();
         }
         // Reflection I - tau v v^T with v = (1, bk / v0), mapping the column to (alpha, 0..);
@@ -231,15 +236,15 @@ fn fold<const C: usize>(r: &mut [[f64; C]; C], block: &mut [[f64; BLOCK]; C]) {
         let v0 = rkk - alpha;
         let tau = -v0 / alpha;
         let inv_v0 = 1.0 / v0;
-        for x in bk.iter_mut() {
+        for x in bk[..L].iter_mut() {
             *x *= inv_v0;
         }
         r[k][k] = alpha;
         let rk = &mut r[k];
         for (bj, rkj) in tail.iter_mut().zip(rk[k + 1..].iter_mut()) {
-            let w = tau * (*rkj + dot_block(bk, bj));
+            let w = tau * (*rkj + dot_block::<L>(bk, bj));
             *rkj -= w;
-            for (b, a) in bj.iter_mut().zip(bk.iter()) {
+            for (b, a) in bj[..L].iter_mut().zip(bk[..L].iter()) {
                 *b -= w * a;
             }
         }
@@ -247,12 +252,12 @@ fn fold<const C: usize>(r: &mut [[f64; C]; C], block: &mut [[f64; BLOCK]; C]) {
     }
 }
 
-/// Dot product over a block column with four partial sums (strict floating point would
-/// otherwise serialise the reduction).
+/// Dot product over the first L entries of two block columns with four partial sums (strict
+/// floating point would otherwise serialise the reduction).
 #[inline]
-fn dot_block(a: &[f64; BLOCK], b: &[f64; BLOCK]) -> f64 {
+fn dot_block<const L: usize>(a: &[f64; BLOCK], b: &[f64; BLOCK]) -> f64 {
     let mut s = [0.0f64; 4];
-    for (ca, cb) in a.chunks_exact(4).zip(b.chunks_exact(4)) {
+    for (ca, cb) in a[..L].chunks_exact(4).zip(b[..L].chunks_exact(4)) {
         for l in 0..4 {
             s[l] += ca[l] * cb[l];
         }

@@ -79,16 +79,19 @@ pub fn choose_reference_points(desired: &[Vector2<f64>]) -> Result<[usize; 3]> {
         cross(&desired[hull[a]], &desired[hull[b]], &desired[hull[c]]).abs()
     };
     let (mut best, mut best_area) = ([0usize, 1, 2], -1.0f64);
+    // Cyclic successor on the hull (no integer division in the inner loops).
+    let next = |x: usize| if x + 1 == h { 0 } else { x + 1 };
     for i in 0..h {
-        let mut k = (i + 2) % h;
-        for step in 1..(h - 1) {
-            let j = (i + step) % h;
+        let mut k = next(next(i));
+        let mut j = i;
+        for _ in 1..(h - 1) {
+            j = next(j);
             if k == j {
-                k = (k + 1) % h;
+                k = next(k);
             }
             // Advance k while the area grows (unimodal along the hull), never past i.
-            while (k + 1) % h != i && area(i, j, (k + 1) % h) >= area(i, j, k) {
-                k = (k + 1) % h;
+            while next(k) != i && area(i, j, next(k)) >= area(i, j, k) {
+                k = next(k);
             }
             let a = area(i, j, k);
             if a > best_area {

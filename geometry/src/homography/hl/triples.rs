@@ -6,7 +6,8 @@
 //! information at O(N) cost: the points are ordered by angle about their centroid (epipolar
 //! lines through points far apart in angle meet at large angles, which conditions their
 //! concurrency), and each point j is combined with the points at fixed fractions of the
-//! turn away from it, (j, j + a, j + b) mod n for [`OFFSET_FRACTIONS`].
+//! turn away from it, (j, j + a, j + b) mod n for [`OFFSET_FRACTIONS`]: six per point up to
+//! 30 points, then fewer (down to four) as n grows (see [`MIN_PER_POINT`]).
 //! `viservo compare-estimators` compares this set with all triples under noise.
 
 use nalgebra::Vector2;
@@ -25,10 +26,21 @@ const OFFSET_FRACTIONS: [(f64, f64); 6] = [
     (0.55, 0.88),
 ];
 
+/// Six triples per point up to 30 non-reference points (every N of `viservo compare-estimators`,
+/// where the set is compared with all triples); beyond, as many per point as keep this many
+/// rows, but at least [`MIN_PER_POINT`].
+const BOUNDED_ROWS: usize = 180;
+
+/// Fewest triples per point of the bounded set. With 1 px noise on 20 cm cube targets (1 m
+/// away, generic displacement, 300 samples), 4 per point instead of 6 left the median rotation
+/// error unchanged at N = 50 (6.00 vs 5.98 deg) and N = 100 (5.12 vs 5.29 deg), the mean within
+/// 2%, and cut HL at N = 100 from ~32 to ~26 us; 3 per point cost 3% in the mean.
+const MIN_PER_POINT: usize = 4;
+
 /// Which triples to use.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum TripleSet {
-    /// O(N): six well-spread triples per point (all triples when that is fewer).
+    /// O(N): four to six well-spread triples per point (all triples when that is fewer).
     Bounded,
     /// All C(n, 3) triples, O(N^3), as in the paper (for comparisons only).
     All,
@@ -48,13 +60,16 @@ fn choose3(n: usize) -> usize {
 pub(crate) struct TripleSchedule {
     order: [usize; MAX_POINTS],
     offsets: [(usize, usize); OFFSET_FRACTIONS.len()],
+    /// How many of `offsets` are used (triples per point).
+    per_point: usize,
     n: usize,
     all: bool,
 }
 
 impl TripleSchedule {
-    pub(crate) fn new(points: &[Vector2<f64>], set: TripleSet) -> Self {
-        let n = points.len().min(MAX_POINTS);
+    /// The schedule of `n` points, point j of the desired image being `point(j)`.
+    pub(crate) fn new(n: usize, point: impl Fn(usize) -> Vector2<f64>, set: TripleSet) -> Self {
+        let n = n.min(MAX_POINTS);
         let all = set == TripleSet::All || choose3(n) <= OFFSET_FRACTIONS.len() * n;
         let mut offsets = [(0, 0); OFFSET_FRACTIONS.len()];
         let order = if all {
@@ -65,11 +80,15 @@ impl TripleSchedule {
                 let b = ((fb * n as f64).round() as usize).clamp(a + 1, n - 1);
                 *o = (a, b);
             }
-            angular_order(&points[..n])
+            angular_order(n, point)
         };
+        let per_point = BOUNDED_ROWS
+            .div_ceil(n.max(1))
+            .clamp(MIN_PER_POINT, OFFSET_FRACTIONS.len());
         Self {
             order,
             offsets,
+            per_point,
             n,
             all,
         }
@@ -89,7 +108,7 @@ impl TripleSchedule {
             return;
         }
         let order = &self.order[..n];
-        for &(a, b) in &self.offsets {
+        for &(a, b) in &self.offsets[..self.per_point] {
             // (j, j + a, j + b) mod n, with the wrap-around taken by hand (no division).
             let (mut k, mut l) = (a, b);
             for &oj in order {
@@ -107,14 +126,30 @@ impl TripleSchedule {
     }
 }
 
+/// A pseudo-angle of (dx, dy), strictly increasing with the true angle over one turn starting
+/// at -90 deg (values in [-1, 3)), without atan2: the triples are taken cyclically on the
+/// order, so only the cyclic order matters, not where the turn starts.
+#[inline]
+fn pseudo_angle(dx: f64, dy: f64) -> f64 {
+    let s = dx.abs() + dy.abs();
+    if !(s > 0.0) {
+        return 0.0;
+    }
+    let r = dy / s;
+    if dx >= 0.0 {
+        r
+    } else {
+        2.0 - r
+    }
+}
+
 /// Positions 0..n sorted by the angle of the point about the centroid (heap-free).
-fn angular_order(points: &[Vector2<f64>]) -> [usize; MAX_POINTS] {
-    let n = points.len();
-    let centroid = points.iter().fold(Vector2::zeros(), |acc, p| acc + p) / n as f64;
+fn angular_order(n: usize, point: impl Fn(usize) -> Vector2<f64>) -> [usize; MAX_POINTS] {
+    let centroid = (0..n).fold(Vector2::zeros(), |acc, j| acc + point(j)) / n as f64;
     let mut angle = [0.0f64; MAX_POINTS];
-    for (a, p) in angle.iter_mut().zip(points) {
-        let d = p - centroid;
-        *a = d.y.atan2(d.x);
+    for (j, a) in angle.iter_mut().enumerate().take(n) {
+        let d = point(j) - centroid;
+        *a = pseudo_angle(d.x, d.y);
     }
     let mut order = [0usize; MAX_POINTS];
     for (i, o) in order.iter_mut().enumerate().take(n) {
@@ -143,7 +178,7 @@ mod tests {
             let pts = circle(n);
             let mut count = 0;
             let mut seen = vec![0usize; n];
-            TripleSchedule::new(&pts, TripleSet::Bounded).for_each(|j, k, l| {
+            TripleSchedule::new(n, |j| pts[j], TripleSet::Bounded).for_each(|j, k, l| {
                 assert!(j < n && k < n && l < n && j != k && k != l && j != l);
                 seen[j] += 1;
                 seen[k] += 1;
@@ -151,7 +186,36 @@ mod tests {
                 count += 1;
             });
             assert!(count <= 6 * n, "n = {n}: {count} triples");
+            if n > 45 {
+                assert_eq!(count, 4 * n, "n = {n}: four per point");
+            }
             assert!(seen.iter().all(|&s| s > 0), "every point used at n = {n}");
+        }
+    }
+
+    #[test]
+    fn pseudo_angle_orders_like_atan2_cyclically() {
+        let mut s = 9u64;
+        let mut rnd = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 11) as f64) / ((1u64 << 53) as f64) * 2.0 - 1.0
+        };
+        for _ in 0..2000 {
+            let (a, b) = ((rnd(), rnd()), (rnd(), rnd()));
+            // Both measured from the same start of the turn (-90 deg).
+            let turn = |(x, y): (f64, f64)| {
+                let t = f64::atan2(y, x) + core::f64::consts::FRAC_PI_2;
+                if t < 0.0 {
+                    t + 2.0 * core::f64::consts::PI
+                } else {
+                    t
+                }
+            };
+            let by_atan = turn(a) < turn(b);
+            let by_pseudo = pseudo_angle(a.0, a.1) < pseudo_angle(b.0, b.1);
+            assert_eq!(by_atan, by_pseudo, "{a:?} {b:?}");
         }
     }
 
@@ -159,7 +223,7 @@ mod tests {
     fn all_set_is_every_triple() {
         let pts = circle(12);
         let mut count = 0;
-        TripleSchedule::new(&pts, TripleSet::All).for_each(|_, _, _| count += 1);
+        TripleSchedule::new(pts.len(), |j| pts[j], TripleSet::All).for_each(|_, _, _| count += 1);
         assert_eq!(count, 220);
     }
 }
