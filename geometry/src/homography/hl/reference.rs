@@ -42,19 +42,22 @@ pub fn choose_reference_points(desired: &[Vector2<f64>]) -> Result<[usize; 3]> {
     {
         return Err(GeometryError::NotFinite { index });
     }
-    let mut sorted = [0usize; MAX_POINTS];
+    // u16 indices (n <= MAX_POINTS = 256): these fixed-capacity arrays are written on every
+    // call, so their size shows in HL's time.
+    let mut sorted = [0u16; MAX_POINTS];
     for (i, s) in sorted.iter_mut().enumerate().take(n) {
-        *s = i;
+        *s = i as u16;
     }
     sorted[..n].sort_unstable_by(|&a, &b| {
-        let (p, q) = (&desired[a], &desired[b]);
+        let (p, q) = (&desired[a as usize], &desired[b as usize]);
         p.x.total_cmp(&q.x).then(p.y.total_cmp(&q.y))
     });
     // Monotone chain: lower hull then upper hull, collinear points dropped.
-    let mut hull = [0usize; 2 * MAX_POINTS + 1];
+    let mut hull = [0u16; 2 * MAX_POINTS + 1];
     let mut h = 0usize;
+    let at = |i: u16| &desired[i as usize];
     for &i in &sorted[..n] {
-        while h >= 2 && cross(&desired[hull[h - 2]], &desired[hull[h - 1]], &desired[i]) <= 0.0 {
+        while h >= 2 && cross(at(hull[h - 2]), at(hull[h - 1]), at(i)) <= 0.0 {
             h -= 1;
         }
         hull[h] = i;
@@ -62,8 +65,7 @@ pub fn choose_reference_points(desired: &[Vector2<f64>]) -> Result<[usize; 3]> {
     }
     let lower = h + 1;
     for &i in sorted[..n.saturating_sub(1)].iter().rev() {
-        while h >= lower && cross(&desired[hull[h - 2]], &desired[hull[h - 1]], &desired[i]) <= 0.0
-        {
+        while h >= lower && cross(at(hull[h - 2]), at(hull[h - 1]), at(i)) <= 0.0 {
             h -= 1;
         }
         hull[h] = i;
@@ -75,9 +77,7 @@ pub fn choose_reference_points(desired: &[Vector2<f64>]) -> Result<[usize; 3]> {
             reason: "all points are collinear",
         });
     }
-    let area = |a: usize, b: usize, c: usize| {
-        cross(&desired[hull[a]], &desired[hull[b]], &desired[hull[c]]).abs()
-    };
+    let area = |a: usize, b: usize, c: usize| cross(at(hull[a]), at(hull[b]), at(hull[c])).abs();
     let (mut best, mut best_area) = ([0usize, 1, 2], -1.0f64);
     // Cyclic successor on the hull (no integer division in the inner loops).
     let next = |x: usize| if x + 1 == h { 0 } else { x + 1 };
@@ -96,7 +96,7 @@ pub fn choose_reference_points(desired: &[Vector2<f64>]) -> Result<[usize; 3]> {
             let a = area(i, j, k);
             if a > best_area {
                 best_area = a;
-                best = [hull[i], hull[j], hull[k]];
+                best = [hull[i] as usize, hull[j] as usize, hull[k] as usize];
             }
         }
     }

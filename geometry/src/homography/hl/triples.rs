@@ -58,7 +58,8 @@ fn choose3(n: usize) -> usize {
 /// The triples of positions into the non-reference points, computed once per estimate (the
 /// angular order is sorted once and reused by every pass over the triples).
 pub(crate) struct TripleSchedule {
-    order: [usize; MAX_POINTS],
+    /// Positions in angular order (u16: n <= MAX_POINTS = 256; the array is written per call).
+    order: [u16; MAX_POINTS],
     offsets: [(usize, usize); OFFSET_FRACTIONS.len()],
     /// How many of `offsets` are used (triples per point).
     per_point: usize,
@@ -73,7 +74,7 @@ impl TripleSchedule {
         let all = set == TripleSet::All || choose3(n) <= OFFSET_FRACTIONS.len() * n;
         let mut offsets = [(0, 0); OFFSET_FRACTIONS.len()];
         let order = if all {
-            [0; MAX_POINTS]
+            [0u16; MAX_POINTS]
         } else {
             for (o, (fa, fb)) in offsets.iter_mut().zip(OFFSET_FRACTIONS) {
                 let a = ((fa * n as f64).round() as usize).clamp(1, n - 2);
@@ -112,7 +113,7 @@ impl TripleSchedule {
             // (j, j + a, j + b) mod n, with the wrap-around taken by hand (no division).
             let (mut k, mut l) = (a, b);
             for &oj in order {
-                f(oj, order[k], order[l]);
+                f(oj as usize, order[k] as usize, order[l] as usize);
                 k += 1;
                 if k == n {
                     k = 0;
@@ -144,18 +145,18 @@ fn pseudo_angle(dx: f64, dy: f64) -> f64 {
 }
 
 /// Positions 0..n sorted by the angle of the point about the centroid (heap-free).
-fn angular_order(n: usize, point: impl Fn(usize) -> Vector2<f64>) -> [usize; MAX_POINTS] {
+fn angular_order(n: usize, point: impl Fn(usize) -> Vector2<f64>) -> [u16; MAX_POINTS] {
     let centroid = (0..n).fold(Vector2::zeros(), |acc, j| acc + point(j)) / n as f64;
     let mut angle = [0.0f64; MAX_POINTS];
     for (j, a) in angle.iter_mut().enumerate().take(n) {
         let d = point(j) - centroid;
         *a = pseudo_angle(d.x, d.y);
     }
-    let mut order = [0usize; MAX_POINTS];
+    let mut order = [0u16; MAX_POINTS];
     for (i, o) in order.iter_mut().enumerate().take(n) {
-        *o = i;
+        *o = i as u16;
     }
-    order[..n].sort_unstable_by(|&i, &j| angle[i].total_cmp(&angle[j]));
+    order[..n].sort_unstable_by(|&i, &j| angle[i as usize].total_cmp(&angle[j as usize]));
     order
 }
 
