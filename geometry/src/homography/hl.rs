@@ -17,7 +17,8 @@
 //!    `tests.rs` checks that both paths give the same H.
 //! 3. Small parallax (t -> 0, e.g. |t| < 1 mm). The linear system combines O(1) monomial
 //!    coefficients into a value O(parallax^2), so rounding alone costs ~1e-16 / parallax^2
-//!    (1e-7 at |t| = 0.7 mm). When the gap of the system says so, two Gauss-Newton steps
+//!    (1e-7 at |t| = 0.7 mm). When the gap of the system says so (sigma_6 / sigma_1 not
+//!    certified above 1e-4 by `NullSpace::solve_separated`), two Gauss-Newton steps
 //!    on the same cost, evaluated from the lines themselves with x = x(h) enforced (`refine`),
 //!    bring h back to rounding level. They are also taken when there are fewer than 28 rows,
 //!    because under noise the relaxation is then poor: at N = 8 (10 triples, 7 unknowns)

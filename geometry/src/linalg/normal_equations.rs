@@ -55,10 +55,9 @@ impl<const C: usize> NormalEquations<C> {
             self.first_non_finite = Some(self.rows);
         }
         self.rows += 1;
-        for i in 0..C {
-            let ri = row[i];
-            for j in i..C {
-                self.n[i][j] += ri * row[j];
+        for (i, (ni, &ri)) in self.n.iter_mut().zip(&row).enumerate() {
+            for (nij, &rj) in ni[i..].iter_mut().zip(&row[i..]) {
+                *nij += ri * rj;
             }
         }
     }
@@ -220,22 +219,23 @@ pub fn symmetric3_eigenvalues(a: &Matrix3<f64>) -> Option<[f64; 3]> {
 pub(crate) fn cholesky<const C: usize>(a: &[[f64; C]; C]) -> Option<[[f64; C]; C]> {
     let mut l = [[0.0f64; C]; C];
     for j in 0..C {
-        let mut d = a[j][j];
-        for k in 0..j {
-            d -= l[j][k] * l[j][k];
-        }
+        let d = a[j][j] - l[j][..j].iter().map(|v| v * v).sum::<f64>();
         if !(d > 0.0 && d.is_finite()) {
             return None;
         }
         let ljj = d.sqrt();
         l[j][j] = ljj;
         let inv = 1.0 / ljj;
-        for i in (j + 1)..C {
-            let mut s = a[i][j];
-            for k in 0..j {
-                s -= l[i][k] * l[j][k];
-            }
-            l[i][j] = s * inv;
+        let (upper, lower) = l.split_at_mut(j + 1);
+        let lj = &upper[j];
+        for (li, ai) in lower.iter_mut().zip(&a[j + 1..]) {
+            let s = ai[j]
+                - li[..j]
+                    .iter()
+                    .zip(&lj[..j])
+                    .map(|(x, y)| x * y)
+                    .sum::<f64>();
+            li[j] = s * inv;
         }
     }
     Some(l)

@@ -213,7 +213,7 @@ impl<const C: usize> NullSpace<C> {
 /// length L, which the compiler vectorises: a full block, or half of one for a last block
 /// that fits in it.
 fn fold<const C: usize, const L: usize>(r: &mut [[f64; C]; C], block: &mut [[f64; BLOCK]; C]) {
-    debug_assert!(L <= BLOCK && L % 4 == 0);
+    debug_assert!(L <= BLOCK && L.is_multiple_of(4));
     for k in 0..C {
         let (head, tail) = block.split_at_mut(k + 1);
         let bk = &mut head[k];
