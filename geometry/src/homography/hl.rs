@@ -37,6 +37,14 @@
 //!    pure rotation (H = R exactly), which under noise is far more accurate than decomposing a
 //!    noisy H ~ R. This is a detect-and-fall-back, not a reformulation; the epipole is then
 //!    reported as undetermined.
+//!
+//! Known limit, measured (`viservo compare-estimators`, pure translation (6, 6, 6) cm, 1 px):
+//! HL loses to EL (rotation 5.14 vs 2.30 deg median at N = 28). The frame M takes the three
+//! reference points as exact, so their noise enters H whatever N: with noise on those three
+//! points alone HL gets 4.3 deg at N = 28 (EL 0.8), with noise on the others alone 3.1 (EL 1.8).
+//! Not the cause: the triple set (all triples: 4.9 deg), the polish (forced at N = 28: 5.05),
+//! the zero-parallax test (never fires at N = 28; at N = 8 it does, in 82% of the samples,
+//! since the F-test has one residual degree of freedom there, hence 26 deg).
 
 mod cubic;
 pub(crate) mod frame;
