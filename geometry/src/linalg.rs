@@ -1,6 +1,7 @@
 //! Shared linear-algebra kernels of the estimators: Hartley normalisation, a heap-free
 //! incremental least-squares null-space solver ([`NullSpace`], see `linalg/null_space.rs`),
-//! and an accurate 3x3 SVD ([`svd3`]).
+//! its certified fast path for three columns ([`NormalEquations`], closed-form symmetric 3x3
+//! eigenvalues, see `linalg/normal_equations.rs`), and an accurate 3x3 SVD ([`svd3`]).
 //!
 //! Every homogeneous linear estimator of the crate (DLT, HL, VP, 8-point) solves
 //! min ||A x|| subject to ||x|| = 1. Stacking A (N x C) and taking its SVD would need O(N C)
@@ -19,13 +20,35 @@
 //! blocked Householder folding and inverse iteration brought it to 3.4 us
 //! (`viservo bench geometry`, release build, shared 2-core VM).
 
+mod normal_equations;
 mod null_space;
 
 use nalgebra::{Matrix3, Vector2, Vector3};
 
 use crate::error::{GeometryError, Result};
 
+pub use normal_equations::{refine_eigenvalue, symmetric3_eigenvalues, NormalEquations};
 pub use null_space::{NullSpace, NullVector, BLOCK};
+
+/// Where the rows of a homogeneous system go: the same row builder can fill the fast
+/// [`NormalEquations`] and, when those cannot certify their answer, the stable [`NullSpace`].
+pub trait RowSink<const C: usize> {
+    fn push(&mut self, row: [f64; C]);
+}
+
+impl<const C: usize> RowSink<C> for NullSpace<C> {
+    #[inline]
+    fn push(&mut self, row: [f64; C]) {
+        NullSpace::push(self, row)
+    }
+}
+
+impl<const C: usize> RowSink<C> for NormalEquations<C> {
+    #[inline]
+    fn push(&mut self, row: [f64; C]) {
+        NormalEquations::push(self, row)
+    }
+}
 
 /// Hartley's normalising similarity T: moves the centroid of `points` to the origin and scales
 /// them so that their mean distance to it is sqrt(2) (Hartley 1997, "In defense of the
