@@ -175,6 +175,53 @@ impl Arm {
         })
     }
 
+    /// The camera pose in the base frame, bMc = bMe(q) eMc.
+    pub fn camera_pose(&self, q: &Joints, e_m_c: &Pose) -> Pose {
+        self.forward(q).compose(e_m_c)
+    }
+
+    /// Inverse kinematics of the camera: starting from `q`, damped Newton steps
+    /// dq = J_c^+ (c t_c', theta-u(c R_c')) (J_c^+ of [`damped_inverse`], c M c' the remaining
+    /// displacement to `b_m_c`) until the remaining displacement is below `tol` (metres and
+    /// radians). Near a singularity the damping bounds the steps, and a pose the arm cannot
+    /// reach gives `Singular` after `max_iter` steps. The result is not checked against the
+    /// joint limits (see [`Arm::check_limits`]).
+    pub fn camera_ik(
+        &self,
+        q: &Joints,
+        e_m_c: &Pose,
+        b_m_c: &Pose,
+        tol: f64,
+        max_iter: usize,
+    ) -> Result<Joints, ControlError> {
+        let mut q = *q;
+        for _ in 0..max_iter {
+            let rest = self.camera_pose(&q, e_m_c).inverse().compose(b_m_c);
+            let t = rest.translation;
+            let tu = so3::log(&rest.rotation);
+            if !(t.norm() + tu.norm()).is_finite() {
+                return Err(ControlError::NotFinite { index: 0 });
+            }
+            if t.norm().max(tu.norm()) < tol {
+                return Ok(q);
+            }
+            let e = Vector6::new(t.x, t.y, t.z, tu.x, tu.y, tu.z);
+            let mut dq = damped_inverse(&self.camera_jacobian(&q, e_m_c)) * e;
+            // Far from the solution a full Newton step can jump to another branch of the
+            // inverse kinematics (or wrap a joint): at most IK_MAX_STEP rad per joint.
+            let largest = dq.amax();
+            if largest > IK_MAX_STEP {
+                dq *= IK_MAX_STEP / largest;
+            }
+            for (qi, d) in q.iter_mut().zip(dq.iter()) {
+                *qi += d;
+            }
+        }
+        Err(ControlError::Singular {
+            reason: "the arm cannot reach the camera pose (out of reach or at a singularity)",
+        })
+    }
+
     /// Joint positions normalised to [-1, 1] between the limits (the paper's plots).
     pub fn normalized(&self, q: &Joints) -> Joints {
         let mut out = [0.0; 6];
@@ -204,6 +251,43 @@ impl Arm {
 }
 
 const JOINT_NAMES: [&str; 6] = ["q1", "q2", "q3", "q4", "q5", "q6"];
+
+/// Largest joint step (rad) of one Newton iteration of [`Arm::camera_ik`].
+pub const IK_MAX_STEP: f64 = 0.3;
+
+/// Smallest singular value of J_c below which [`damped_inverse`] damps.
+pub const DLS_THRESHOLD: f64 = 0.02;
+/// Largest damping factor lambda of [`damped_inverse`] (reached at a singularity).
+pub const DLS_MAX_DAMPING: f64 = 0.02;
+
+/// Damped least-squares inverse of a Jacobian (Nakamura and Hanafusa 1986, with the variable
+/// damping of Maciejewski and Klein 1988): J^+ = V diag(s_i / (s_i^2 + lambda^2)) U^T with
+/// lambda^2 = lambda_max^2 (1 - (s_min / eps)^2) when s_min < eps, else 0. Away from a
+/// singularity (s_min >= eps) this is the exact inverse; near one it trades a small error along
+/// the degenerate direction for bounded joint steps instead of the unbounded ones of J^-1.
+pub fn damped_inverse(j: &Matrix6<f64>) -> Matrix6<f64> {
+    let svd = j.svd(true, true);
+    let s_min = svd.singular_values.min();
+    let lambda2 = if s_min < DLS_THRESHOLD {
+        DLS_MAX_DAMPING * DLS_MAX_DAMPING * (1.0 - (s_min / DLS_THRESHOLD).powi(2))
+    } else {
+        0.0
+    };
+    let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else {
+        // svd(true, true) always computes both; keep the undamped inverse as the fallback.
+        return j.try_inverse().unwrap_or_else(Matrix6::zeros);
+    };
+    let mut inv_s = Matrix6::zeros();
+    for (i, s) in svd.singular_values.iter().enumerate() {
+        inv_s[(i, i)] = s / (s * s + lambda2).max(f64::MIN_POSITIVE);
+    }
+    v_t.transpose() * inv_s * u.transpose()
+}
+
+/// Smallest singular value of a Jacobian (the distance to a singularity the DLS damping uses).
+pub fn smallest_singular_value(j: &Matrix6<f64>) -> f64 {
+    j.singular_values().min()
+}
 
 /// aVb: maps a screw expressed in frame b to frame a, for aMb = (R, t):
 /// [[R, [t]x R], [0, R]] (ViSP's vpVelocityTwistMatrix).

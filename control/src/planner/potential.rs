@@ -28,7 +28,7 @@ use super::bspline::CubicBSpline;
 use super::mezouar::image_setup;
 use super::spec::{Criterion, GinfSource, PlanContext, PotentialSpec};
 use super::{Plan, PlannedSample};
-use crate::arm::{Arm, Joints};
+use crate::arm::{damped_inverse, Arm, Joints};
 use crate::error::ControlError;
 use crate::interaction::point_interaction;
 
@@ -80,7 +80,12 @@ pub fn reconstruct(ctx: &PlanContext, ginf: GinfSource) -> Result<Reconstruction
     })
 }
 
-/// The discretised path: camera poses c*Mc and, with an arm, its joints.
+/// Largest distance (metres, radians) between forward kinematics of the planned joints and
+/// the planned camera pose.
+pub const IK_TOLERANCE: f64 = 1e-9;
+
+/// The discretised path: camera poses c*Mc and, with an arm, its joints (FK-consistent:
+/// bMe(q_k) eMc = bMc* c*Mc_k within [`IK_TOLERANCE`], with bMc* = bMe(q_0) eMc (c*Mc_0)^-1).
 #[derive(Debug, Clone, PartialEq)]
 pub struct PotentialPath {
     pub poses: Vec<Pose>,
@@ -135,8 +140,15 @@ pub fn descend(
     let a = Matrix2::new(cam.fx, cam.skew, 0.0, cam.fy);
     let mut pose = recon.initial;
     let mut q = mount.map(|m| m.initial_joints).unwrap_or([0.0; 6]);
+    // bMc* = bMc0 (c*Mc0)^-1: where the planned camera poses c*Mc_k sit in the arm's base.
+    let mut b_m_desired = None;
     if let Some(m) = mount {
         m.arm.check_limits(&q)?;
+        b_m_desired = Some(
+            m.arm
+                .camera_pose(&q, &m.hand_eye)
+                .compose(&recon.initial.inverse()),
+        );
     }
     let mut path = PotentialPath {
         poses: vec![pose],
@@ -177,11 +189,13 @@ pub fn descend(
             }
         }
         let mut force = f_a - grad_s * spec.visibility_gain;
-        // Joint limits.
-        let mut jc_inv = None;
+        // Joint limits (eq. 41's F_q), on joints q that the arm really has at `pose`.
+        let mut jc_pinv = None;
         if let Some(mnt) = mount {
             let jc = mnt.arm.camera_jacobian(&q, &mnt.hand_eye);
-            let lu = jc.lu();
+            // Damped least squares (arm::damped_inverse): the exact inverse away from a
+            // singularity, bounded near one.
+            let pinv = damped_inverse(&jc);
             let mut grad_q = Vector6::zeros();
             for j in 0..6 {
                 let (lo, hi) = mnt.arm.limits[j];
@@ -190,16 +204,9 @@ pub fn descend(
                     - barrier_slope((hi - q[j]) / range, spec.joint_margin))
                     / range;
             }
-            // dV_q/dxi = grad_q^T J_c^-1, so F_q = -J_c^-T grad_q.
-            let y = jc
-                .transpose()
-                .lu()
-                .solve(&grad_q)
-                .ok_or(ControlError::Singular {
-                    reason: "the arm is at a kinematic singularity",
-                })?;
-            force -= y * spec.joint_gain;
-            jc_inv = Some(lu);
+            // dV_q/dxi = grad_q^T dq/dxi = grad_q^T J_c^+, so F_q = -J_c^+T grad_q.
+            force -= pinv.transpose() * grad_q * spec.joint_gain;
+            jc_pinv = Some(pinv);
         }
         let fnorm = force.norm();
         if !(fnorm.is_finite() && fnorm > 1e-12) {
@@ -224,10 +231,8 @@ pub fn descend(
             }
         }
         let mut dq = Vector6::zeros();
-        if let (Some(mnt), Some(lu)) = (mount, jc_inv) {
-            dq = lu.solve(&xi).ok_or(ControlError::Singular {
-                reason: "the arm is at a kinematic singularity",
-            })?;
+        if let (Some(mnt), Some(pinv)) = (mount, jc_pinv) {
+            dq = pinv * xi;
             for j in 0..6 {
                 let (lo, hi) = mnt.arm.limits[j];
                 let room = (q[j] - lo).min(hi - q[j]);
@@ -243,10 +248,16 @@ pub fn descend(
         }
         xi *= shrink;
         pose = pose.compose(&exp_map_direct(&xi, 1.0));
-        if let Some(mnt) = mount {
+        if let (Some(mnt), Some(b_m_d)) = (mount, b_m_desired) {
+            // First-order prediction q + J_c^+ xi, then corrected onto the planned pose by
+            // inverse kinematics: FK(q_k) eMc is the planned camera pose b M c*  c*Mc_k at every
+            // step (to IK_TOLERANCE), so the joint barrier acts on the arm's real joints.
             for j in 0..6 {
                 q[j] += dq[j] * shrink;
             }
+            q = mnt
+                .arm
+                .camera_ik(&q, &mnt.hand_eye, &b_m_d.compose(&pose), IK_TOLERANCE, 50)?;
             mnt.arm.check_limits(&q)?;
         }
         path.poses.push(pose);
