@@ -181,8 +181,18 @@ fn potential_plan_keeps_every_point_in_the_image_and_every_fk_consistent_joint_i
     );
     // The start and the goal postures are well inside the limits (PLANNERS.md, "Sec. 8.2 on
     // the PUMA 560"): at least 15% of each range from either limit.
+    let b_m_o = m
+        .arm
+        .camera_pose(&m.initial_joints, &m.hand_eye)
+        .compose(&sc.ctx.initial_pose);
+    println!(
+        "target in the base frame: t {:.3?}, theta-u {:.3?}",
+        b_m_o.translation.as_slice(),
+        b_m_o.theta_u().as_slice()
+    );
     for q in [&plan.path().joints[0], plan.path().joints.last().unwrap()] {
         let n = m.arm.normalized(q);
+        println!("posture {:.1?} deg, normalised {n:.2?}", q.map(f64::to_degrees));
         assert!(n.iter().all(|v| v.abs() < 0.7), "{n:?}");
     }
     // It ends on the desired image.
@@ -232,22 +242,25 @@ fn each_repulsive_potential_is_needed() {
         .arm
         .camera_pose(&q, &m.hand_eye)
         .compose(&free.poses[0].inverse());
-    let mut beyond = None;
+    // (The IK does not clamp: the joints it finds are the ones the path needs.)
+    let mut beyond = (0, 0.0_f64);
     for pose in &free.poses {
         q = m
             .arm
             .camera_ik(&q, &m.hand_eye, &b_m_d.compose(pose), 1e-9, 50)
             .unwrap();
-        if let Some(j) = (0..6).find(|&j| m.arm.normalized(&q)[j].abs() > 1.0) {
-            beyond = Some((j, m.arm.normalized(&q)[j]));
-            break;
+        for (j, v) in m.arm.normalized(&q).iter().enumerate() {
+            if v.abs() > beyond.1 {
+                beyond = (j, v.abs());
+            }
         }
     }
-    println!("without the joint potential: {beyond:?} (joint index, normalised position)");
-    assert!(
-        beyond.is_some(),
-        "every joint stayed inside without the joint force"
+    println!(
+        "without the joint potential q{} reaches {:.3} of its half-range",
+        beyond.0 + 1,
+        beyond.1
     );
+    assert!(beyond.1 > 1.0, "every joint stayed inside without the joint force");
     // With the arm but no joint force the descent stops against that limit.
     let mut no_joint = pspec.clone();
     no_joint.joint_gain = 0.0;

@@ -132,17 +132,11 @@ fn potential_plan_with_joint_limits_converges_on_the_arm() {
     );
 }
 
-/// KNOWN FAILING: the plan is built with the joint-limit force, but while it is tracked the
-/// sim's arm reaches a joint limit and a point is lost. The planner's joints (q += J_c^-1 xi per
-/// step, control/src/planner/potential.rs) drift from its own camera path on this displacement
-/// (FK of the planned joints is up to 1.18 m and 15.8 deg off the planned camera pose), so the
-/// joint barrier acts on joints the arm does not have. Keeping them consistent (a Newton /
-/// inverse-kinematics correction per step, tried) shows why: after 19 steps the camera path
-/// drives the PUMA 560 into its elbow singularity (q3 = -86 deg, det J_c = -4.9e-4, the arm
-/// fully stretched: the 1.2 m displacement is at the edge of its reach) and the descent is
-/// stuck there.
+/// Mezouar Sec. 8.2 on the sim's PUMA 560, placed as config/scenarios/PLANNERS.md ("Sec. 8.2
+/// on the PUMA 560") describes: the daemon plans with the joints it reads from the sim (the
+/// planner keeps them consistent with its camera path by inverse kinematics) and the tracked
+/// run keeps every joint inside its range and every point inside the image.
 #[test]
-#[ignore = "Sec. 8.2 on the arm: the planner's joint path drifts from its camera path, a joint             reaches its limit while tracking"]
 fn potential_plan_with_joint_limits_keeps_the_arm_and_the_points_inside() {
     let world = World::new("potjoints");
     let s = sec82();
@@ -170,6 +164,7 @@ fn potential_plan_with_joint_limits_keeps_the_arm_and_the_points_inside() {
         "60",
     ]);
     let (code, summary) = demo(&world, &args);
+    println!("{summary}");
     assert_eq!(code, Some(0), "{summary}");
     assert_eq!(summary["converged"], true, "{summary}");
     assert_eq!(summary["planner"], "potential", "{summary}");
