@@ -1,13 +1,17 @@
 //! Where to put the PUMA 560 for the Mezouar Sec. 8.2 scenario
-//! (config/scenarios/potential_sec82_visibility_joints.json): a seeded random search over the
-//! target's pose in the arm's base frame (bMo). For each placement the start camera pose
+//! (config/scenarios/potential_sec82_visibility_joints.json; the choice is documented in
+//! config/scenarios/PLANNERS.md, "Sec. 8.2 on the PUMA 560"). A seeded random search over the
+//! target's pose in the arm's base frame (bMo) and the camera's tilt about the tool x axis
+//! (eMc), then a local refinement of the best. For each placement the start camera pose
 //! bMc0 = bMo (c0Mo)^-1 is solved by inverse kinematics from several seeds, and the arm follows
-//! the geodesic camera path to bMc* = bMo (c*Mo)^-1 (the path the attractive potential alone
-//! would take); the score is the worst, along that path, of the smallest singular value of the
-//! camera Jacobian (distance to a singularity) and of the distance to the nearest joint limit
-//! (as a fraction of the range). Prints the best placements with their start joints.
+//! the geodesic camera path to bMc* = bMo (c*Mo)^-1 (the path of the attractive potential
+//! alone). Score: the worst of the smallest singular value of J_c along that path (/ 0.05) and
+//! of the joint margins at the start and the goal (/ 0.2, as a fraction of each range), kept
+//! only when the path crosses a joint limit (so that the joint force of eq. 41 has to act).
+//! The best placements are then run through the planner (eq. 40-41) with and without the
+//! joint force.
 //!
-//! `cargo run -p viservo-control --example sec82_arm_placement`
+//! `cargo run -p viservo-control --release --example sec82_arm_placement` (about a minute).
 
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};

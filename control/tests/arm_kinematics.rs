@@ -2,7 +2,12 @@
 
 use nalgebra::{Vector3, Vector6};
 use proptest::prelude::*;
-use viservo_control::arm::{forward, jacobian, Arm, PUMA560_LIMITS};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use viservo_control::arm::{
+    damped_inverse, forward, jacobian, smallest_singular_value, Arm, DLS_MAX_DAMPING,
+    DLS_THRESHOLD, PUMA560_LIMITS,
+};
 use viservo_geometry::se3::exp_map_direct;
 use viservo_geometry::{so3, Pose};
 
@@ -80,4 +85,67 @@ proptest! {
         prop_assert!((c2.translation - expected.translation).norm() < 1e-9);
         prop_assert!(so3::distance(&c2.rotation, &expected.rotation) < 1e-9);
     }
+}
+
+/// Camera mount of the tests below: 10 cm along the tool axis, tilted.
+fn mount() -> Pose {
+    Pose::from_translation_theta_u(&Vector3::new(0.0, 0.02, 0.1), &Vector3::new(0.5, 0.0, 0.1))
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    /// Away from singularities the damped inverse is the inverse; everywhere J J^+ J = J up to
+    /// the damping, and its norm is bounded by 1 / (2 lambda_min) near a singularity.
+    #[test]
+    fn damped_inverse_is_the_inverse_away_from_singularities(q in joints()) {
+        let arm = Arm::puma560();
+        let j = arm.camera_jacobian(&q, &mount());
+        let pinv = damped_inverse(&j);
+        let s_min = smallest_singular_value(&j);
+        if s_min >= DLS_THRESHOLD {
+            let inv = j.try_inverse().unwrap();
+            prop_assert!((pinv - inv).norm() < 1e-6 * inv.norm().max(1.0));
+        }
+        // The largest singular value of J^+ is s / (s^2 + lambda^2) <= 1 / s_min when
+        // undamped, and never above 1 / (2 lambda) when damped.
+        let bound = if s_min >= DLS_THRESHOLD {
+            1.0 / s_min
+        } else {
+            (1.0 / s_min).min(1.0 / (2.0 * (DLS_MAX_DAMPING * DLS_MAX_DAMPING
+                * (1.0 - (s_min / DLS_THRESHOLD).powi(2))).sqrt()))
+        };
+        prop_assert!(pinv.singular_values().max() <= bound * (1.0 + 1e-9));
+    }
+
+    /// Inverse kinematics from a perturbed posture recovers a posture whose camera is at the
+    /// target pose (ground truth: forward kinematics of a random posture).
+    #[test]
+    fn camera_ik_reaches_the_camera_pose_of_a_posture(q in joints(), seed in any::<u64>()) {
+        let arm = Arm::puma560();
+        let e_m_c = mount();
+        let j = arm.camera_jacobian(&q, &e_m_c);
+        prop_assume!(smallest_singular_value(&j) > 0.05);
+        let target = arm.camera_pose(&q, &e_m_c);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut start = q;
+        for v in start.iter_mut() {
+            *v += rng.gen_range(-0.1..0.1);
+        }
+        let sol = arm.camera_ik(&start, &e_m_c, &target, 1e-10, 100).unwrap();
+        let rest = arm.camera_pose(&sol, &e_m_c).inverse().compose(&target);
+        prop_assert!(rest.translation.norm() < 1e-10);
+        prop_assert!(so3::angle(&rest.rotation) < 1e-10);
+    }
+}
+
+#[test]
+fn camera_ik_refuses_a_pose_out_of_reach() {
+    let arm = Arm::puma560();
+    let far = Pose::from_translation_theta_u(&Vector3::new(2.0, 0.0, 0.0), &Vector3::zeros());
+    let r = arm.camera_ik(&[0.0; 6], &mount(), &far, 1e-9, 200);
+    assert!(matches!(
+        r,
+        Err(viservo_control::ControlError::Singular { .. })
+    ));
 }

@@ -192,7 +192,10 @@ fn potential_plan_keeps_every_point_in_the_image_and_every_fk_consistent_joint_i
     );
     for q in [&plan.path().joints[0], plan.path().joints.last().unwrap()] {
         let n = m.arm.normalized(q);
-        println!("posture {:.1?} deg, normalised {n:.2?}", q.map(f64::to_degrees));
+        println!(
+            "posture {:.1?} deg, normalised {n:.2?}",
+            q.map(f64::to_degrees)
+        );
         assert!(n.iter().all(|v| v.abs() < 0.7), "{n:?}");
     }
     // It ends on the desired image.
@@ -260,7 +263,10 @@ fn each_repulsive_potential_is_needed() {
         beyond.0 + 1,
         beyond.1
     );
-    assert!(beyond.1 > 1.0, "every joint stayed inside without the joint force");
+    assert!(
+        beyond.1 > 1.0,
+        "every joint stayed inside without the joint force"
+    );
     // With the arm but no joint force the descent stops against that limit.
     let mut no_joint = pspec.clone();
     no_joint.joint_gain = 0.0;

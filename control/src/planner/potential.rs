@@ -15,7 +15,14 @@
 //!   f(d) = (1/d - 1/d0)^2 / 2 for d < d0 (d: distance in pixels to the border), with
 //!   d(pixel)/d(xi) = A L(x, y, Z) (A: the 2x2 part of K-hat, L: the point interaction matrix);
 //! - joint limits V_q = sum over joints of the same barrier on the distance to each limit as a
-//!   fraction of the range, with d q / d xi = J_c^-1 (J_c: the camera Jacobian of the arm).
+//!   fraction of the range, with d q / d xi = J_c^+ (J_c: the camera Jacobian of the arm, J_c^+
+//!   its damped least-squares inverse, `arm::damped_inverse`: the inverse away from
+//!   singularities, bounded near them).
+//!
+//! The joints q_k are those the arm has at the planned camera pose: each step predicts
+//! q + J_c^+ xi and corrects it by inverse kinematics onto bMc* c*Mc_k (`Arm::camera_ik`), so
+//! the joint barrier acts on the arm's real joints (a first-order q += J_c^-1 xi drifts by
+//! metres over the Sec. 8.2 path). The reconstruction is metric when d-hat* = d*.
 //!
 //! Total force F = F_a + gamma F_s + chi F_q (eq. 41); transition (eq. 40) on SE(3):
 //! c*Mc_{k+1} = c*Mc_k exp(eps_k F / |F|), eps_k = min(step, |Upsilon_k|).
