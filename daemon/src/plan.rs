@@ -48,6 +48,12 @@ pub fn check_planner_flags(
             "joint limits are a force of the potential planner (Mezouar Sec. 8)",
         ));
     }
+    if flags & F::GINF_SELF_CALIBRATED != 0 && planner != P::Mezouar {
+        return Err(Rejection::new(
+            RejectCode::Unsupported,
+            "a self-calibrated G_inf is implemented for the mezouar planner only",
+        ));
+    }
     if flags & F::RELAYS_FROM_LIBRARY != 0 {
         let reason = if planner == P::Relay {
             "relays from the library are retrieved by the goal service (with its library)"
@@ -191,7 +197,14 @@ pub fn plan_from_view(
         criterion: Some(criterion),
         duration: req.duration_s,
         path: PathForm::Straight,
-        ginf: GinfSource::Estimated,
+        // G_inf from the images: Faugeras-Lustman with K-hat, or with K-hat's focal lengths
+        // self-calibrated first (the goal's GINF_SELF_CALIBRATED flag).
+        ginf: if o.planner_flags & viservo_protocol::goal::planner_flags::GINF_SELF_CALIBRATED != 0
+        {
+            GinfSource::SelfCalibrated
+        } else {
+            GinfSource::Estimated
+        },
         // Without joint limits the potential field keeps the points in the image only.
         potential: if kind == PlannerKind::Potential {
             Some(PotentialSpec {
@@ -245,5 +258,23 @@ fn kind_name(kind: PlannerKind) -> &'static str {
         PlannerKind::Mezouar => "mezouar",
         PlannerKind::Potential => "potential",
         PlannerKind::Relay => "relay",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use viservo_protocol::goal::planner_flags as F;
+    use viservo_protocol::PlannerKind as P;
+
+    #[test]
+    fn a_self_calibrated_ginf_is_accepted_for_the_mezouar_planner_only() {
+        assert!(check_planner_flags(F::GINF_SELF_CALIBRATED, P::Mezouar).is_ok());
+        for planner in [P::Potential, P::Relay, P::None] {
+            let r = check_planner_flags(F::GINF_SELF_CALIBRATED, planner).unwrap_err();
+            assert_eq!(r.code, RejectCode::Unsupported, "{planner:?}");
+        }
+        let r = check_planner_flags(1 << 7, P::Mezouar).unwrap_err();
+        assert_eq!(r.code, RejectCode::UnknownValue);
     }
 }

@@ -233,8 +233,12 @@ pub mod planner_flags {
     /// match graph, Dijkstra) instead of the goal's own `relays`; refused with `NoRelayPath`
     /// when no sequence joins the current and the goal image.
     pub const RELAYS_FROM_LIBRARY: u32 = 1 << 1;
+    /// Mezouar planner: the collineation at infinity from the images with the two focal
+    /// lengths of K-hat self-calibrated (Mendonca-Cipolla; `GinfSource::SelfCalibrated` of
+    /// viservo_control) instead of the Faugeras-Lustman decomposition with K-hat as given.
+    pub const GINF_SELF_CALIBRATED: u32 = 1 << 2;
     /// Every defined bit.
-    pub const ALL: u32 = JOINT_LIMITS | RELAYS_FROM_LIBRARY;
+    pub const ALL: u32 = JOINT_LIMITS | RELAYS_FROM_LIBRARY | GINF_SELF_CALIBRATED;
 }
 
 /// Law and planner parameters of a goal. Enums travel as u32; a zero or negative value of an

@@ -42,6 +42,25 @@ fn mezouar_plan_converges_over_ipc() {
     );
 }
 
+/// The same with G_inf from the self-calibrated focal lengths (`--ginf selfcalibrated`, the
+/// goal's `GINF_SELF_CALIBRATED` planner flag).
+#[test]
+fn mezouar_plan_with_a_self_calibrated_ginf_converges_over_ipc() {
+    demo_converges(
+        "lawmezouarsc",
+        &[
+            "--planner",
+            "mezouar",
+            "--ginf",
+            "selfcalibrated",
+            "--duration",
+            "3",
+        ],
+        "ibvs",
+        "mezouar",
+    );
+}
+
 #[test]
 fn relay_plan_converges_over_ipc() {
     demo_converges(

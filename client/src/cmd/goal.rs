@@ -58,6 +58,11 @@ pub struct GoalOptionArgs {
     /// `library` (retrieved by the daemon from its goal library, Mezouar Sec. 7.1) [goal].
     #[arg(long)]
     pub relays: Option<String>,
+    /// Mezouar planner: the collineation at infinity, `estimated` (Faugeras-Lustman with the
+    /// daemon's K-hat) or `selfcalibrated` (K-hat's focal lengths self-calibrated from the
+    /// images first; config/scenarios/PLANNERS.md, `planner.ginf`) [estimated].
+    #[arg(long)]
+    pub ginf: Option<String>,
 }
 
 /// Where the goal image comes from.
@@ -219,6 +224,8 @@ pub struct FileOptions {
     pub joint_limits: Option<bool>,
     /// As `--relays`: "goal" or "library".
     pub relays: Option<String>,
+    /// As `--ginf`: "estimated" or "selfcalibrated".
+    pub ginf: Option<String>,
 }
 
 /// The goal file format.
@@ -284,6 +291,7 @@ pub fn spec_from_goal_file(file: &GoalFile) -> Result<GoalSpec> {
         reference_points: o.reference_points.map(|r| r.to_vec()),
         joint_limits: o.joint_limits.unwrap_or(false),
         relays: o.relays.clone(),
+        ginf: o.ginf.clone(),
     };
     apply_options(&mut spec.options, &flags)?;
     if let Some(c) = o.control_point {
@@ -383,6 +391,14 @@ pub fn apply_options(o: &mut GoalOptions, a: &GoalOptionArgs) -> Result<()> {
             o.planner_flags &= !planner_flags::RELAYS_FROM_LIBRARY;
         }
     }
+    if let Some(v) = &a.ginf {
+        let t = [("estimated", false), ("selfcalibrated", true)];
+        if parse_name("ginf", v, &t)? {
+            o.planner_flags |= planner_flags::GINF_SELF_CALIBRATED;
+        } else {
+            o.planner_flags &= !planner_flags::GINF_SELF_CALIBRATED;
+        }
+    }
     Ok(())
 }
 
@@ -455,6 +471,30 @@ mod tests {
         };
         let e = apply_options(&mut o, &bad).unwrap_err().to_string();
         assert!(e.contains("attic") && e.contains("library"), "{e}");
+    }
+
+    #[test]
+    fn ginf_selfcalibrated_sets_its_flag_and_estimated_clears_it() {
+        let json = r#"{"points": [{"id": 1, "u": 1.0, "v": 2.0}],
+            "options": {"planner": "mezouar", "ginf": "selfcalibrated"}}"#;
+        let spec = spec_from_goal_file(&serde_json::from_str(json).unwrap()).unwrap();
+        assert_eq!(
+            spec.options.planner_flags,
+            planner_flags::GINF_SELF_CALIBRATED
+        );
+        let mut o = spec.options;
+        let a = GoalOptionArgs {
+            ginf: Some("estimated".into()),
+            ..Default::default()
+        };
+        apply_options(&mut o, &a).unwrap();
+        assert_eq!(o.planner_flags, 0);
+        let bad = GoalOptionArgs {
+            ginf: Some("true".into()),
+            ..Default::default()
+        };
+        let e = apply_options(&mut o, &bad).unwrap_err().to_string();
+        assert!(e.contains("ginf") && e.contains("selfcalibrated"), "{e}");
     }
 
     #[test]

@@ -154,6 +154,8 @@ pub fn goal_file_of(spec: &GoalSpec) -> GoalFile {
             joint_limits: (o.planner_flags & planner_flags::JOINT_LIMITS != 0).then_some(true),
             relays: (o.planner_flags & planner_flags::RELAYS_FROM_LIBRARY != 0)
                 .then(|| "library".to_string()),
+            ginf: (o.planner_flags & planner_flags::GINF_SELF_CALIBRATED != 0)
+                .then(|| "selfcalibrated".to_string()),
         },
         metadata: spec.metadata().unwrap_or("").to_string(),
     }
