@@ -77,6 +77,11 @@ pub struct GoalOptionArgs {
     /// Feature id of the Ruf-Horaud centre point [the first goal point].
     #[arg(long)]
     pub centre_id: Option<u32>,
+    /// Mezouar planner: the collineation at infinity, `estimated` (Faugeras-Lustman with the
+    /// daemon's K-hat) or `selfcalibrated` (K-hat's focal lengths self-calibrated from the
+    /// images first; config/scenarios/PLANNERS.md, `planner.ginf`) [estimated].
+    #[arg(long)]
+    pub ginf: Option<String>,
 }
 
 /// Where the goal image comes from.
@@ -252,6 +257,8 @@ pub struct FileOptions {
     pub decel: Option<f64>,
     pub rotation_fraction: Option<f64>,
     pub centre_id: Option<u32>,
+    /// As `--ginf`: "estimated" or "selfcalibrated".
+    pub ginf: Option<String>,
 }
 
 /// The goal file format.
@@ -326,6 +333,7 @@ pub fn spec_from_goal_file(file: &GoalFile) -> Result<GoalSpec> {
         decel: o.decel,
         rotation_fraction: o.rotation_fraction,
         centre_id: o.centre_id,
+        ginf: o.ginf.clone(),
     };
     apply_options(&mut spec.options, &flags)?;
     apply_stereo_options(&mut spec.stereo, &flags)?;
@@ -471,6 +479,14 @@ pub fn apply_options(o: &mut GoalOptions, a: &GoalOptionArgs) -> Result<()> {
             o.planner_flags &= !planner_flags::RELAYS_FROM_LIBRARY;
         }
     }
+    if let Some(v) = &a.ginf {
+        let t = [("estimated", false), ("selfcalibrated", true)];
+        if parse_name("ginf", v, &t)? {
+            o.planner_flags |= planner_flags::GINF_SELF_CALIBRATED;
+        } else {
+            o.planner_flags &= !planner_flags::GINF_SELF_CALIBRATED;
+        }
+    }
     Ok(())
 }
 
@@ -574,6 +590,30 @@ mod tests {
         };
         let e = apply_options(&mut o, &bad).unwrap_err().to_string();
         assert!(e.contains("attic") && e.contains("library"), "{e}");
+    }
+
+    #[test]
+    fn ginf_selfcalibrated_sets_its_flag_and_estimated_clears_it() {
+        let json = r#"{"points": [{"id": 1, "u": 1.0, "v": 2.0}],
+            "options": {"planner": "mezouar", "ginf": "selfcalibrated"}}"#;
+        let spec = spec_from_goal_file(&serde_json::from_str(json).unwrap()).unwrap();
+        assert_eq!(
+            spec.options.planner_flags,
+            planner_flags::GINF_SELF_CALIBRATED
+        );
+        let mut o = spec.options;
+        let a = GoalOptionArgs {
+            ginf: Some("estimated".into()),
+            ..Default::default()
+        };
+        apply_options(&mut o, &a).unwrap();
+        assert_eq!(o.planner_flags, 0);
+        let bad = GoalOptionArgs {
+            ginf: Some("true".into()),
+            ..Default::default()
+        };
+        let e = apply_options(&mut o, &bad).unwrap_err().to_string();
+        assert!(e.contains("ginf") && e.contains("selfcalibrated"), "{e}");
     }
 
     #[test]

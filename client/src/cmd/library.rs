@@ -170,6 +170,8 @@ pub fn goal_file_of(spec: &GoalSpec) -> GoalFile {
             decel: stereo.map(|s| s.decel),
             rotation_fraction: stereo.map(|s| s.rotation_fraction),
             centre_id: stereo.and_then(|s| index(s.centre_id)),
+            ginf: (o.planner_flags & planner_flags::GINF_SELF_CALIBRATED != 0)
+                .then(|| "selfcalibrated".to_string()),
         },
         metadata: spec.metadata().unwrap_or("").to_string(),
     }

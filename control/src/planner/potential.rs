@@ -15,7 +15,14 @@
 //!   f(d) = (1/d - 1/d0)^2 / 2 for d < d0 (d: distance in pixels to the border), with
 //!   d(pixel)/d(xi) = A L(x, y, Z) (A: the 2x2 part of K-hat, L: the point interaction matrix);
 //! - joint limits V_q = sum over joints of the same barrier on the distance to each limit as a
-//!   fraction of the range, with d q / d xi = J_c^-1 (J_c: the camera Jacobian of the arm).
+//!   fraction of the range, with d q / d xi = J_c^+ (J_c: the camera Jacobian of the arm, J_c^+
+//!   its damped least-squares inverse, `arm::damped_inverse`: the inverse away from
+//!   singularities, bounded near them).
+//!
+//! The joints q_k are those the arm has at the planned camera pose: each step predicts
+//! q + J_c^+ xi and corrects it by inverse kinematics onto bMc* c*Mc_k (`Arm::camera_ik`), so
+//! the joint barrier acts on the arm's real joints (a first-order q += J_c^-1 xi drifts by
+//! metres over the Sec. 8.2 path). The reconstruction is metric when d-hat* = d*.
 //!
 //! Total force F = F_a + gamma F_s + chi F_q (eq. 41); transition (eq. 40) on SE(3):
 //! c*Mc_{k+1} = c*Mc_k exp(eps_k F / |F|), eps_k = min(step, |Upsilon_k|).
@@ -28,7 +35,7 @@ use super::bspline::CubicBSpline;
 use super::mezouar::image_setup;
 use super::spec::{Criterion, GinfSource, PlanContext, PotentialSpec};
 use super::{Plan, PlannedSample};
-use crate::arm::{Arm, Joints};
+use crate::arm::{damped_inverse, Arm, Joints};
 use crate::error::ControlError;
 use crate::interaction::point_interaction;
 
@@ -80,7 +87,12 @@ pub fn reconstruct(ctx: &PlanContext, ginf: GinfSource) -> Result<Reconstruction
     })
 }
 
-/// The discretised path: camera poses c*Mc and, with an arm, its joints.
+/// Largest distance (metres, radians) between forward kinematics of the planned joints and
+/// the planned camera pose.
+pub const IK_TOLERANCE: f64 = 1e-9;
+
+/// The discretised path: camera poses c*Mc and, with an arm, its joints (FK-consistent:
+/// bMe(q_k) eMc = bMc* c*Mc_k within [`IK_TOLERANCE`], with bMc* = bMe(q_0) eMc (c*Mc_0)^-1).
 #[derive(Debug, Clone, PartialEq)]
 pub struct PotentialPath {
     pub poses: Vec<Pose>,
@@ -135,8 +147,15 @@ pub fn descend(
     let a = Matrix2::new(cam.fx, cam.skew, 0.0, cam.fy);
     let mut pose = recon.initial;
     let mut q = mount.map(|m| m.initial_joints).unwrap_or([0.0; 6]);
+    // bMc* = bMc0 (c*Mc0)^-1: where the planned camera poses c*Mc_k sit in the arm's base.
+    let mut b_m_desired = None;
     if let Some(m) = mount {
         m.arm.check_limits(&q)?;
+        b_m_desired = Some(
+            m.arm
+                .camera_pose(&q, &m.hand_eye)
+                .compose(&recon.initial.inverse()),
+        );
     }
     let mut path = PotentialPath {
         poses: vec![pose],
@@ -177,11 +196,13 @@ pub fn descend(
             }
         }
         let mut force = f_a - grad_s * spec.visibility_gain;
-        // Joint limits.
-        let mut jc_inv = None;
+        // Joint limits (eq. 41's F_q), on joints q that the arm really has at `pose`.
+        let mut jc_pinv = None;
         if let Some(mnt) = mount {
             let jc = mnt.arm.camera_jacobian(&q, &mnt.hand_eye);
-            let lu = jc.lu();
+            // Damped least squares (arm::damped_inverse): the exact inverse away from a
+            // singularity, bounded near one.
+            let pinv = damped_inverse(&jc);
             let mut grad_q = Vector6::zeros();
             for j in 0..6 {
                 let (lo, hi) = mnt.arm.limits[j];
@@ -190,16 +211,9 @@ pub fn descend(
                     - barrier_slope((hi - q[j]) / range, spec.joint_margin))
                     / range;
             }
-            // dV_q/dxi = grad_q^T J_c^-1, so F_q = -J_c^-T grad_q.
-            let y = jc
-                .transpose()
-                .lu()
-                .solve(&grad_q)
-                .ok_or(ControlError::Singular {
-                    reason: "the arm is at a kinematic singularity",
-                })?;
-            force -= y * spec.joint_gain;
-            jc_inv = Some(lu);
+            // dV_q/dxi = grad_q^T dq/dxi = grad_q^T J_c^+, so F_q = -J_c^+T grad_q.
+            force -= pinv.transpose() * grad_q * spec.joint_gain;
+            jc_pinv = Some(pinv);
         }
         let fnorm = force.norm();
         if !(fnorm.is_finite() && fnorm > 1e-12) {
@@ -224,10 +238,8 @@ pub fn descend(
             }
         }
         let mut dq = Vector6::zeros();
-        if let (Some(mnt), Some(lu)) = (mount, jc_inv) {
-            dq = lu.solve(&xi).ok_or(ControlError::Singular {
-                reason: "the arm is at a kinematic singularity",
-            })?;
+        if let (Some(mnt), Some(pinv)) = (mount, jc_pinv) {
+            dq = pinv * xi;
             for j in 0..6 {
                 let (lo, hi) = mnt.arm.limits[j];
                 let room = (q[j] - lo).min(hi - q[j]);
@@ -243,10 +255,16 @@ pub fn descend(
         }
         xi *= shrink;
         pose = pose.compose(&exp_map_direct(&xi, 1.0));
-        if let Some(mnt) = mount {
+        if let (Some(mnt), Some(b_m_d)) = (mount, b_m_desired) {
+            // First-order prediction q + J_c^+ xi, then corrected onto the planned pose by
+            // inverse kinematics: FK(q_k) eMc is the planned camera pose b M c*  c*Mc_k at every
+            // step (to IK_TOLERANCE), so the joint barrier acts on the arm's real joints.
             for j in 0..6 {
                 q[j] += dq[j] * shrink;
             }
+            q = mnt
+                .arm
+                .camera_ik(&q, &mnt.hand_eye, &b_m_d.compose(&pose), IK_TOLERANCE, 50)?;
             mnt.arm.check_limits(&q)?;
         }
         path.poses.push(pose);
