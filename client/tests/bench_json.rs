@@ -74,6 +74,9 @@ fn bench_json_carries_every_figure() {
         assert_distribution(&v, name);
     }
     assert!(v["deadline_misses"].is_u64(), "{}", v["deadline_misses"]);
+    // Frame mode counts the source's stream gaps apart from the daemon's misses.
+    assert!(v["frame_gaps"].is_u64(), "{}", v["frame_gaps"]);
+    assert_eq!(v["modes"]["clock"]["frame_gaps"].as_u64(), Some(0));
     assert!(
         v["allocations_per_cycle"].is_number(),
         "{}",

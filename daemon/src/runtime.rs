@@ -25,7 +25,7 @@ use crate::library::{Library, LibraryError};
 use crate::rate::RateLimiter;
 use crate::rt::{self, RtError, RtReport};
 use crate::servo_io::ServoIo;
-use crate::stats::Shared;
+use crate::stats::{frame_mode_misses, Shared};
 use crate::task::{Task, TaskDefaults};
 
 #[derive(Debug, Error)]
@@ -275,7 +275,8 @@ fn servo_thread(
     let mut frame = FeatureFrame::EMPTY;
     let mut screw = VelocityScrew::zero(ScrewStatus::NoGoal);
     let mut record = TelemetryRecord::EMPTY;
-    // Frame mode: a frame missing for more than 1.5 periods is a missed cycle.
+    // Frame mode: a frame missing for more than 1.5 periods is a gap in the stream (the
+    // source's lateness, counted in `frame_gaps`); the cycle then re-checks the held frame.
     let frame_wait_ns = period_ns + period_ns / 2;
     let spin_ns = (cfg.schedule.spin_us * 1e3) as u64;
     let mut final_until_ns = 0u64;
@@ -348,7 +349,7 @@ fn servo_thread(
                     }
                 }
                 if !got && !stop.load(Relaxed) {
-                    shared.deadline_misses.fetch_add(1, Relaxed);
+                    shared.frame_gaps.fetch_add(1, Relaxed);
                 }
                 let now = monotonic_ns();
                 (now, now)
@@ -389,6 +390,13 @@ fn servo_thread(
             .fetch_add(n_new.saturating_sub(1), Relaxed);
         if latency > budget_ns {
             shared.over_budget.fetch_add(1, Relaxed);
+        }
+        if cfg.schedule.mode == Mode::Frame && !shutting_down {
+            // The frame's deadline: answered within the budget of its publication, none skipped.
+            let misses = frame_mode_misses(n_new, frame.publish_ns, screw.publish_ns, budget_ns);
+            if misses > 0 {
+                shared.deadline_misses.fetch_add(misses, Relaxed);
+            }
         }
         shared.latency_max_ns.fetch_max(latency, Relaxed);
         shared.lateness_max_ns.fetch_max(lateness, Relaxed);

@@ -12,7 +12,8 @@ use iceoryx2::prelude::*;
 use viservo_daemon::config::Config;
 use viservo_protocol::services;
 use viservo_protocol::{
-    monotonic_ns, DaemonState, GoalOp, GoalRequest, ScrewReader, ScrewStatus, ServiceNames,
+    monotonic_ns, DaemonState, GoalOp, GoalRequest, ScheduleMode, ScrewReader, ScrewStatus,
+    ServiceNames,
 };
 
 struct Daemon(Child);
@@ -237,6 +238,83 @@ fn frame_mode_answers_each_notified_frame() {
     assert!(
         answered >= 35,
         "only {answered} of 40 frames got a moving screw"
+    );
+    // SAFETY: plain kill(2) on our child's pid.
+    unsafe { libc::kill(daemon.0.id() as i32, libc::SIGTERM) };
+    let code = wait_for("the daemon to exit", Duration::from_secs(10), || {
+        daemon.0.try_wait().unwrap()
+    });
+    assert_eq!(code.code(), Some(0));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Frame mode's deadline is the frame's: a pause in the stream is counted as frame gaps (the
+/// source's lateness), and a frame the daemon answers later than its publication plus the
+/// budget is a deadline miss. The late answer is made certain by a frame whose publication
+/// stamp lies 20 ms in the past (beyond the 0.5 ms budget), so nothing here depends on the
+/// machine's speed.
+#[test]
+fn frame_mode_counts_stream_gaps_apart_from_misses() {
+    let prefix = format!("viservo-f-gaps-{}", std::process::id());
+    let dir = std::env::temp_dir().join(&prefix);
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut daemon = start(&prefix, &dir, &["--mode", "frame", "--wake", "event"]);
+    let names = ServiceNames::new(&prefix).unwrap();
+    let node = services::create_node::<ipc::Service>(&names, "test").unwrap();
+    let frames = services::frames(&node, &names).unwrap();
+    let frame_pub = frames.publisher_builder().create().unwrap();
+    let frame_event = services::wake_event(&node, &names.frames()).unwrap();
+    let notifier = frame_event.notifier_builder().create().unwrap();
+    let mut screws = ScrewReader::new(&services::screw_board(&node, &names).unwrap()).unwrap();
+    let status = services::status(&node, &names).unwrap();
+    let status_sub = status.subscriber_builder().create().unwrap();
+    let cam = camera(&Config::default());
+    // The daemon is up (its frame subscriber too) once it publishes screws.
+    wait_for("a first screw", Duration::from_secs(10), || screws.latest());
+    let mut send = |seq: u64, age_ns: u64| {
+        let stamp = monotonic_ns() - age_ns;
+        let mut f = render(&cam, &start_pose(), seq, stamp);
+        f.publish_ns = stamp;
+        frame_pub.send_copy(f).unwrap();
+        notifier.notify().unwrap();
+        wait_for("the answer to a frame", Duration::from_secs(5), || {
+            screws
+                .latest()
+                .map(|(_, s)| s)
+                .filter(|s| s.frame_sequence == seq)
+        })
+    };
+    // The newest status published after `after_ns`.
+    let status_after = |after_ns: u64| {
+        wait_for("a fresh status", Duration::from_secs(5), || {
+            let mut last = None;
+            while let Ok(Some(s)) = status_sub.receive() {
+                last = Some(*s);
+            }
+            last.filter(|s| s.publish_ns > after_ns)
+        })
+    };
+    let first = send(1, 0);
+    let start = status_after(first.publish_ns);
+    // A 200 ms pause (50 periods at 250 Hz): the daemon's 6 ms waits time out, ~33 times.
+    std::thread::sleep(Duration::from_millis(200));
+    let answered = send(2, 0);
+    let before = status_after(answered.publish_ns);
+    assert_eq!(before.schedule_mode, ScheduleMode::FrameEvent as u32);
+    let gaps = before.stats.frame_gaps - start.stats.frame_gaps;
+    assert!(gaps >= 5, "a 200 ms pause counted only {gaps} gaps");
+    // The gap's cycles miss nothing: only frame 2 itself could have been answered late.
+    let misses = before.stats.deadline_misses - start.stats.deadline_misses;
+    assert!(misses <= 1, "{misses} misses over a pause of {gaps} gaps");
+    // A frame published 20 ms before it arrives cannot be answered within 0.5 ms of it.
+    let late = send(3, 20_000_000);
+    assert!(late.publish_ns > late.frame_publish_ns + before.budget_ns);
+    let after = status_after(late.publish_ns);
+    assert!(
+        after.stats.deadline_misses > before.stats.deadline_misses,
+        "the late answer was not a miss: {} -> {}",
+        before.stats.deadline_misses,
+        after.stats.deadline_misses
     );
     // SAFETY: plain kill(2) on our child's pid.
     unsafe { libc::kill(daemon.0.id() as i32, libc::SIGTERM) };

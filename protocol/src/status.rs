@@ -83,8 +83,9 @@ impl ScheduleMode {
 #[repr(C)]
 pub struct CycleStats {
     pub cycles: u64,
-    /// Cycles that started later than one period after their deadline (clock mode), or
-    /// periods of more than 1.5 frame periods without a frame (frame mode).
+    /// Clock mode: cycles that started later than one period after their deadline. Frame
+    /// mode (the deadline is the frame's): frames answered later than their publication plus
+    /// the budget, and frames superseded before a cycle used them (no answer at all).
     pub deadline_misses: u64,
     /// Cycles whose receive -> publish time exceeded the configured budget.
     pub over_budget: u64,
@@ -105,6 +106,9 @@ pub struct CycleStats {
     pub lateness_p50_ns: u64,
     pub lateness_p99_ns: u64,
     pub lateness_max_ns: u64,
+    /// Frame mode: waits of 1.5 frame periods that saw no frame, i.e. gaps in the source's
+    /// stream (its own lateness), not the daemon's misses. 0 in clock mode.
+    pub frame_gaps: u64,
 }
 
 /// The daemon's periodic status.

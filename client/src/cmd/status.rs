@@ -71,6 +71,7 @@ pub fn to_json(s: &DaemonStatus) -> serde_json::Value {
         "budget_us": s.budget_ns as f64 * 1e-3,
         "cycles": st.cycles,
         "deadline_misses": st.deadline_misses,
+        "frame_gaps": st.frame_gaps,
         "over_budget": st.over_budget,
         "frames_received": st.frames_received,
         "frames_skipped": st.frames_skipped,
@@ -116,9 +117,10 @@ fn print_text(s: &DaemonStatus) {
         j["last_fault"].as_str().unwrap_or("?")
     );
     println!(
-        "  cycles {}  deadline misses {}  over budget {}  frames {} (skipped {}, invalid {})  stale cycles {}  allocations in cycles {} ({:.3} per cycle)",
+        "  cycles {}  deadline misses {}  frame gaps {}  over budget {}  frames {} (skipped {}, invalid {})  stale cycles {}  allocations in cycles {} ({:.3} per cycle)",
         st.cycles,
         st.deadline_misses,
+        st.frame_gaps,
         st.over_budget,
         st.frames_received,
         st.frames_skipped,

@@ -40,6 +40,8 @@ pub struct StatusDelta {
     pub seen: bool,
     pub cycles: u64,
     pub deadline_misses: u64,
+    /// Frame mode: 1.5-period waits with no frame (the source's gaps, not the daemon's misses).
+    pub frame_gaps: u64,
     pub over_budget: u64,
     pub frames_received: u64,
     pub frames_skipped: u64,
@@ -60,6 +62,7 @@ impl StatusDelta {
             seen: true,
             cycles: y.cycles.saturating_sub(x.cycles),
             deadline_misses: y.deadline_misses.saturating_sub(x.deadline_misses),
+            frame_gaps: y.frame_gaps.saturating_sub(x.frame_gaps),
             over_budget: y.over_budget.saturating_sub(x.over_budget),
             frames_received: y.frames_received.saturating_sub(x.frames_received),
             frames_skipped: y.frames_skipped.saturating_sub(x.frames_skipped),
@@ -136,6 +139,7 @@ fn mode_json(m: &ModeResult, raw_for_mode: &PingPong) -> Value {
         "status_seen": d.seen,
         "cycles": counter(d.cycles),
         "deadline_misses": counter(d.deadline_misses),
+        "frame_gaps": counter(d.frame_gaps),
         "over_budget": counter(d.over_budget),
         "frames_received": counter(d.frames_received),
         "frames_skipped": counter(d.frames_skipped),
@@ -202,6 +206,8 @@ pub fn build_json(
         "compute_us": main_json["compute_us"],
         "daemon_lateness_us": lat,
         "deadline_misses": main_json["deadline_misses"],
+        "frame_gaps": main_json["frame_gaps"],
+        "source_frames_late_over_half_period": main_json["source_frames_late_over_half_period"],
         "frames_skipped": main_json["frames_skipped"],
         "allocations_per_cycle": main_json["allocations_per_cycle"],
         "compute_first_60s_us": main_json["compute_first_60s_us"],
@@ -353,8 +359,8 @@ pub fn print_tables(
         if d.seen {
             writeln!(
                 o,
-                "  status over the window: cycles {}, deadline misses {}, over budget {}, frames skipped {}, allocations/cycle {:.3}",
-                d.cycles, d.deadline_misses, d.over_budget, d.frames_skipped, d.allocations_per_cycle()
+                "  status over the window: cycles {}, deadline misses {}, frame gaps {}, over budget {}, frames skipped {}, allocations/cycle {:.3}",
+                d.cycles, d.deadline_misses, d.frame_gaps, d.over_budget, d.frames_skipped, d.allocations_per_cycle()
             )?;
         } else {
             writeln!(o, "  no daemon status received: counters unknown")?;
