@@ -4,8 +4,9 @@
 //!
 //! Both paths allocate nothing: a received sample only clones the subscriber's `Rc`; the screw
 //! goes to the blackboard ([`viservo_protocol::ScrewWriter`]) because a pub-sub publisher of
-//! iceoryx2 0.10 allocates one `Rc` per loaned sample; `Notifier::notify` writes into shared
-//! memory.
+//! iceoryx2 0.10 allocates one `Rc` per loaned sample; its entry handle, taken and dropped in
+//! each publish (so a SIGKILL does not leak the slot), only clones the writer's `Rc`;
+//! `Notifier::notify` writes into shared memory.
 
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::subscriber::Subscriber;
@@ -71,10 +72,13 @@ impl ServoIo {
     }
 
     /// Publishes the screw and wakes the readers sleeping on the screw event (a failed
-    /// wake-up only delays a sleeping reader to its own timeout).
+    /// wake-up only delays a sleeping reader to its own timeout). The write fails only if
+    /// another process held this daemon's slot entry, impossible while it owns the board's
+    /// writer port; were it to happen, the screw's absence stops the robot (the sim's
+    /// watchdog judges screws by their stamp).
     #[inline]
     pub fn publish(&self, screw: &VelocityScrew) {
-        self.screws.publish(*screw);
+        let _ = self.screws.publish(*screw);
         let _ = self.screw_wake.notify();
     }
 }

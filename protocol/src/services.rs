@@ -17,7 +17,7 @@
 
 use iceoryx2::node::Node;
 use iceoryx2::port::reader::{BlackboardValue, EntryHandle, Reader};
-use iceoryx2::port::writer::{EntryHandleMut, EntryHandleMutError, Writer};
+use iceoryx2::port::writer::{EntryHandleMutError, Writer};
 use iceoryx2::prelude::{NodeBuilder, NodeName, ServiceName};
 use iceoryx2::service::builder::blackboard::{BlackboardCreateError, BlackboardOpenError};
 use iceoryx2::service::port_factory::{blackboard, event, publish_subscribe, request_response};
@@ -44,10 +44,11 @@ pub mod limits {
     pub const FRAME_SUBSCRIBERS: usize = 8;
     /// Two cameras x two frames, overwritten oldest-first: the daemon keeps the newest.
     pub const FRAME_BUFFER: usize = 4;
-    /// Slots of the screw blackboard ([`super::screw_board`]): each daemon writes one. A
-    /// daemon killed by SIGKILL keeps its slot until no process has the board open any more
-    /// (iceoryx2 0.10 does not release a dead writer's entry), so this many SIGKILLs in a row
-    /// with screw readers running throughout are survived.
+    /// Slots of the screw blackboard ([`super::screw_board`]): a daemon writes the first free
+    /// one, holding its entry only for the copy of each publish (see [`super::ScrewWriter`]),
+    /// so a SIGKILLed daemon leaves its slot taken only if it died inside that copy. Such a
+    /// slot stays taken until no process has the board open (iceoryx2 0.10 releases a dead
+    /// writer's port, never its entries); this many of those deaths are survived.
     pub const SCREW_SLOTS: u64 = 16;
     /// Screw readers: the sim, clients, the bench, tests.
     pub const SCREW_READERS: usize = 16;
@@ -251,11 +252,21 @@ pub fn screw_board<S: Service>(
 }
 
 /// The daemon's side of the screw board: one slot, written by [`ScrewWriter::publish`],
-/// which allocates nothing, takes no lock and cannot fail.
+/// which allocates nothing and takes no lock.
+///
+/// The slot's entry handle (iceoryx2's `EntryHandleMut`, the entry's producer flag) is taken
+/// and released inside each publish, never held between them. iceoryx2 0.10 cannot give a
+/// SIGKILLed writer's entry back: the dead-node clean-up removes the writer port from the
+/// board (so a successor can create its writer) but does nothing for a writer's resources
+/// (`UniquePortId::Writer(_) => {}` in `service::Service::__internal_remove_node_from_service`),
+/// and the producer flag (`UnrestrictedAtomicMgmt::has_producer`) is only reset by the
+/// handle's `Drop`. A handle held for the process's life therefore leaked the slot on every
+/// SIGKILL; taken per publish, the flag is down only during the copy (a compare-exchange, the
+/// copy, an atomic add, a store), so a killed daemon almost always leaves its slot free and
+/// its successor writes the same slot. The board has one writer port, so no other process can
+/// take the entry meanwhile.
 pub struct ScrewWriter<S: Service> {
-    // Declared before the writer: the entry handle is dropped (its slot released) first.
-    entry: EntryHandleMut<S, u64, VelocityScrew>,
-    _writer: Writer<S, u64>,
+    writer: Writer<S, u64>,
     slot: u64,
 }
 
@@ -274,14 +285,10 @@ impl<S: Service> ScrewWriter<S> {
             )
         })?;
         for slot in 0..limits::SCREW_SLOTS {
+            // The probe's handle is dropped at once: the slot is only reserved by this
+            // process owning the board's one writer port.
             match writer.entry::<VelocityScrew>(&slot) {
-                Ok(entry) => {
-                    return Ok(Self {
-                        entry,
-                        _writer: writer,
-                        slot,
-                    })
-                }
+                Ok(_probe) => return Ok(Self { writer, slot }),
                 Err(EntryHandleMutError::HandleAlreadyExists) => continue,
                 Err(e) => return Err(failed(&name, e)),
             }
@@ -289,8 +296,10 @@ impl<S: Service> ScrewWriter<S> {
         Err(failed(
             &name,
             format!(
-                "all {} screw slots are held by daemons killed while screw readers kept the \
-                 board open: restart the screw readers (sim, clients)",
+                "all {} screw slots are held by daemons killed in the middle of a screw write \
+                 while screw readers kept the board open (iceoryx2 0.10 cannot release a dead \
+                 writer's entry): restart the screw readers (sim, clients) so the board is \
+                 recreated",
                 limits::SCREW_SLOTS
             ),
         ))
@@ -301,10 +310,15 @@ impl<S: Service> ScrewWriter<S> {
         self.slot
     }
 
-    /// Makes `screw` the latest value of this writer's slot.
+    /// Makes `screw` the latest value of this writer's slot: takes the slot's entry handle,
+    /// copies, releases it (dropped at the end of this call). Fails only if the entry is
+    /// held, which no other process can do while this one owns the writer port.
     #[inline]
-    pub fn publish(&self, screw: VelocityScrew) {
-        self.entry.update_with_copy(screw);
+    pub fn publish(&self, screw: VelocityScrew) -> Result<(), EntryHandleMutError> {
+        self.writer
+            .entry::<VelocityScrew>(&self.slot)?
+            .update_with_copy(screw);
+        Ok(())
     }
 }
 

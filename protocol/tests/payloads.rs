@@ -216,7 +216,7 @@ fn every_service_round_trips_in_process() {
     screw.screw = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
     screw.sequence = 1;
     screw.publish_ns = 10;
-    writer.publish(screw);
+    writer.publish(screw).unwrap();
     assert_eq!(reader.next_new(), Some(screw));
     assert_eq!(reader.next_new(), None, "the same screw is not new twice");
     // A reader opened later sees the latest value (the board holds it).
@@ -234,7 +234,7 @@ fn every_service_round_trips_in_process() {
     assert_eq!(successor.slot(), 0);
     screw.sequence = 1;
     screw.publish_ns = 20;
-    successor.publish(screw);
+    successor.publish(screw).unwrap();
     assert_eq!(reader.next_new(), Some(screw));
 
     let status = services::status(&node, &names).unwrap();

@@ -233,7 +233,7 @@ fn robot_follows_screws_and_the_watchdog_stops_it_when_they_stop() {
         // Each screw is new: the next sequence, a fresh stamp.
         s.sequence += 1;
         s.publish_ns = monotonic_ns();
-        publisher.publish(s);
+        publisher.publish(s).unwrap();
         std::thread::sleep(Duration::from_millis(4));
     }
     let moving = latest_pose(&sim, monotonic_ns());
@@ -251,7 +251,7 @@ fn robot_follows_screws_and_the_watchdog_stops_it_when_they_stop() {
     s.screw = [f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0];
     s.sequence += 1;
     s.publish_ns = monotonic_ns();
-    publisher.publish(s);
+    publisher.publish(s).unwrap();
     std::thread::sleep(Duration::from_millis(100));
     let c = latest_pose(&sim, monotonic_ns());
     assert_eq!(c.pose, b.pose);

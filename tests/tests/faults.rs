@@ -186,6 +186,68 @@ fn sigkilled_daemon_stops_the_robot_and_a_new_daemon_takes_over() {
     assert_ne!(c.pose, d.pose, "the new daemon does not move the robot");
 }
 
+/// A long-running service survives any number of SIGKILL takeovers with the screw readers
+/// (the sim, this test) holding the screw board throughout: 20 daemons in a row, more than
+/// the board's 16 slots, each killed by SIGKILL while servoing and each successor driving the
+/// sim again. (iceoryx2 0.10 never releases a dead writer's blackboard entry; the daemon
+/// holds its entry only inside each write, so a killed daemon leaves its slot free.)
+#[test]
+fn twenty_sigkill_takeovers_in_a_row_each_new_daemon_drives_the_sim() {
+    const TAKEOVERS: usize = 20;
+    assert!(TAKEOVERS as u64 > viservo_protocol::services::limits::SCREW_SLOTS);
+    let world = World::new("takeovers");
+    let bus = Bus::new(&world);
+    let sim = world.spawn_sim(SIM_RATES);
+    wait_sim_up(&bus, &sim);
+    let mut screws = ScrewLog::new(&bus);
+    let mut daemon = world.spawn_daemon("");
+    wait_daemon_up(&bus, &daemon);
+    let taught = world.viservo(&["goal", "--teach", "--save", "home"]);
+    assert_eq!(
+        taught.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&taught.stderr)
+    );
+    for round in 0..=TAKEOVERS {
+        if round > 0 {
+            daemon.kill9();
+            daemon = world.spawn_daemon("");
+            wait_daemon_up(&bus, &daemon);
+        }
+        // Away from the goal, then the goal: only the new daemon can move the robot back.
+        assert_eq!(sim_request(&bus, SimOp::SetPose, AWAY).unwrap().ok, 1);
+        let act = world.viservo(&["library", "activate", "home"]);
+        assert_eq!(
+            act.status.code(),
+            Some(0),
+            "round {round}: {}\n{}",
+            String::from_utf8_lossy(&act.stderr),
+            daemon.log_text()
+        );
+        let started = daemon.started_ns;
+        let screw = screws.wait_until(Duration::from_secs(20), |s| {
+            servoing(s) && s.publish_ns > started
+        });
+        assert!(
+            screw.is_some(),
+            "round {round}: no moving screw from the new daemon; log:\n{}",
+            daemon.log_text()
+        );
+        let a = sim_pose_after(&bus, monotonic_ns(), Duration::from_secs(5)).unwrap();
+        std::thread::sleep(Duration::from_millis(100));
+        let b = sim_pose_after(&bus, monotonic_ns(), Duration::from_secs(5)).unwrap();
+        assert_ne!(
+            a.pose, b.pose,
+            "round {round}: the new daemon does not move the robot"
+        );
+        assert!(
+            b.applied_screw.iter().any(|&v| v != 0.0),
+            "round {round}: the sim applies no screw"
+        );
+    }
+}
+
 /// Publishes `frame` every 4 ms (fresh stamps) until a screw satisfies `pred`.
 fn drive(
     publisher: &iceoryx2::port::publisher::Publisher<

@@ -353,7 +353,9 @@ fn echo(node: &Node<ipc::Service>, names: &ServiceNames, args: &Args) -> anyhow:
             s.frame_publish_ns = f.publish_ns;
             s.receive_ns = monotonic_ns();
             s.publish_ns = s.receive_ns;
-            writer.publish(s);
+            writer
+                .publish(s)
+                .map_err(|e| anyhow::anyhow!("writing the screw: {e:?}"))?;
             notifier.notify().context("notifying the screw event")?;
             answered = true;
             last_capture_ns = f.capture_ns;
