@@ -418,7 +418,7 @@ fn run_mode(
     let rss_end = daemon.rss_kib();
     // A window shorter than 10 s: the "after 10 s" sample is the end one.
     let rss_after_10s = rss_after_10s.or(rss_end);
-    let samples = measure::ScrewSamples::read_report(&report_path)?;
+    let mut samples = measure::ScrewSamples::read_report(&report_path)?;
     let after = latest_status(&status_sub, window_end, Duration::from_secs(2), &mut latest)?;
     daemon.ensure_running()?;
     src.stop(Duration::from_secs(3))?;
@@ -429,12 +429,19 @@ fn run_mode(
         _ => StatusDelta::default(),
     };
     let (lateness, lateness_source) = if mode == Mode::Clock {
-        clock_lateness(
+        let clock = clock_lateness(
             &dir.join("telemetry"),
             window_start,
             window_end,
             &status_delta,
-        )
+        );
+        // The screw is a latest-value board: the source reads the screw answering its own
+        // frame, not every cycle's, so consecutive cycles are best timed from the daemon's
+        // own telemetry, which records every cycle.
+        if let Some(period) = clock.2 {
+            samples.cycle_period = period;
+        }
+        (clock.0, clock.1)
     } else {
         (
             samples.wake.summary(),
@@ -462,13 +469,14 @@ fn run_mode(
 }
 
 /// Clock-mode lateness: cycle start - deadline of every cycle in the window, from the daemon's
-/// MCAP telemetry; the status' p50/p99/max when no telemetry was written.
+/// MCAP telemetry (the status' p50/p99/max when no telemetry was written), and the cycle
+/// period between consecutive cycles of that telemetry.
 fn clock_lateness(
     dir: &Path,
     start_ns: u64,
     end_ns: u64,
     status: &StatusDelta,
-) -> (Summary, &'static str) {
+) -> (Summary, &'static str, Option<Latency>) {
     let from_status = || {
         let mut s = Summary::UNMEASURED;
         if status.seen {
@@ -477,26 +485,42 @@ fn clock_lateness(
             s.max = status.lateness_max_us;
             s.count = status.cycles;
         }
-        (s, "daemon status (since start; p90/p99.9 not published)")
+        (
+            s,
+            "daemon status (since start; p90/p99.9 not published)",
+            None,
+        )
     };
     let Ok(rec) = viservo_telemetry::read_path(dir) else {
         return from_status();
     };
-    let Ok(mut lat) = Latency::new() else {
+    let (Ok(mut lat), Ok(mut period)) = (Latency::new(), Latency::new()) else {
         return from_status();
     };
+    let mut previous: Option<(u64, u64)> = None;
     for r in &rec.records {
         let t = &r.times;
         if t.deadline_ns >= start_ns && t.deadline_ns < end_ns {
             if let Some(ns) = t.lateness_ns() {
                 lat.record_ns(ns);
             }
+            if let Some((cycle, start)) = previous {
+                if r.cycle == cycle + 1 && t.cycle_start_ns > start {
+                    period.record_ns((t.cycle_start_ns - start) as i64);
+                }
+            }
+            previous = Some((r.cycle, t.cycle_start_ns));
         }
     }
     if lat.len() == 0 {
         return from_status();
     }
-    (lat.summary(), "cycle start - deadline (daemon telemetry)")
+    let period = (period.len() > 0).then_some(period);
+    (
+        lat.summary(),
+        "cycle start - deadline (daemon telemetry)",
+        period,
+    )
 }
 
 fn run_ping_pong(
