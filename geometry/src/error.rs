@@ -28,6 +28,9 @@ pub enum GeometryError {
     #[error("points {first} and {second} coincide")]
     DuplicatePoints { first: usize, second: usize },
     /// The three reference points are (nearly) collinear, or an index is out of range or repeated.
+    #[error("invalid image noise: {reason}")]
+    InvalidNoise { reason: &'static str },
+
     #[error("invalid reference points: {reason}")]
     InvalidReferencePoints { reason: &'static str },
     /// A homogeneous point has a (near) zero last coordinate where a finite point is needed.

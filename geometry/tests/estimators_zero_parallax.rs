@@ -10,7 +10,7 @@ use nalgebra::{Matrix3, Vector2, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
-use viservo_geometry::homography::{el, hl};
+use viservo_geometry::homography::{dlt, el, hl};
 use viservo_geometry::so3;
 
 /// 1 px at f = 800 px, in normalised coordinates.
@@ -70,6 +70,77 @@ fn noisy_planar_target_after_translation_keeps_a_general_homography() {
         assert!(
             orthogonality_error(&h) > 1e-3,
             "planar target taken for a rotation"
+        );
+    }
+}
+
+/// How many of `samples` noisy views of the scene HL (told the noise) declares zero parallax.
+fn zero_parallax_declared(
+    rng: &mut ChaCha8Rng,
+    s: &estimators_support::Scene,
+    samples: usize,
+) -> usize {
+    let mut declared = 0;
+    for _ in 0..samples {
+        let (des, cur) = (noisy(rng, &s.desired), noisy(rng, &s.current));
+        let est = hl::estimate_with_noise(&des, &cur, Some([0, 1, 2]), Some(SIGMA)).unwrap();
+        if est.epipole.is_none() {
+            declared += 1;
+        }
+    }
+    declared
+}
+
+/// The parallax of a noise-free scene as the noncentrality of the chi-square test HL makes:
+/// the transfer residual of the best homography (the all-points DLT) over 2 sigma^2.
+fn parallax_noncentrality(s: &estimators_support::Scene) -> f64 {
+    let h = dlt::estimate(&s.desired, &s.current).unwrap().h;
+    let mut sum = 0.0;
+    for (d, c) in s.desired.iter().zip(&s.current) {
+        let q = h * Vector3::new(d.x, d.y, 1.0);
+        sum += (Vector2::new(q.x / q.z, q.y / q.z) - c).norm_squared();
+    }
+    sum / (2.0 * SIGMA * SIGMA)
+}
+
+/// At N = 8 the epipolar model of HL keeps one residual degree of freedom, where the data-only
+/// F-test (95% point of F(7, 1): 237) cannot reject zero parallax (it did in 172 of 200
+/// samples of the first scene here); with the noise known a chi-square test of the DLT decides
+/// (hl/zero_parallax.rs). Translations of (6, 6, 6) cm before a target 50 cm deep whose
+/// parallax no homography absorbs (noncentrality at least 50, i.e. a few pixels) must be
+/// taken for what they are in at least 90% of 200 noisy samples.
+#[test]
+fn noisy_pure_translation_at_eight_points_is_not_taken_for_zero_parallax() {
+    let mut rng = ChaCha8Rng::seed_from_u64(17);
+    let t = Vector3::new(0.06, 0.06, 0.06);
+    let mut tested = 0;
+    while tested < 3 {
+        let s = scene(&mut rng, 8, Shape::Volume, Matrix3::identity(), t);
+        let lambda = parallax_noncentrality(&s);
+        if lambda < 50.0 {
+            continue;
+        }
+        let declared = zero_parallax_declared(&mut rng, &s, 200);
+        assert!(
+            declared <= 20,
+            "noncentrality {lambda}: zero parallax declared in {declared}/200 samples"
+        );
+        tested += 1;
+    }
+}
+
+/// The other side of the same decision: a noisy pure rotation at N = 8 and 9 is still
+/// recognised as zero parallax (and given the rotation model) in at least 85% of the samples.
+#[test]
+fn noisy_pure_rotation_at_eight_and_nine_points_is_taken_for_zero_parallax() {
+    let mut rng = ChaCha8Rng::seed_from_u64(18);
+    for n in [8, 8, 9] {
+        let rotation = random_rotation(&mut rng, 0.2);
+        let s = scene(&mut rng, n, Shape::Volume, rotation, Vector3::zeros());
+        let declared = zero_parallax_declared(&mut rng, &s, 200);
+        assert!(
+            declared >= 170,
+            "N = {n}: zero parallax declared in {declared}/200 samples"
         );
     }
 }

@@ -66,21 +66,25 @@ fn estimators_and_decomposition_allocate_nothing() {
             Method::El,
             Method::Auto,
         ] {
-            let opts = HomographyOptions {
-                method,
-                ..Default::default()
-            };
-            for (what, d, c) in [
-                ("planar", &planar.desired, &planar.current),
-                ("cube", &cube_d, &cube_c),
-            ] {
-                let (count, res) = allocations(|| homography::estimate(d, c, &opts));
-                if let Err(GeometryError::ModelMismatch { reason }) = res {
-                    if reason.contains("not built") {
-                        continue;
+            // Without and with the image noise (HL's chi-square path at N <= 9).
+            for image_noise in [None, Some(1.0 / 800.0)] {
+                let opts = HomographyOptions {
+                    method,
+                    image_noise,
+                    ..Default::default()
+                };
+                for (what, d, c) in [
+                    ("planar", &planar.desired, &planar.current),
+                    ("cube", &cube_d, &cube_c),
+                ] {
+                    let (count, res) = allocations(|| homography::estimate(d, c, &opts));
+                    if let Err(GeometryError::ModelMismatch { reason }) = res {
+                        if reason.contains("not built") {
+                            continue;
+                        }
                     }
+                    assert_eq!(count, 0, "{method:?} on {what} N = {n} allocated ({res:?})");
                 }
-                assert_eq!(count, 0, "{method:?} on {what} N = {n} allocated ({res:?})");
             }
         }
         let est = homography::estimate(

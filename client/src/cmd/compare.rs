@@ -151,6 +151,9 @@ fn run_case(
     seed: u64,
 ) -> CaseResult {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    // HL is told the noise the simulation adds (normalised units), which it needs at N <= 9
+    // to tell zero parallax from a real one (`hl::estimate_with_noise`).
+    let image_noise = Some(noise.std_dev() / scene::camera().fx).filter(|s| *s > 0.0);
     let points = scene::target(&mut rng, case.planar);
     let (normal, _) = scene::reference_plane(&points);
     let (des_px, cur_px, outside_image) = scene::project(&points, case);
@@ -170,7 +173,7 @@ fn run_case(
         for (ni, &n) in sizes.iter().enumerate() {
             for (ei, &e) in ESTIMATORS.iter().enumerate() {
                 let slot = &mut errors[ni][ei];
-                match motion(e, case.planar, &des[..n], &cur[..n], &normal) {
+                match motion(e, case.planar, &des[..n], &cur[..n], &normal, image_noise) {
                     Some((r, t)) => {
                         let (er, et) = motion_errors(case, &r, &t);
                         slot.0.push(er);
@@ -208,6 +211,7 @@ fn motion(
     des: &[Vector2<f64>],
     cur: &[Vector2<f64>],
     normal: &Vector3<f64>,
+    image_noise: Option<f64>,
 ) -> Option<(Matrix3<f64>, Vector3<f64>)> {
     let refs = Some([0, 1, 2]);
     let est: GeoResult<HomographyEstimate> = match e {
@@ -216,7 +220,7 @@ fn motion(
             return Some((m.rotation, m.translation));
         }
         Estimator::Vp => vp::estimate(des, cur, refs),
-        Estimator::Hl => hl::estimate(des, cur, refs),
+        Estimator::Hl => hl::estimate_with_noise(des, cur, refs, image_noise),
         Estimator::HlAll => hl::estimate_all_triples(des, cur, refs),
         Estimator::Dlt if planar => dlt::estimate(des, cur),
         Estimator::Dlt => dlt::estimate(&des[..4], &cur[..4]),

@@ -36,15 +36,19 @@
 //!    where every plane induces H = R); Torr's GRIC then chooses between that H and the best
 //!    pure rotation (H = R exactly), which under noise is far more accurate than decomposing a
 //!    noisy H ~ R. This is a detect-and-fall-back, not a reformulation; the epipole is then
-//!    reported as undetermined.
+//!    reported as undetermined. At N <= 9 the F-test cannot decide (`hl/zero_parallax.rs`);
+//!    when the caller gives the image noise, a chi-square test of the DLT residual does.
 //!
 //! Known limit, measured (`viservo compare-estimators`, pure translation (6, 6, 6) cm, 1 px):
 //! HL loses to EL (rotation 5.14 vs 2.30 deg median at N = 28). The frame M takes the three
 //! reference points as exact, so their noise enters H whatever N: with noise on those three
 //! points alone HL gets 4.3 deg at N = 28 (EL 0.8), with noise on the others alone 3.1 (EL 1.8).
 //! Not the cause: the triple set (all triples: 4.9 deg), the polish (forced at N = 28: 5.05),
-//! the zero-parallax test (never fires at N = 28; at N = 8 it does, in 82% of the samples,
-//! since the F-test has one residual degree of freedom there, hence 26 deg).
+//! the zero-parallax test (never fires at N = 28). At N <= 9 the F-test has one or two
+//! residual degrees of freedom and no power (at N = 8 it took that translation for zero
+//! parallax in 82% of the samples); with the noise known ([`estimate_with_noise`]) a
+//! chi-square test of the DLT decides instead, but HL's own answer there is no better
+//! (26.6 deg at N = 8, as with the wrong fallback: 26.5).
 
 mod cubic;
 pub(crate) mod frame;
@@ -93,6 +97,34 @@ pub fn estimate(
         desired,
         current,
         reference_points,
+        None,
+        TripleSet::Bounded,
+        Solver::Fast,
+    )
+}
+
+/// [`estimate`] with the standard deviation of the image noise (normalised units), when
+/// known. It only matters at N <= 9: the epipolar model then keeps one or two residual degrees
+/// of freedom, too few to estimate the noise, and the data-only F-test of [`estimate`]
+/// takes almost any target for zero parallax at N = 8 (`hl/zero_parallax.rs`). With the noise
+/// known, a chi-square test of the all-points DLT at 95% decides whether one homography
+/// explains the data. Errors: those of [`estimate`], `InvalidNoise` unless noise > 0 and finite.
+pub fn estimate_with_noise(
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+    reference_points: Option<[usize; 3]>,
+    noise: Option<f64>,
+) -> Result<HomographyEstimate> {
+    if noise.is_some_and(|s| !(s > 0.0 && s.is_finite())) {
+        return Err(GeometryError::InvalidNoise {
+            reason: "the standard deviation must be positive and finite",
+        });
+    }
+    estimate_with(
+        desired,
+        current,
+        reference_points,
+        noise,
         TripleSet::Bounded,
         Solver::Fast,
     )
@@ -109,6 +141,7 @@ pub fn estimate_all_triples(
         desired,
         current,
         reference_points,
+        None,
         TripleSet::All,
         Solver::Fast,
     )
@@ -243,6 +276,7 @@ pub(crate) fn estimate_with(
     desired: &[Vector2<f64>],
     current: &[Vector2<f64>],
     reference_points: Option<[usize; 3]>,
+    noise: Option<f64>,
     set: TripleSet,
     solver: Solver,
 ) -> Result<HomographyEstimate> {
@@ -286,9 +320,18 @@ pub(crate) fn estimate_with(
     let flat_residual = transfer_residual(&homography_flat, &pts);
     let hl_choice = match hl {
         Ok((homography, epipole)) => {
-            let epi = epipolar_residual(&homography, &epipole, &pts);
             let floor = RESIDUAL_FLOOR * RESIDUAL_FLOOR;
-            if zero_parallax::one_homography_explains(flat_residual, epi, n, floor) {
+            let explained = match noise {
+                Some(sigma) if zero_parallax::needs_the_noise(n) => {
+                    let flat = dlt::estimate(desired, current)?;
+                    zero_parallax::one_homography_fits(desired, current, &flat.h, sigma)
+                }
+                _ => {
+                    let epi = epipolar_residual(&homography, &epipole, &pts);
+                    zero_parallax::one_homography_explains(flat_residual, epi, n, floor)
+                }
+            };
+            if explained {
                 None
             } else {
                 Some((homography, epipole))
@@ -453,21 +496,34 @@ fn transfer_residual(h: &Matrix3<f64>, pts: &FramedPoints) -> f64 {
     sum
 }
 
-/// Sum of squared distances from each current point to its epipolar line, the line through
-/// the epipole and H m*_j (eq. 16-17), over the non-reference points.
+/// Signed distance from the current point `c` to its epipolar line, the line through the
+/// epipole `e` and H d (eq. 16-17); 0 when the line is undefined (H d = e), None when H d is
+/// at infinity.
+fn epipolar_distance(
+    h: &Matrix3<f64>,
+    e: &Vector3<f64>,
+    d: &Vector2<f64>,
+    c: &Vector2<f64>,
+) -> Option<f64> {
+    let q = transfer(h, d)?;
+    let line = e.cross(&q);
+    let scale = line.x * line.x + line.y * line.y;
+    if scale > 0.0 {
+        Some((line.x * c.x + line.y * c.y + line.z) / scale.sqrt())
+    } else {
+        Some(0.0)
+    }
+}
+
+/// Sum of squared distances from each current point to its epipolar line (eq. 16-17) over
+/// the non-reference points.
 fn epipolar_residual(h: &Matrix3<f64>, e: &Vector3<f64>, pts: &FramedPoints) -> f64 {
     let mut sum = 0.0;
     for j in 0..pts.len {
-        let Some(q) = transfer(h, &pts.des_raw(j)) else {
+        let Some(r) = epipolar_distance(h, e, &pts.des_raw(j), &pts.cur_raw(j)) else {
             return f64::INFINITY;
         };
-        let line = e.cross(&q);
-        let scale = line.x * line.x + line.y * line.y;
-        if scale > 0.0 {
-            let m = pts.cur_raw(j);
-            let r = line.x * m.x + line.y * m.y + line.z;
-            sum += r * r / scale;
-        }
+        sum += r * r;
     }
     sum
 }

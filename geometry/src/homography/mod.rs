@@ -36,7 +36,12 @@ pub fn estimate(
 ) -> Result<HomographyEstimate> {
     match options.method {
         Method::Dlt => dlt::estimate(desired, current),
-        Method::Hl => hl::estimate(desired, current, options.reference_points),
+        Method::Hl => hl::estimate_with_noise(
+            desired,
+            current,
+            options.reference_points,
+            options.image_noise,
+        ),
         Method::Vp => vp::estimate(desired, current, options.reference_points),
         Method::El => el::estimate(desired, current, options.reference_points),
         Method::Auto => {
@@ -179,6 +184,10 @@ pub struct HomographyOptions {
     /// every desired point to within this distance of its current match, in normalised
     /// units (1e-3 is 0.8 px at f = 800 px). Set it at about 3 times the image noise.
     pub planar_tolerance: f64,
+    /// Standard deviation of the image noise in normalised units (1 px / f), when known.
+    /// HL (and `Auto`) use it at N <= 9, where the data alone cannot tell zero parallax from a
+    /// real one (`hl::estimate_with_noise`); `None` keeps the data-only F-test.
+    pub image_noise: Option<f64>,
 }
 
 impl Default for HomographyOptions {
@@ -188,6 +197,7 @@ impl Default for HomographyOptions {
             reference_points: None,
             planar: None,
             planar_tolerance: 1e-3,
+            image_noise: None,
         }
     }
 }

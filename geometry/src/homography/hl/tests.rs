@@ -109,8 +109,8 @@ proptest! {
         let (r, t, planar) = displacement(&mut rng, KINDS[kind]);
         let (des, cur) = scene(&mut rng, n, planar, &r, &t);
         let refs = Some([0, 1, 2]);
-        let fast = estimate_with(&des, &cur, refs, TripleSet::Bounded, Solver::Fast);
-        let stable = estimate_with(&des, &cur, refs, TripleSet::Bounded, Solver::Stable);
+        let fast = estimate_with(&des, &cur, refs, None, TripleSet::Bounded, Solver::Fast);
+        let stable = estimate_with(&des, &cur, refs, None, TripleSet::Bounded, Solver::Stable);
         let (fast, stable) = (fast.unwrap(), stable.unwrap());
         prop_assert_eq!(fast.epipole.is_some(), stable.epipole.is_some());
         let d = distance(&fast.h, &stable.h);
@@ -126,7 +126,7 @@ proptest! {
         let kind = KINDS[kind];
         let (r, t, planar) = displacement(&mut rng, kind);
         let (des, cur) = scene(&mut rng, n, planar, &r, &t);
-        let est = estimate_with(&des, &cur, Some([0, 1, 2]), TripleSet::Bounded, Solver::Fast).unwrap();
+        let est = estimate_with(&des, &cur, Some([0, 1, 2]), None, TripleSet::Bounded, Solver::Fast).unwrap();
         let zero_parallax = matches!(kind, Kind::PureRotation | Kind::Identity | Kind::Planar);
         prop_assert_eq!(est.epipole.is_none(), zero_parallax, "{:?} n = {}", kind, n);
         // The reference plane is z = 1 in the desired frame: H = R + t n^T / d, n = e_z, d = 1.

@@ -26,7 +26,7 @@
 //! unbiased for both models when the rotation model holds (2 N - 8 degrees of freedom).
 //! Rotation wins when res_R - res_H <= (8 - 3) ln(4 N) sigma^2.
 
-use nalgebra::{Matrix3, Vector2, Vector3};
+use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 
 use crate::error::Result;
 use crate::linalg::svd3;
@@ -77,6 +77,70 @@ pub(crate) fn one_homography_explains(res_flat: f64, res_epi: f64, n: usize, flo
     // ratio test (variance ratio at most FLAT_VARIANCE_RATIO) is kept as a second way in.
     let variance_ratio = (res_flat / (2 * n - 2) as f64) / (res_epi / nu2);
     f <= f_quantile_95(nu1, nu2) || variance_ratio <= FLAT_VARIANCE_RATIO
+}
+
+/// Whether the epipolar model keeps too few residual degrees of freedom (n - 4 <= 2, i.e.
+/// N <= 9 with the three reference points) for [`one_homography_explains`] to work. Its
+/// F-test then has no power: the 95% points of F(n + 2, 1) and F(n + 2, 2) are 237 and 19.4,
+/// and at N = 8 it declared zero parallax in 172 of 200 noisy samples of a translation with
+/// ~10 px of parallax. No other threshold on the residual ratio does better: on 400 samples
+/// each at N = 8, a pure rotation and a (6, 6, 6) cm translation give ratios whose
+/// distributions overlap so much that the threshold equalising the two error rates gets both
+/// wrong 42% of the time. Only the noise level separates them; when the caller knows it,
+/// [`one_homography_fits`] decides instead.
+pub(crate) fn needs_the_noise(n: usize) -> bool {
+    n <= 6
+}
+
+/// Chi-square test, at 95%, of one homography `h` (the all-points DLT) for the N points,
+/// with the image noise sigma known (the same in both images): the first-order
+/// (Sampson) geometric residual of point i, r_i^T (I + J_i J_i^T)^-1 r_i / sigma^2 with
+/// r_i = m_i - proj(H m*_i) and J_i the 2x2 Jacobian of proj(H .) at m*_i (the noise of m*_i
+/// transferred by H), sums to chi^2(2 N - 8) under the one-homography model (2 measurements
+/// per point, 8 parameters; Hartley-Zisserman Sec. 4.2.6 and 5.1.3). Unlike the flat model of
+/// HL's frame, the DLT fixes no point, so the noise of the reference points does not inflate
+/// it. Under a real parallax of a few pixels the sum is in the hundreds.
+pub(crate) fn one_homography_fits(
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+    h: &Matrix3<f64>,
+    sigma: f64,
+) -> bool {
+    let n = desired.len();
+    if n <= 4 {
+        return true;
+    }
+    let mut sum = 0.0;
+    for (d, c) in desired.iter().zip(current) {
+        let q = h * Vector3::new(d.x, d.y, 1.0);
+        if !(q.z.abs() > 1e-12 * (q.x.abs() + q.y.abs())) {
+            return false;
+        }
+        let (u, v) = (q.x / q.z, q.y / q.z);
+        // d proj(H x) / dx = (H_(0..1, 0..1) - (u, v)^T H_(2, 0..1)) / q.z
+        let jacobian = Matrix2::new(
+            h[(0, 0)] - u * h[(2, 0)],
+            h[(0, 1)] - u * h[(2, 1)],
+            h[(1, 0)] - v * h[(2, 0)],
+            h[(1, 1)] - v * h[(2, 1)],
+        ) / q.z;
+        let covariance = Matrix2::identity() + jacobian * jacobian.transpose();
+        let Some(information) = covariance.try_inverse() else {
+            return false;
+        };
+        let r = c - Vector2::new(u, v);
+        sum += (r.transpose() * information * r)[(0, 0)];
+    }
+    let dof = (2 * n - 8) as f64;
+    sum <= chi_square_quantile_95(dof) * sigma * sigma
+}
+
+/// 95% quantile of chi^2(k) by the Wilson-Hilferty cube-root approximation (Abramowitz-Stegun
+/// 26.4.17; within 1% for k >= 3).
+fn chi_square_quantile_95(k: f64) -> f64 {
+    let c = 2.0 / (9.0 * k);
+    let y = 1.0 - c + Z_95 * c.sqrt();
+    k * y * y * y
 }
 
 /// Per-degree-of-freedom variance ratio below which one homography is kept whatever the
@@ -156,6 +220,17 @@ mod tests {
             assert!(
                 (got / want - 1.0).abs() < 0.03,
                 "F({nu1}, {nu2}): {got} vs {want}"
+            );
+        }
+    }
+
+    #[test]
+    fn chi_square_quantile_matches_tables() {
+        for (k, want) in [(2.0, 5.991), (8.0, 15.507), (10.0, 18.307), (30.0, 43.773)] {
+            let got = chi_square_quantile_95(k);
+            assert!(
+                (got / want - 1.0).abs() < 0.01,
+                "chi2({k}): {got} vs {want}"
             );
         }
     }
