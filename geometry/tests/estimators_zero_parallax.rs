@@ -11,7 +11,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use viservo_geometry::homography::{dlt, el, hl};
-use viservo_geometry::so3;
+use viservo_geometry::{so3, GeometryError};
 
 /// 1 px at f = 800 px, in normalised coordinates.
 const SIGMA: f64 = 1.0 / 800.0;
@@ -143,4 +143,24 @@ fn noisy_pure_rotation_at_eight_and_nine_points_is_taken_for_zero_parallax() {
             "N = {n}: zero parallax declared in {declared}/200 samples"
         );
     }
+}
+
+#[test]
+fn image_noise_must_be_positive_and_finite() {
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let s = scene(
+        &mut rng,
+        8,
+        Shape::Volume,
+        Matrix3::identity(),
+        Vector3::x() * 0.1,
+    );
+    for bad in [0.0, -1e-3, f64::NAN, f64::INFINITY] {
+        let res = hl::estimate_with_noise(&s.desired, &s.current, None, Some(bad));
+        assert!(
+            matches!(res, Err(GeometryError::InvalidNoise { .. })),
+            "noise {bad}: {res:?}"
+        );
+    }
+    assert!(hl::estimate_with_noise(&s.desired, &s.current, None, Some(SIGMA)).is_ok());
 }

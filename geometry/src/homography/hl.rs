@@ -49,6 +49,13 @@
 //! parallax in 82% of the samples); with the noise known ([`estimate_with_noise`]) a
 //! chi-square test of the DLT decides instead, but HL's own answer there is no better
 //! (26.6 deg at N = 8, as with the wrong fallback: 26.5).
+//! Tried and not kept: HL on K = 2..4 disjoint reference triangles (the paper's, then the
+//! largest remaining desired-image triangles), each decomposed, the rotations averaged by
+//! their chordal mean and the translation directions on the sphere. Under pure translation it
+//! helps (K = 3, N = 28: 3.02 deg, HL 5.60, EL 1.99; N = 12: 6.07, HL 7.35, EL 4.54), still
+//! short of EL, but it hurts the generic case (N = 20: 7.87 vs 6.47 deg; K = 2: 8.00) and
+//! the rotations (N = 12: 0.29 vs 0.19 deg; K = 4 fails in null rotation at N = 12, 7.75):
+//! the extra triangles, off any plane and smaller, are worse conditioned than the first.
 
 mod cubic;
 pub(crate) mod frame;

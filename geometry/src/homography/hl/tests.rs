@@ -134,4 +134,24 @@ proptest! {
         let d = distance(&est.h, &truth);
         prop_assert!(d < 1e-9, "{:?} n = {}: H error {:e}", kind, n, d);
     }
+
+    /// With the noise known (1 px at f = 800 px) the chi-square test that decides zero
+    /// parallax at N = 8, 9 is exact on noise-free data: no epipole for pure rotations, the
+    /// identity and planar targets; an epipole for generic motions of a non-planar target
+    /// (parallax of tens of pixels). Sub-millimetre translations are left out: their parallax
+    /// is below the stated noise, and taking them for zero parallax is then the right answer.
+    #[test]
+    fn zero_parallax_with_known_noise_is_exact_at_eight_and_nine_points(seed in 0u64..1_000_000, kind in 0usize..5, n in 8usize..=9) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let kind = KINDS[kind];
+        prop_assume!(!matches!(kind, Kind::SubMillimetre));
+        let (r, t, planar) = displacement(&mut rng, kind);
+        let (des, cur) = scene(&mut rng, n, planar, &r, &t);
+        let est = estimate_with(&des, &cur, Some([0, 1, 2]), Some(1.0 / 800.0), TripleSet::Bounded, Solver::Fast).unwrap();
+        let zero_parallax = matches!(kind, Kind::PureRotation | Kind::Identity | Kind::Planar);
+        prop_assert_eq!(est.epipole.is_none(), zero_parallax, "{:?} n = {}", kind, n);
+        let truth = r + t * Vector3::z().transpose();
+        let d = distance(&est.h, &truth);
+        prop_assert!(d < 1e-9, "{:?} n = {}: H error {:e}", kind, n, d);
+    }
 }
