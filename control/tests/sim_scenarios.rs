@@ -112,9 +112,9 @@ fn image_fed_25d_on_a_planar_target_does_not_stall_near_the_goal() {
 #[test]
 fn image_fed_25d_converges_on_a_non_planar_target() {
     // HL homography (Malis Sec. 2.2.5) from noise-free images: the loop must not stall near
-    // the goal (done-when: error below 1e-6; measured 2.1e-7). The true pose error is larger
-    // (1.6e-6 m, 1.4e-4 deg): near the goal the homography of a non-planar target is estimated
-    // with a small bias, which the law's own error does not see.
+    // the goal (done-when: error below 1e-6; measured 2.9e-7). The true pose error is larger
+    // (5.0e-6 m, 4.5e-4 deg): below HL's resolution (geometry hl.rs RESIDUAL_FLOOR) the
+    // homography is the one-homography fallback, whose rotation the law's own error trusts.
     assert_generic_50_deg_30_cm("law25d_generic_image");
     let s = run("law25d_generic_image").summary;
     assert!(s.converged && s.final_error_norm < 1e-6, "{s:?}");

@@ -73,9 +73,17 @@ pub use triples::TripleSet;
 /// HL needs three reference points and five points off their plane (Malis Sec. 2.2.5).
 pub const MIN_POINTS: usize = 8;
 
-/// Below this RMS residual (normalised units, ~1e-7 px at f = 800 px) both models fit to
-/// rounding error and the exact one-homography model is taken.
-const RESIDUAL_FLOOR: f64 = 1e-10;
+/// Below this RMS transfer residual of the zero-parallax fit (normalised units, ~1e-3 px at
+/// f = 800 px) the parallax is below what eq. 30 resolves in double precision, and the
+/// one-homography model is taken without the F-test. Measured on `law25d_generic_image`
+/// (9 points, 30 cm target 1 m away): down to ~1e-6 HL's epipolar residual stays well below
+/// the fit's; from ~8e-7 it is rounding noise (at 4e-7 epi / flat anywhere in 1e-10..50, HL's
+/// H off by ~1e-5), so with the earlier floor (1e-10, the fit's own rounding) the F-test
+/// picked HL or the fallback by chance. `tests/hl_near_goal.rs` checks that H is continuous
+/// along a converging near-identity sequence. The closed loop still crosses this floor: the
+/// fallback's H (a rotation) does not see the remaining translation, so the 2.5D loop stalls
+/// just below it and takes an HL step whenever the parallax drifts above it.
+const RESIDUAL_FLOOR: f64 = 1e-6;
 
 /// Malis HL with the bounded O(N) triple set. `reference_points`: the three points that
 /// define the plane of the homography; `None` chooses the largest triangle of the desired
