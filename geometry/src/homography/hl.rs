@@ -180,16 +180,20 @@ pub(crate) fn resolve_reference_points(
 /// The non-reference points in the reference frame: current m~ and desired m~* (unit norm),
 /// and where the original points are, in matching order. (Indices rather than copies of the
 /// original points: writing the fixed-capacity arrays is a visible part of HL's cost.)
-pub(crate) struct FramedPoints<'a> {
-    pub cur: [Vector3<f64>; MAX_POINTS],
-    pub des: [Vector3<f64>; MAX_POINTS],
-    index: [u16; MAX_POINTS],
+/// `CAP` (>= the number of points) sizes the arrays: zeroing and moving 256 entries of each
+/// cost more than filling them at N = 12, so callers pick a capacity near N
+/// ([`with_framed_points`]).
+pub(crate) struct FramedPoints<'a, const CAP: usize> {
+    pub cur: [Vector3<f64>; CAP],
+    pub des: [Vector3<f64>; CAP],
+    index: [u16; CAP],
     desired: &'a [Vector2<f64>],
     current: &'a [Vector2<f64>],
     pub len: usize,
 }
 
-impl<'a> FramedPoints<'a> {
+impl<'a, const CAP: usize> FramedPoints<'a, CAP> {
+    /// The points of `desired`/`current` not in `skip`, at most `CAP` of them.
     pub(crate) fn new(
         frame: &ReferenceFrame,
         desired: &'a [Vector2<f64>],
@@ -197,21 +201,24 @@ impl<'a> FramedPoints<'a> {
         skip: &[usize],
     ) -> Self {
         let mut out = Self {
-            cur: [Vector3::zeros(); MAX_POINTS],
-            des: [Vector3::zeros(); MAX_POINTS],
-            index: [0; MAX_POINTS],
+            cur: [Vector3::zeros(); CAP],
+            des: [Vector3::zeros(); CAP],
+            index: [0; CAP],
             desired,
             current,
             len: 0,
         };
-        for (i, (d, c)) in desired.iter().zip(current).enumerate().take(MAX_POINTS) {
+        for (i, (d, c)) in desired.iter().zip(current).enumerate() {
             if skip.contains(&i) {
                 continue;
+            }
+            if out.len == CAP {
+                break;
             }
             let n = out.len;
             out.cur[n] = frame.current(c);
             out.des[n] = frame.desired(d);
-            out.index[n] = i as u16; // i < MAX_POINTS = 256
+            out.index[n] = i as u16; // i < MAX_POINTS = 256 (validated by the callers)
             out.len += 1;
         }
         out
@@ -268,7 +275,7 @@ pub(crate) fn null_vector3(
 }
 
 /// Zero-parallax model rows: m~_j x D m~*_j = 0, three rows (rank 2) per point, linear in h.
-fn flat_rows(pts: &FramedPoints, sink: &mut dyn RowSink<3>) {
+fn flat_rows<const CAP: usize>(pts: &FramedPoints<CAP>, sink: &mut dyn RowSink<3>) {
     for j in 0..pts.len {
         let (m, p) = (&pts.cur[j], &pts.des[j]);
         sink.push([0.0, -m.z * p.y, m.y * p.z]);
@@ -278,7 +285,11 @@ fn flat_rows(pts: &FramedPoints, sink: &mut dyn RowSink<3>) {
 }
 
 /// The rows of C_h (eq. 30) over the scheduled triples.
-fn cubic_rows(pts: &FramedPoints, schedule: &TripleSchedule, sink: &mut NullSpace<MONOMIALS>) {
+fn cubic_rows<const CAP: usize>(
+    pts: &FramedPoints<CAP>,
+    schedule: &TripleSchedule,
+    sink: &mut NullSpace<MONOMIALS>,
+) {
     schedule.for_each(|j, k, l| {
         sink.push(triple_row(
             [&pts.cur[j], &pts.cur[k], &pts.cur[l]],
@@ -298,7 +309,50 @@ pub(crate) fn estimate_with(
     validate_correspondences(desired, current, MIN_POINTS)?;
     let refs = resolve_reference_points(desired, current, reference_points)?;
     let frame = ReferenceFrame::new(desired, current, refs)?;
-    let pts = FramedPoints::new(&frame, desired, current, &refs);
+    let input = Input {
+        desired,
+        current,
+        refs,
+        noise,
+        set,
+        solver,
+    };
+    match desired.len() {
+        n if n <= SMALL_CAPACITY => estimate_framed::<SMALL_CAPACITY>(&frame, &input),
+        n if n <= MEDIUM_CAPACITY => estimate_framed::<MEDIUM_CAPACITY>(&frame, &input),
+        _ => estimate_framed::<MAX_POINTS>(&frame, &input),
+    }
+}
+
+/// Capacities of [`FramedPoints`] below MAX_POINTS, picked by N: the servo's targets
+/// (8..16 points) and mid-size sets.
+pub(crate) const SMALL_CAPACITY: usize = 16;
+pub(crate) const MEDIUM_CAPACITY: usize = 64;
+
+/// The validated arguments of [`estimate_with`].
+struct Input<'a> {
+    desired: &'a [Vector2<f64>],
+    current: &'a [Vector2<f64>],
+    refs: [usize; 3],
+    noise: Option<f64>,
+    set: TripleSet,
+    solver: Solver,
+}
+
+/// HL in the reference frame with the non-reference points in arrays of capacity CAP >= N.
+fn estimate_framed<const CAP: usize>(
+    frame: &ReferenceFrame,
+    input: &Input,
+) -> Result<HomographyEstimate> {
+    let Input {
+        desired,
+        current,
+        refs,
+        noise,
+        set,
+        solver,
+    } = *input;
+    let pts = FramedPoints::<CAP>::new(frame, desired, current, &refs);
     let n = pts.len;
 
     // Zero-parallax model: its residual decides below whether one homography explains the data.
@@ -328,7 +382,7 @@ pub(crate) fn estimate_with(
             h
         };
         let homography = frame.homography(&h);
-        let epipole = epipole_of(&frame, &pts, &h, solver)?;
+        let epipole = epipole_of(frame, &pts, &h, solver)?;
         Ok((homography, epipole))
     });
 
@@ -377,8 +431,8 @@ pub(crate) fn estimate_with(
 
 /// Sum over the triples of f(h)^2 and, with `basis`, the 2x2 Gauss-Newton normal equations
 /// in the tangent plane of the unit sphere at h.
-fn concurrency_cost(
-    pts: &FramedPoints,
+fn concurrency_cost<const CAP: usize>(
+    pts: &FramedPoints<CAP>,
     schedule: &TripleSchedule,
     h: &Vector3<f64>,
     basis: Option<&[Vector3<f64>; 2]>,
@@ -418,7 +472,11 @@ const REFINE_STEPS: usize = 2;
 /// from the lines (`concurrency_with_gradient`) keeps full accuracy, and Gauss-Newton converges
 /// quadratically from the linear solution (two steps reach rounding level). A step that does
 /// not lower the cost is refused.
-fn refine(pts: &FramedPoints, schedule: &TripleSchedule, h0: &Vector3<f64>) -> Vector3<f64> {
+fn refine<const CAP: usize>(
+    pts: &FramedPoints<CAP>,
+    schedule: &TripleSchedule,
+    h0: &Vector3<f64>,
+) -> Vector3<f64> {
     let mut h = h0.normalize();
     let mut basis = tangent_basis(&h);
     let (mut cost, mut jtj, mut jtf) = concurrency_cost(pts, schedule, &h, Some(&basis));
@@ -457,9 +515,9 @@ fn tangent_basis(h: &Vector3<f64>) -> [Vector3<f64>; 2] {
 
 /// The epipole (current image, unit norm): the common point of the lines
 /// l_j = m~_j x D m~*_j (eq. 16-17), least squares over the unit lines, mapped back by M.
-fn epipole_of(
+fn epipole_of<const CAP: usize>(
     frame: &ReferenceFrame,
-    pts: &FramedPoints,
+    pts: &FramedPoints<CAP>,
     h: &Vector3<f64>,
     solver: Solver,
 ) -> Result<Vector3<f64>> {
@@ -500,7 +558,7 @@ fn transfer(h: &Matrix3<f64>, p: &Vector2<f64>) -> Option<Vector3<f64>> {
 }
 
 /// Sum of squared transfer distances |m_j - H m*_j|^2 over the non-reference points.
-fn transfer_residual(h: &Matrix3<f64>, pts: &FramedPoints) -> f64 {
+fn transfer_residual<const CAP: usize>(h: &Matrix3<f64>, pts: &FramedPoints<CAP>) -> f64 {
     let mut sum = 0.0;
     for j in 0..pts.len {
         sum += match transfer(h, &pts.des_raw(j)) {
@@ -532,7 +590,11 @@ fn epipolar_distance(
 
 /// Sum of squared distances from each current point to its epipolar line (eq. 16-17) over
 /// the non-reference points.
-fn epipolar_residual(h: &Matrix3<f64>, e: &Vector3<f64>, pts: &FramedPoints) -> f64 {
+fn epipolar_residual<const CAP: usize>(
+    h: &Matrix3<f64>,
+    e: &Vector3<f64>,
+    pts: &FramedPoints<CAP>,
+) -> f64 {
     let mut sum = 0.0;
     for j in 0..pts.len {
         let Some(r) = epipolar_distance(h, e, &pts.des_raw(j), &pts.cur_raw(j)) else {

@@ -15,9 +15,11 @@
 
 use nalgebra::{Vector2, Vector3};
 
-use crate::error::{GeometryError, Result};
+use crate::error::{GeometryError, Result, MAX_POINTS};
 use crate::homography::hl::frame::{triangle_shape, ReferenceFrame};
-use crate::homography::hl::{resolve_reference_points, FramedPoints};
+use crate::homography::hl::{
+    resolve_reference_points, FramedPoints, MEDIUM_CAPACITY, SMALL_CAPACITY,
+};
 use crate::homography::{
     normalize_euclidean, validate_correspondences, HomographyEstimate, Method,
 };
@@ -42,16 +44,16 @@ pub fn estimate(
     let refs = resolve_reference_points(desired, current, reference_points)?;
     let fourth = fourth_point(desired, current, refs)?;
     let frame = ReferenceFrame::with_unit_point(desired, current, refs, fourth)?;
-    let pts = FramedPoints::new(&frame, desired, current, &refs);
-
-    let mut system = NullSpace::<6>::new();
-    for j in 0..pts.len {
-        let (m, p) = (&pts.cur[j], &pts.des[j]);
-        let (u, v, w) = (m.x, m.y, m.z);
-        let (us, vs, ws) = (p.x, p.y, p.z);
-        system.push([v * ws, -w * vs, w * us, -u * ws, u * vs, -v * us]);
+    let null = match desired.len() {
+        n if n <= SMALL_CAPACITY => {
+            epipolar_system::<SMALL_CAPACITY>(&frame, desired, current, &refs)
+        }
+        n if n <= MEDIUM_CAPACITY => {
+            epipolar_system::<MEDIUM_CAPACITY>(&frame, desired, current, &refs)
+        }
+        _ => epipolar_system::<MAX_POINTS>(&frame, desired, current, &refs),
     }
-    let null = system.solve()?;
+    .solve()?;
     if !(null.second > RANK_TOL * null.largest) {
         return Err(GeometryError::Degenerate {
             reason: "the epipole is undetermined (planar target or pure rotation)",
@@ -88,6 +90,24 @@ pub fn estimate(
         reference_points: Some(refs),
         epipole,
     })
+}
+
+/// The 6-column system of the non-reference points in the frame (arrays of capacity CAP >= N).
+fn epipolar_system<const CAP: usize>(
+    frame: &ReferenceFrame,
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+    refs: &[usize; 3],
+) -> NullSpace<6> {
+    let pts = FramedPoints::<CAP>::new(frame, desired, current, refs);
+    let mut system = NullSpace::<6>::new();
+    for j in 0..pts.len {
+        let (m, p) = (&pts.cur[j], &pts.des[j]);
+        let (u, v, w) = (m.x, m.y, m.z);
+        let (us, vs, ws) = (p.x, p.y, p.z);
+        system.push([v * ws, -w * vs, w * us, -u * ws, u * vs, -v * us]);
+    }
+    system
 }
 
 /// The fourth point of Boufama's frame: the non-reference point farthest from being
