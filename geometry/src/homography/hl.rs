@@ -71,7 +71,9 @@ use crate::homography::{
 };
 use crate::linalg::{NormalEquations, NullSpace, NullVector, RowSink};
 
-use cubic::{concurrency_with_gradient, diagonal_from_monomials, triple_row, MONOMIALS};
+use cubic::{
+    concurrency_with_gradient, diagonal_from_monomials, point_products, triple_row_with, MONOMIALS,
+};
 use frame::{validate_reference_points, ReferenceFrame};
 
 pub use reference::choose_reference_points;
@@ -290,10 +292,19 @@ fn cubic_rows<const CAP: usize>(
     schedule: &TripleSchedule,
     sink: &mut NullSpace<MONOMIALS>,
 ) {
+    let mut products = [[[0.0; 3]; 3]; CAP];
+    for (u, (p, m)) in products
+        .iter_mut()
+        .zip(pts.des.iter().zip(&pts.cur))
+        .take(pts.len)
+    {
+        *u = point_products(p, m);
+    }
     schedule.for_each(|j, k, l| {
-        sink.push(triple_row(
+        sink.push(triple_row_with(
             [&pts.cur[j], &pts.cur[k], &pts.cur[l]],
             [&pts.des[j], &pts.des[k], &pts.des[l]],
+            [&products[j], &products[k], &products[l]],
         ));
     });
 }

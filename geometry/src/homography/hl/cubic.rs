@@ -65,14 +65,36 @@ fn pm(p: &Vector3<f64>, m: &Vector3<f64>) -> [[f64; 3]; 3] {
 ///   x_(a,b) coefficient = -s [E_a p_k,a p_l,b m_l,c - B_a p_k,b m_k,c + C_a p_j,b m_j,c]
 /// with E_a = p_j,a (P_jk)_a, B_a = p_j,a p_l,a (P_jl)_a, C_a = p_k,a p_l,a (P_kl)_a, and the
 /// h_u h_v h_w coefficient sum_(a,b) s p_k,b [p_l,c (P_kl)_c p_j,a m_j,c - E_a p_l,c m_l,a].
-#[inline]
+#[cfg(test)]
 pub(crate) fn triple_row(m: [&Vector3<f64>; 3], p: [&Vector3<f64>; 3]) -> [f64; MONOMIALS] {
+    let u = [0, 1, 2].map(|i| point_products(p[i], m[i]));
+    triple_row_with(m, p, [&u[0], &u[1], &u[2]])
+}
+
+/// The products p_b m_c of one point's two images (see `pm`), which depend on the point
+/// alone: `cubic_rows` forms them once per point instead of once per triple (each point is in
+/// up to 18 triples).
+pub(crate) type PointProducts = [[f64; 3]; 3];
+
+/// [`PointProducts`] of the point with desired image `p` and current image `m`.
+#[inline]
+pub(crate) fn point_products(p: &Vector3<f64>, m: &Vector3<f64>) -> PointProducts {
+    pm(p, m)
+}
+
+/// [`triple_row`] with the three points' [`PointProducts`] given (bit-identical result).
+#[inline]
+pub(crate) fn triple_row_with(
+    m: [&Vector3<f64>; 3],
+    p: [&Vector3<f64>; 3],
+    u: [&PointProducts; 3],
+) -> [f64; MONOMIALS] {
     let [mj, mk, ml] = m;
     let [pj, pk, pl] = p;
     let pjk = mj.cross(mk);
     let pjl = mj.cross(ml);
     let pkl = mk.cross(ml);
-    let (uj, uk, ul) = (pm(pj, mj), pm(pk, mk), pm(pl, ml));
+    let [uj, uk, ul] = u;
     let e = [pj[0] * pjk[0], pj[1] * pjk[1], pj[2] * pjk[2]];
     let b = [
         pj[0] * pl[0] * pjl[0],
