@@ -427,3 +427,31 @@ fn solve_separated_agrees_with_solve() {
         }
     }
 }
+
+/// Rows of 1e155 and 1e160 (their squares overflow, so the fold takes its scaled path) and of
+/// 1e152 (squares finite, the unscaled path) give the null vector of the unit-scale system.
+/// (At 1e200 the solve after the fold returns non-finite values, with or without the fold's
+/// scaled path: a known limit, not tested here.)
+#[test]
+fn null_space_is_scale_invariant_up_to_overflowing_squares() {
+    let mut rng = ChaCha8Rng::seed_from_u64(23);
+    for rows in [7usize, 12, 40, 100] {
+        let a = planted::<7>(&mut rng, rows);
+        let solve_scaled = |scale: f64| {
+            let mut ns = NullSpace::<7>::new();
+            for i in 0..rows {
+                ns.push_row(&SVector::<f64, 7>::from_fn(|j, _| a[(i, j)] * scale));
+            }
+            ns.solve_vector().unwrap()
+        };
+        let reference = solve_scaled(1.0);
+        for scale in [1e152, 1e155, 1e160] {
+            let got = solve_scaled(scale);
+            assert!(got.iter().all(|v| v.is_finite()), "scale {scale}");
+            assert!(
+                1.0 - got.dot(&reference).abs() < 1e-13,
+                "rows {rows}, scale {scale}"
+            );
+        }
+    }
+}

@@ -222,7 +222,37 @@ fn fold<const C: usize, const L: usize>(r: &mut [[f64; C]; C], block: &mut [[f64
             continue;
         }
         let rkk = r[k][k];
+        // The products B_k . B_j do not depend on the reflection, so they are formed before
+        // the square root and the divisions, which they would otherwise wait for.
+        let mut raw_dots = [0.0f64; C];
+        for (d, bj) in raw_dots[k + 1..].iter_mut().zip(tail.iter()) {
+            *d = dot_block::<L>(bk, bj);
+        }
         let mut norm = (rkk * rkk + tail_sq).sqrt();
+        if norm.is_finite() && raw_dots.iter().all(|d| d.is_finite()) {
+            // The reflection below with v = (1, bk / v0) written out on the unscaled bk:
+            // v^T (R_kj, B_j) = R_kj + (B_k . B_j) / v0, and B_j -= (w / v0) B_k.
+            let alpha = if rkk >= 0.0 { -norm } else { norm };
+            let v0 = rkk - alpha;
+            let tau = -v0 / alpha;
+            let inv_v0 = 1.0 / v0;
+            r[k][k] = alpha;
+            let rk = &mut r[k];
+            for ((bj, rkj), d) in tail
+                .iter_mut()
+                .zip(rk[k + 1..].iter_mut())
+                .zip(&raw_dots[k + 1..])
+            {
+                let w = tau * (*rkj + d * inv_v0);
+                *rkj -= w;
+                let wv = w * inv_v0;
+                for (b, a) in bj[..L].iter_mut().zip(bk[..L].iter()) {
+                    *b -= wv * a;
+                }
+            }
+            *bk = [0.0; BLOCK];
+            continue;
+        }
         if !norm.is_finite() {
             // Squares overflowed (entries above ~1e154): scale, then the same.
             let s = bk[..L].iter().fold(rkk.abs(), |a, v| a.max(v.abs()));
