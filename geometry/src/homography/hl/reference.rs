@@ -89,11 +89,17 @@ pub fn choose_reference_points(desired: &[Vector2<f64>]) -> Result<[usize; 3]> {
             if k == j {
                 k = next(k);
             }
-            // Advance k while the area grows (unimodal along the hull), never past i.
-            while next(k) != i && area(i, j, next(k)) >= area(i, j, k) {
+            // Advance k while the area grows (unimodal along the hull), never past i; each
+            // area is formed once.
+            let mut a = area(i, j, k);
+            while next(k) != i {
+                let ahead = area(i, j, next(k));
+                if !(ahead >= a) {
+                    break;
+                }
                 k = next(k);
+                a = ahead;
             }
-            let a = area(i, j, k);
             if a > best_area {
                 best_area = a;
                 best = [hull[i] as usize, hull[j] as usize, hull[k] as usize];
