@@ -430,8 +430,7 @@ fn solve_separated_agrees_with_solve() {
 
 /// Rows of 1e155 and 1e160 (their squares overflow, so the fold takes its scaled path) and of
 /// 1e152 (squares finite, the unscaled path) give the null vector of the unit-scale system.
-/// (At 1e200 the solve after the fold returns non-finite values, with or without the fold's
-/// scaled path: a known limit, not tested here.)
+/// At 1e200 the solve after the fold overflows: a typed error, never a non-finite vector.
 #[test]
 fn null_space_is_scale_invariant_up_to_overflowing_squares() {
     let mut rng = ChaCha8Rng::seed_from_u64(23);
@@ -452,6 +451,17 @@ fn null_space_is_scale_invariant_up_to_overflowing_squares() {
                 1.0 - got.dot(&reference).abs() < 1e-13,
                 "rows {rows}, scale {scale}"
             );
+        }
+        let mut ns = NullSpace::<7>::new();
+        for i in 0..rows {
+            ns.push_row(&SVector::<f64, 7>::from_fn(|j, _| a[(i, j)] * 1e200));
+        }
+        match ns.solve_vector() {
+            Ok(v) => assert!(v.iter().all(|x| x.is_finite()), "rows {rows}: {v}"),
+            Err(e) => assert!(
+                matches!(e, viservo_geometry::GeometryError::Numerical { .. }),
+                "rows {rows}: {e:?}"
+            ),
         }
     }
 }

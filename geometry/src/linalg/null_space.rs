@@ -137,7 +137,16 @@ impl<const C: usize> NullSpace<C> {
     ///
     /// Errors: as [`NullSpace::solve`].
     pub fn solve_vector(&self) -> Result<SVector<f64, C>> {
-        Ok(smallest_singular_vector(&self.factor()?, false).vector)
+        let v = smallest_singular_vector(&self.factor()?, false).vector;
+        // Rows near f64::MAX overflow inside the factorisation: say so rather than hand a
+        // non-finite vector on.
+        if v.iter().all(|x| x.is_finite()) {
+            Ok(v)
+        } else {
+            Err(GeometryError::Numerical {
+                reason: "null vector is not finite (rows too large to factor)",
+            })
+        }
     }
 
     /// The null vector and whether the second smallest singular value of A exceeds `ratio`
