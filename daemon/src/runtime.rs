@@ -529,6 +529,7 @@ fn logging_thread(
                     deadline_misses: st.stats.deadline_misses,
                     over_budget: st.stats.over_budget,
                     frames_skipped: st.stats.frames_skipped,
+                    frame_gaps: st.stats.frame_gaps,
                     records_dropped: st.stats.telemetry_dropped,
                     allocations_in_cycles: st.stats.allocations_in_cycles,
                     latency_p50_ns: st.stats.latency_p50_ns,

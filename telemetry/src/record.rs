@@ -195,6 +195,9 @@ pub struct StatusRecord {
     pub deadline_misses: u64,
     pub over_budget: u64,
     pub frames_skipped: u64,
+    /// Frame mode: gaps of the frame stream (the source late or silent for more than a
+    /// period), counted apart from the daemon's own deadline misses.
+    pub frame_gaps: u64,
     /// Telemetry records the servo thread could not hand over (channel full).
     pub records_dropped: u64,
     /// Heap allocations counted on the servo thread inside cycles (should stay 0).

@@ -136,6 +136,7 @@ fn write_run(cfg: RecorderConfig, cycles: u64, statuses: u64, poses: u64) -> Vec
             let s = StatusRecord {
                 stamp_ns: 5_000_000_000 + k * 1_000_000 + 500,
                 cycles: k,
+                frame_gaps: 3 * k + 1,
                 ..Default::default()
             };
             rec.write_status(&s).expect("status");
@@ -188,6 +189,56 @@ fn records_round_trip_through_the_reader() {
     }
     assert_eq!(back.sim_poses[3].seq, 3);
     assert!((back.sim_poses[0].theta_u[1] - 0.2).abs() < 1e-15);
+    for (k, s) in back.statuses.iter().enumerate() {
+        assert_eq!((s.cycles, s.frame_gaps), (k as u64, 3 * k as u64 + 1));
+    }
+}
+
+/// The status channel's JSON Schema declares `frame_gaps` and every status message carries it,
+/// read with the mcap crate's own reader (what Foxglove sees, not our decoder).
+#[test]
+fn status_messages_and_schema_carry_frame_gaps() {
+    let dir = scratch("frame-gaps");
+    let files = write_run(RecorderConfig::new(&dir, "run"), 40, 20, 0);
+    let bytes = std::fs::read(&files[0]).expect("read back");
+    let summary = Summary::read(&bytes).expect("summary").expect("has summary");
+    let status = summary
+        .channels
+        .values()
+        .find(|c| c.topic == "/viservo/status")
+        .expect("a status channel");
+    let schema: serde_json::Value =
+        serde_json::from_slice(&status.schema.as_ref().expect("schema").data).expect("JSON");
+    assert_eq!(schema["properties"]["frame_gaps"]["type"], "integer");
+    let mut seen = Vec::new();
+    for m in MessageStream::new(&bytes).expect("stream") {
+        let m = m.expect("message");
+        if m.channel.topic != "/viservo/status" {
+            continue;
+        }
+        let v: serde_json::Value = serde_json::from_slice(&m.data).expect("status JSON");
+        let k = v["cycles"].as_u64().expect("cycles");
+        assert_eq!(v["frame_gaps"].as_u64(), Some(3 * k + 1), "{v}");
+        seen.push(k);
+    }
+    assert_eq!(seen, (0..20).collect::<Vec<u64>>());
+}
+
+/// A status message written before `frame_gaps` existed still decodes (as 0 gaps).
+#[test]
+fn a_status_message_without_frame_gaps_reads_as_zero_gaps() {
+    use viservo_telemetry::wire::StatusMsg;
+    let mut v = serde_json::to_value(StatusMsg::from(&StatusRecord {
+        cycles: 9,
+        frame_gaps: 4,
+        ..Default::default()
+    }))
+    .expect("to JSON");
+    assert_eq!(v["frame_gaps"], 4);
+    v.as_object_mut().expect("object").remove("frame_gaps");
+    let old: StatusMsg = serde_json::from_value(v).expect("an old message decodes");
+    let rec = StatusRecord::from(&old);
+    assert_eq!((rec.cycles, rec.frame_gaps), (9, 0));
 }
 
 #[test]
