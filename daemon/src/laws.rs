@@ -151,8 +151,8 @@ impl ServoLaw for TrackingServo {
         Ok(())
     }
 
-    fn planned(&self) -> Option<&PlannedSample> {
-        (self.start_ns != 0).then_some(&self.sample)
+    fn planned_point(&self, i: usize) -> Option<Vector2<f64>> {
+        (self.start_ns != 0 && i < self.sample.n).then(|| self.sample.s[i])
     }
 }
 

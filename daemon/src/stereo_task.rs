@@ -337,6 +337,15 @@ impl ServoLaw for StereoServo {
         })
     }
 
+    /// The path's camera-0 set-point while it runs (Ruf-Horaud Sec. 5: the image trajectory
+    /// the stacked IBVS tracks); `None` before the plan and once the path has ended, when
+    /// the goal images are tracked.
+    fn planned_point(&self, i: usize) -> Option<Vector2<f64>> {
+        let sp = &*self.setpoints;
+        let running = matches!(self.phase, StereoPhase::Tracking { .. }) && !sp.finished;
+        (running && i < sp.n.min(self.n)).then(|| sp.left[i])
+    }
+
     fn step_stereo(
         &mut self,
         now_ns: u64,

@@ -55,8 +55,10 @@ pub trait ServoLaw: Send {
         out: &mut LawOutput,
     ) -> Result<(), ControlError>;
 
-    /// The set-points s*(t) of the last step when they differ from the goal (a plan).
-    fn planned(&self) -> Option<&viservo_control::planner::PlannedSample> {
+    /// Set-point `i` of the last step (normalised, the first camera's) when the law tracks
+    /// set-points that differ from the goal: a plan's s*(t), a stereo path's camera-0 image.
+    /// `None` = the goal is tracked. Read after every step to fill the telemetry record.
+    fn planned_point(&self, _i: usize) -> Option<Vector2<f64>> {
         None
     }
 
@@ -263,12 +265,12 @@ impl Task {
         &self.ids[..self.n]
     }
 
-    /// Set-point `i` of the last step in pixels (through K-hat): the plan's s*(t) when the
-    /// task tracks one, the goal otherwise.
+    /// Set-point `i` of the last step in pixels (through K-hat): the plan's s*(t) (a stereo
+    /// task's camera-0 set-point) when the task tracks one, the goal otherwise.
     pub fn planned_px(&self, i: usize) -> [f64; 2] {
-        match self.law.planned() {
-            Some(s) if i < s.n => self.camera.normalized_to_pixel(&s.s[i]).into(),
-            _ => self.goal_px[i],
+        match self.law.planned_point(i) {
+            Some(s) => self.camera.normalized_to_pixel(&s).into(),
+            None => self.goal_px[i],
         }
     }
 }

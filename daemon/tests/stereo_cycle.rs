@@ -11,8 +11,9 @@ use viservo_daemon::cycle::ServoCycle;
 use viservo_daemon::task::{build_task, TaskDefaults};
 use viservo_geometry::{so3, Pose};
 use viservo_protocol::{GoalSpec, RejectCode, ScrewStatus, StereoTaskKind};
+use viservo_telemetry::TelemetryRecord;
 
-use common::{integrate, new_cycle, step};
+use common::{integrate, new_cycle, step, step_recorded};
 use rig::{goal_at, goal_pose, render, rig_config};
 
 struct Run {
@@ -22,6 +23,8 @@ struct Run {
     max_calibration_rotation: f64,
     /// (seconds since tracking began, c0Mo) of every tracking cycle.
     tracking: Vec<(f64, Pose)>,
+    /// Camera 0's telemetry of every cycle: (status, planned px, measured px).
+    recorded: Vec<(ScrewStatus, Vec<[f64; 2]>, Vec<[f64; 2]>)>,
 }
 
 /// Runs the closed loop at 1 kHz for `seconds`; the goal side polls for planning every cycle.
@@ -42,12 +45,20 @@ fn run(spec: &GoalSpec, start: &Pose, seconds: f64) -> Run {
     let mut max_calibration_rotation: f64 = 0.0;
     let mut tracking = Vec::new();
     let mut tracking_start = None;
+    let mut recorded = Vec::new();
     for k in 0..(seconds / dt) as usize {
         let now = 1_000_000 + k as u64 * 1_000_000;
         let [l, r] = render(&pose, k as u64 + 1, now);
         cycle.observe_second(&r, now);
-        let screw = step(&mut cycle, now, Some(&l));
+        let mut record = TelemetryRecord::EMPTY;
+        let screw = step_recorded(&mut cycle, now, Some(&l), &mut record);
         let status = screw.status().unwrap();
+        let n = record.point_count();
+        recorded.push((
+            status,
+            record.planned[..n].to_vec(),
+            record.measured[..n].to_vec(),
+        ));
         if statuses.last() != Some(&status) {
             statuses.push(status);
         }
@@ -71,6 +82,7 @@ fn run(spec: &GoalSpec, start: &Pose, seconds: f64) -> Run {
         converged_at,
         max_calibration_rotation,
         tracking,
+        recorded,
     }
 }
 
@@ -122,10 +134,99 @@ fn check_path(task: StereoTaskKind, tracking: &[(f64, Pose)]) -> f64 {
     }
 }
 
+fn px_distance(a: &[f64; 2], b: &[f64; 2]) -> f64 {
+    (a[0] - b[0]).hypot(a[1] - b[1])
+}
+
+/// Largest point-to-point distance (px) between two images of the same points.
+fn image_distance(a: &[[f64; 2]], b: &[[f64; 2]]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(p, q)| px_distance(p, q))
+        .fold(0.0, f64::max)
+}
+
+/// The telemetry's `planned` points of camera 0 (what the record of each cycle says is tracked):
+/// the goal before the plan exists; during the path (4 s) the path's set-points, starting at
+/// the image the rig sees, moving continuously and followed by the measured points; exactly the
+/// goal from the path's end on, with no jump there.
+fn check_planned(task: StereoTaskKind, spec: &GoalSpec, out: &Run) {
+    let goal: Vec<[f64; 2]> = spec.goal.points().iter().map(|p| [p.u, p.v]).collect();
+    let first = out
+        .recorded
+        .iter()
+        .position(|(s, _, _)| *s == ScrewStatus::Ok)
+        .expect("the task tracked");
+    for (status, planned, _) in &out.recorded[..first] {
+        assert_eq!(planned, &goal, "{task:?}: {status:?} before tracking");
+    }
+    let tracked = &out.recorded[first..];
+    // The path ends where the record first shows the goal itself; from then on it stays.
+    let end = tracked
+        .iter()
+        .position(|(_, p, _)| *p == goal)
+        .expect("the recorded set-points reach the goal");
+    let ends_at_s = (end + 1) as f64 * 1e-3; // the first tracking cycle is 1 ms into the path
+    assert!(
+        (ends_at_s - 4.0).abs() < 2.5e-3,
+        "{task:?}: the path ended at {ends_at_s} s"
+    );
+    assert!(tracked[end..].iter().all(|(_, p, _)| *p == goal));
+    let path = &tracked[..end];
+    let (start_planned, start_measured) = (&path[0].1, &path[0].2);
+    let start_to_goal = image_distance(start_measured, &goal);
+    let begin_gap = image_distance(start_planned, start_measured);
+    let last_gap = image_distance(&path[end - 1].1, &goal);
+    let max_step = path
+        .windows(2)
+        .map(|w| image_distance(&w[0].1, &w[1].1))
+        .fold(0.0, f64::max);
+    let max_lag = path
+        .iter()
+        .map(|(_, p, m)| image_distance(p, m))
+        .fold(0.0, f64::max);
+    let half = image_distance(&path[end / 2].1, &goal);
+    let half_from_start = image_distance(&path[end / 2].1, start_planned);
+    eprintln!(
+        "{task:?}: start {start_to_goal:.1} px from the goal, planned-measured {begin_gap:.3} px \
+         at the start, {max_lag:.3} px at most; step {max_step:.3} px; half-way {half:.1} px (goal) \
+         {half_from_start:.1} px (start); last set-point {last_gap:.2e} px from the goal"
+    );
+    // The path starts at the current image (the plan begins where the rig is).
+    assert!(start_to_goal > 30.0, "{task:?}: start {start_to_goal} px");
+    assert!(begin_gap < 0.5, "{task:?}: {begin_gap} px");
+    // Continuous (1 kHz steps), followed (the stacked IBVS's lag), ends at the goal.
+    assert!(max_step < 0.5, "{task:?}: a jump of {max_step} px");
+    assert!(max_lag < 0.1 * start_to_goal, "{task:?}: lag {max_lag} px");
+    assert!(
+        last_gap < 0.05,
+        "{task:?}: the path ends {last_gap} px from the goal"
+    );
+    // It moved: half-way, the set-points are neither at the start nor at the goal.
+    assert!(
+        half.min(half_from_start) > 0.1 * start_to_goal,
+        "{task:?}: half-way {half} px from the goal, {half_from_start} px from the start"
+    );
+    if task == StereoTaskKind::Translation {
+        // A straight 3D path projects to a straight image path run once: every set-point
+        // gets closer to its goal cycle by cycle.
+        for w in path.windows(2) {
+            for i in 0..goal.len() {
+                let (a, b) = (
+                    px_distance(&w[0].1[i], &goal[i]),
+                    px_distance(&w[1].1[i], &goal[i]),
+                );
+                assert!(b <= a + 1e-9, "{task:?}: point {i} moved away: {a} -> {b}");
+            }
+        }
+    }
+}
+
 fn check(task: StereoTaskKind, start: Pose) {
     let goal = goal_pose();
     let spec = goal_at(&goal, task);
     let out = run(&spec, &start, 12.0);
+    check_planned(task, &spec, &out);
     let deviation = check_path(task, &out.tracking);
     eprintln!("{task:?}: centre deviation {:.3} mm", deviation * 1e3);
     // At gain 4 the tracking lag of the stacked IBVS dominates (it scales as 1/gain).

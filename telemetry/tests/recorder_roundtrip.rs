@@ -201,7 +201,9 @@ fn status_messages_and_schema_carry_frame_gaps() {
     let dir = scratch("frame-gaps");
     let files = write_run(RecorderConfig::new(&dir, "run"), 40, 20, 0);
     let bytes = std::fs::read(&files[0]).expect("read back");
-    let summary = Summary::read(&bytes).expect("summary").expect("has summary");
+    let summary = Summary::read(&bytes)
+        .expect("summary")
+        .expect("has summary");
     let status = summary
         .channels
         .values()

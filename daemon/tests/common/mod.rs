@@ -82,8 +82,18 @@ pub fn new_cycle() -> ServoCycle {
 
 /// One cycle at time `now_ns` with an optional frame; returns the screw.
 pub fn step(cycle: &mut ServoCycle, now_ns: u64, frame: Option<&FeatureFrame>) -> VelocityScrew {
-    let mut screw = VelocityScrew::zero(ScrewStatus::NoGoal);
     let mut record = TelemetryRecord::EMPTY;
+    step_recorded(cycle, now_ns, frame, &mut record)
+}
+
+/// [`step`], keeping the cycle's telemetry record.
+pub fn step_recorded(
+    cycle: &mut ServoCycle,
+    now_ns: u64,
+    frame: Option<&FeatureFrame>,
+    record: &mut TelemetryRecord,
+) -> VelocityScrew {
+    let mut screw = VelocityScrew::zero(ScrewStatus::NoGoal);
     let input = CycleInput {
         deadline_ns: now_ns,
         cycle_start_ns: now_ns,
@@ -91,7 +101,7 @@ pub fn step(cycle: &mut ServoCycle, now_ns: u64, frame: Option<&FeatureFrame>) -
         frame,
         shutting_down: false,
     };
-    cycle.step(&input, &mut screw, &mut record);
+    cycle.step(&input, &mut screw, record);
     screw
 }
 
