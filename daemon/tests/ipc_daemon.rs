@@ -258,7 +258,19 @@ fn frame_mode_counts_stream_gaps_apart_from_misses() {
     let prefix = format!("viservo-f-gaps-{}", std::process::id());
     let dir = std::env::temp_dir().join(&prefix);
     std::fs::create_dir_all(&dir).unwrap();
-    let mut daemon = start(&prefix, &dir, &["--mode", "frame", "--wake", "event"]);
+    let telemetry = dir.join("telemetry");
+    let mut daemon = start(
+        &prefix,
+        &dir,
+        &[
+            "--mode",
+            "frame",
+            "--wake",
+            "event",
+            "--telemetry-dir",
+            telemetry.to_str().unwrap(),
+        ],
+    );
     let names = ServiceNames::new(&prefix).unwrap();
     let node = services::create_node::<ipc::Service>(&names, "test").unwrap();
     let frames = services::frames(&node, &names).unwrap();
@@ -322,6 +334,15 @@ fn frame_mode_counts_stream_gaps_apart_from_misses() {
         daemon.0.try_wait().unwrap()
     });
     assert_eq!(code.code(), Some(0));
+    // The MCAP status channel carries the gap count: each status published is also recorded,
+    // so the recording holds the one read above (and later ones, never fewer gaps).
+    let rec = viservo_telemetry::read_path(&telemetry).unwrap();
+    let recorded_gaps = rec.statuses.iter().map(|s| s.frame_gaps).max();
+    assert!(
+        recorded_gaps >= Some(before.stats.frame_gaps),
+        "recorded {recorded_gaps:?} gaps, the daemon reported {}",
+        before.stats.frame_gaps
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
