@@ -23,8 +23,15 @@ struct Run {
     max_calibration_rotation: f64,
     /// (seconds since tracking began, c0Mo) of every tracking cycle.
     tracking: Vec<(f64, Pose)>,
-    /// Camera 0's telemetry of every cycle: (status, planned px, measured px).
-    recorded: Vec<(ScrewStatus, Vec<[f64; 2]>, Vec<[f64; 2]>)>,
+    /// Camera 0's telemetry of every cycle.
+    recorded: Vec<Recorded>,
+}
+
+/// What a cycle's telemetry record says of camera 0 (pixels, in the goal's order).
+struct Recorded {
+    status: ScrewStatus,
+    planned: Vec<[f64; 2]>,
+    measured: Vec<[f64; 2]>,
 }
 
 /// Runs the closed loop at 1 kHz for `seconds`; the goal side polls for planning every cycle.
@@ -54,11 +61,11 @@ fn run(spec: &GoalSpec, start: &Pose, seconds: f64) -> Run {
         let screw = step_recorded(&mut cycle, now, Some(&l), &mut record);
         let status = screw.status().unwrap();
         let n = record.point_count();
-        recorded.push((
+        recorded.push(Recorded {
             status,
-            record.planned[..n].to_vec(),
-            record.measured[..n].to_vec(),
-        ));
+            planned: record.planned[..n].to_vec(),
+            measured: record.measured[..n].to_vec(),
+        });
         if statuses.last() != Some(&status) {
             statuses.push(status);
         }
@@ -155,38 +162,38 @@ fn check_planned(task: StereoTaskKind, spec: &GoalSpec, out: &Run) {
     let first = out
         .recorded
         .iter()
-        .position(|(s, _, _)| *s == ScrewStatus::Ok)
+        .position(|r| r.status == ScrewStatus::Ok)
         .expect("the task tracked");
-    for (status, planned, _) in &out.recorded[..first] {
-        assert_eq!(planned, &goal, "{task:?}: {status:?} before tracking");
+    for r in &out.recorded[..first] {
+        assert_eq!(r.planned, goal, "{task:?}: {:?} before tracking", r.status);
     }
     let tracked = &out.recorded[first..];
     // The path ends where the record first shows the goal itself; from then on it stays.
     let end = tracked
         .iter()
-        .position(|(_, p, _)| *p == goal)
+        .position(|r| r.planned == goal)
         .expect("the recorded set-points reach the goal");
     let ends_at_s = (end + 1) as f64 * 1e-3; // the first tracking cycle is 1 ms into the path
     assert!(
         (ends_at_s - 4.0).abs() < 2.5e-3,
         "{task:?}: the path ended at {ends_at_s} s"
     );
-    assert!(tracked[end..].iter().all(|(_, p, _)| *p == goal));
+    assert!(tracked[end..].iter().all(|r| r.planned == goal));
     let path = &tracked[..end];
-    let (start_planned, start_measured) = (&path[0].1, &path[0].2);
+    let (start_planned, start_measured) = (&path[0].planned, &path[0].measured);
     let start_to_goal = image_distance(start_measured, &goal);
     let begin_gap = image_distance(start_planned, start_measured);
-    let last_gap = image_distance(&path[end - 1].1, &goal);
+    let last_gap = image_distance(&path[end - 1].planned, &goal);
     let max_step = path
         .windows(2)
-        .map(|w| image_distance(&w[0].1, &w[1].1))
+        .map(|w| image_distance(&w[0].planned, &w[1].planned))
         .fold(0.0, f64::max);
     let max_lag = path
         .iter()
-        .map(|(_, p, m)| image_distance(p, m))
+        .map(|r| image_distance(&r.planned, &r.measured))
         .fold(0.0, f64::max);
-    let half = image_distance(&path[end / 2].1, &goal);
-    let half_from_start = image_distance(&path[end / 2].1, start_planned);
+    let half = image_distance(&path[end / 2].planned, &goal);
+    let half_from_start = image_distance(&path[end / 2].planned, start_planned);
     eprintln!(
         "{task:?}: start {start_to_goal:.1} px from the goal, planned-measured {begin_gap:.3} px \
          at the start, {max_lag:.3} px at most; step {max_step:.3} px; half-way {half:.1} px (goal) \
@@ -211,10 +218,10 @@ fn check_planned(task: StereoTaskKind, spec: &GoalSpec, out: &Run) {
         // A straight 3D path projects to a straight image path run once: every set-point
         // gets closer to its goal cycle by cycle.
         for w in path.windows(2) {
-            for i in 0..goal.len() {
+            for (i, g) in goal.iter().enumerate() {
                 let (a, b) = (
-                    px_distance(&w[0].1[i], &goal[i]),
-                    px_distance(&w[1].1[i], &goal[i]),
+                    px_distance(&w[0].planned[i], g),
+                    px_distance(&w[1].planned[i], g),
                 );
                 assert!(b <= a + 1e-9, "{task:?}: point {i} moved away: {a} -> {b}");
             }
