@@ -338,12 +338,16 @@ impl ServoLaw for StereoServo {
     }
 
     /// The path's camera-0 set-point while it runs (Ruf-Horaud Sec. 5: the image trajectory
-    /// the stacked IBVS tracks); `None` before the plan and once the path has ended, when
-    /// the goal images are tracked.
+    /// the stacked IBVS tracks); `None` (the goal) once the path has ended. NaN while no
+    /// set-point exists (calibration moves, planning, a failure): a plot then shows no jump
+    /// from the goal to the path's start.
     fn planned_point(&self, i: usize) -> Option<Vector2<f64>> {
         let sp = &*self.setpoints;
-        let running = matches!(self.phase, StereoPhase::Tracking { .. }) && !sp.finished;
-        (running && i < sp.n.min(self.n)).then(|| sp.left[i])
+        match self.phase {
+            StereoPhase::Tracking { .. } if sp.finished => None,
+            StereoPhase::Tracking { .. } if i < sp.n.min(self.n) => Some(sp.left[i]),
+            _ => Some(Vector2::repeat(f64::NAN)),
+        }
     }
 
     fn step_stereo(

@@ -57,7 +57,8 @@ pub trait ServoLaw: Send {
 
     /// Set-point `i` of the last step (normalised, the first camera's) when the law tracks
     /// set-points that differ from the goal: a plan's s*(t), a stereo path's camera-0 image.
-    /// `None` = the goal is tracked. Read after every step to fill the telemetry record.
+    /// `None` = the goal is tracked; NaN = no set-point at all (a stereo calibration). Read
+    /// after every step to fill the telemetry record.
     fn planned_point(&self, _i: usize) -> Option<Vector2<f64>> {
         None
     }

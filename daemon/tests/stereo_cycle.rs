@@ -154,7 +154,7 @@ fn image_distance(a: &[[f64; 2]], b: &[[f64; 2]]) -> f64 {
 }
 
 /// The telemetry's `planned` points of camera 0 (what the record of each cycle says is tracked):
-/// the goal before the plan exists; during the path (4 s) the path's set-points, starting at
+/// none (NaN) before the plan exists; during the path (4 s) the path's set-points, starting at
 /// the image the rig sees, moving continuously and followed by the measured points; exactly the
 /// goal from the path's end on, with no jump there.
 fn check_planned(task: StereoTaskKind, spec: &GoalSpec, out: &Run) {
@@ -164,8 +164,14 @@ fn check_planned(task: StereoTaskKind, spec: &GoalSpec, out: &Run) {
         .iter()
         .position(|r| r.status == ScrewStatus::Ok)
         .expect("the task tracked");
+    // No set-point exists while the rig calibrates and the plan is made.
     for r in &out.recorded[..first] {
-        assert_eq!(r.planned, goal, "{task:?}: {:?} before tracking", r.status);
+        let none = r.planned.iter().flatten().all(|c| c.is_nan());
+        assert!(
+            none,
+            "{task:?}: {:?} before tracking: {:?}",
+            r.status, r.planned
+        );
     }
     let tracked = &out.recorded[first..];
     // The path ends where the record first shows the goal itself; from then on it stays.

@@ -107,7 +107,8 @@ pub struct TelemetryRecord {
     pub ids: [u32; TELEMETRY_MAX_POINTS],
     /// The measured image points (pixels) of the frame used.
     pub measured: [[f64; 2]; TELEMETRY_MAX_POINTS],
-    /// The set-points s*(t) of this cycle (the planned trajectory, or the goal without planner).
+    /// The set-points s*(t) of this cycle (the planned trajectory, or the goal without planner;
+    /// NaN while none is tracked, e.g. a stereo task's calibration).
     pub planned: [[f64; 2]; TELEMETRY_MAX_POINTS],
 }
 
