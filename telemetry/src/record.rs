@@ -107,7 +107,8 @@ pub struct TelemetryRecord {
     pub ids: [u32; TELEMETRY_MAX_POINTS],
     /// The measured image points (pixels) of the frame used.
     pub measured: [[f64; 2]; TELEMETRY_MAX_POINTS],
-    /// The set-points s*(t) of this cycle (the planned trajectory, or the goal without planner).
+    /// The set-points s*(t) of this cycle (the planned trajectory, or the goal without planner;
+    /// NaN while none is tracked, e.g. a stereo task's calibration).
     pub planned: [[f64; 2]; TELEMETRY_MAX_POINTS],
 }
 
@@ -195,6 +196,9 @@ pub struct StatusRecord {
     pub deadline_misses: u64,
     pub over_budget: u64,
     pub frames_skipped: u64,
+    /// Frame mode: gaps of the frame stream (the source late or silent for more than a
+    /// period), counted apart from the daemon's own deadline misses.
+    pub frame_gaps: u64,
     /// Telemetry records the servo thread could not hand over (channel full).
     pub records_dropped: u64,
     /// Heap allocations counted on the servo thread inside cycles (should stay 0).
