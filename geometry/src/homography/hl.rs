@@ -110,14 +110,7 @@ pub fn estimate(
     current: &[Vector2<f64>],
     reference_points: Option<[usize; 3]>,
 ) -> Result<HomographyEstimate> {
-    estimate_with(
-        desired,
-        current,
-        reference_points,
-        None,
-        TripleSet::Bounded,
-        Solver::Fast,
-    )
+    estimate_with_noise(desired, current, reference_points, None)
 }
 
 /// [`estimate`] with the standard deviation of the image noise (normalised units), when
