@@ -77,6 +77,27 @@ fn bench_json_carries_every_figure() {
     // Frame mode counts the source's stream gaps apart from the daemon's misses.
     assert!(v["frame_gaps"].is_u64(), "{}", v["frame_gaps"]);
     assert_eq!(v["modes"]["clock"]["frame_gaps"].as_u64(), Some(0));
+    // Frame mode splits every miss into one a stall of the servo thread explains or not.
+    let (misses, in_stalls, outside) = (
+        v["deadline_misses"].as_u64().unwrap(),
+        v["deadline_misses_in_stalls"].as_u64(),
+        v["deadline_misses_outside_stalls"].as_u64(),
+    );
+    assert_eq!(
+        in_stalls.zip(outside).map(|(a, b)| a + b),
+        Some(misses),
+        "{v}"
+    );
+    assert!(v["stall_max_us"].as_f64().is_some_and(|x| x >= 0.0));
+    assert!(v["late_answers_in_source_stalls"].is_u64());
+    assert_distribution(&v["modes"]["frame-event"], "source_publish_delay_us");
+    // The bare loop's cycles late past the budget include those late past a period (the
+    // budget is at most the period).
+    let over_budget = v["bare_loop_late_over_budget"].as_u64().unwrap();
+    assert!(
+        over_budget >= v["bare_loop_deadline_misses"].as_u64().unwrap(),
+        "{v}"
+    );
     assert!(
         v["allocations_per_cycle"].is_number(),
         "{}",

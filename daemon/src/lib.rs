@@ -19,6 +19,7 @@ pub mod rate;
 pub mod rt;
 pub mod runtime;
 pub mod servo_io;
+pub mod stall;
 pub mod stats;
 pub mod stereo;
 pub mod stereo_task;

@@ -130,7 +130,13 @@ fn bare_loop(cfg: &Config, seconds: f64, json: bool) -> ExitCode {
     };
     let spin = report.spin_allowed();
     let spin_ns = (cfg.schedule.spin_us * 1e3) as u64;
-    let result = match rate::bare_loop(cfg.schedule.rate_hz, spin_ns, spin, seconds) {
+    let result = match rate::bare_loop(
+        cfg.schedule.rate_hz,
+        spin_ns,
+        spin,
+        seconds,
+        cfg.budget_ns(),
+    ) {
         Ok(r) => r,
         Err(e) => {
             eprintln!("viservo-daemon: {e}");
@@ -148,8 +154,14 @@ fn bare_loop(cfg: &Config, seconds: f64, json: bool) -> ExitCode {
     } else {
         let l = &result.lateness_us;
         println!(
-            "bare loop {} Hz for {} s (spin {}): {} cycles, {} deadline misses",
-            result.rate_hz, result.seconds, result.spin, result.cycles, result.deadline_misses
+            "bare loop {} Hz for {} s (spin {}): {} cycles, {} late > 1 period (deadline misses), {} late > the {} us budget",
+            result.rate_hz,
+            result.seconds,
+            result.spin,
+            result.cycles,
+            result.deadline_misses,
+            result.late_over_budget,
+            result.budget_us
         );
         println!(
             "lateness us: p50 {:.1}  p90 {:.1}  p99 {:.1}  p99.9 {:.1}  max {:.1}  (n = {})",

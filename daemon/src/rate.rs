@@ -115,24 +115,32 @@ pub struct BareLoopReport {
     pub seconds: f64,
     pub spin: bool,
     pub cycles: u64,
-    /// Cycles that started more than one period late, plus skipped deadlines.
+    /// Cycles that started more than one period late, plus skipped deadlines (clock mode's
+    /// miss).
     pub deadline_misses: u64,
+    /// The budget the next count uses (frame mode's miss threshold), us.
+    pub budget_us: f64,
+    /// Cycles that started more than the budget late, plus skipped deadlines: the machine's
+    /// own late wake-ups at the threshold frame mode counts a miss at.
+    pub late_over_budget: u64,
     pub lateness_us: Percentiles,
 }
 
-/// Runs the limiter with no work for `seconds` and measures each wake-up's lateness.
+/// Runs the limiter with no work for `seconds` and measures each wake-up's lateness, counting
+/// late cycles past a period and past `budget_ns`.
 pub fn bare_loop(
     rate_hz: f64,
     spin_ns: u64,
     spin: bool,
     seconds: f64,
+    budget_ns: u64,
 ) -> Result<BareLoopReport, hdrhistogram::CreationError> {
     let period_ns = (1e9 / rate_hz).round() as u64;
     let mut hist = hdrhistogram::Histogram::<u64>::new_with_bounds(1, 10_000_000_000, 3)?;
     let start = monotonic_ns();
     let end = start + (seconds * 1e9) as u64;
     let mut limiter = RateLimiter::new(period_ns, spin_ns, spin, start);
-    let (mut cycles, mut misses) = (0u64, 0u64);
+    let (mut cycles, mut misses, mut over_budget) = (0u64, 0u64, 0u64);
     loop {
         let tick = limiter.wait();
         if tick.start_ns >= end {
@@ -141,6 +149,7 @@ pub fn bare_loop(
         cycles += 1;
         let late = tick.lateness_ns();
         misses += tick.skipped_deadlines + u64::from(late > period_ns);
+        over_budget += tick.skipped_deadlines + u64::from(late > budget_ns);
         hist.saturating_record(late.max(1));
     }
     Ok(BareLoopReport {
@@ -149,6 +158,8 @@ pub fn bare_loop(
         spin,
         cycles,
         deadline_misses: misses,
+        budget_us: budget_ns as f64 / 1e3,
+        late_over_budget: over_budget,
         lateness_us: Percentiles::from_histogram_ns(&hist),
     })
 }

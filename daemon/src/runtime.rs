@@ -25,7 +25,8 @@ use crate::library::{Library, LibraryError};
 use crate::rate::RateLimiter;
 use crate::rt::{self, RtError, RtReport};
 use crate::servo_io::ServoIo;
-use crate::stats::{frame_mode_misses, Shared};
+use crate::stall::{self, StallLog, WaitProbe};
+use crate::stats::Shared;
 use crate::task::{Task, TaskDefaults};
 
 #[derive(Debug, Error)]
@@ -280,6 +281,9 @@ fn servo_thread(
     let frame_wait_ns = period_ns + period_ns / 2;
     let spin_ns = (cfg.schedule.spin_us * 1e3) as u64;
     let mut final_until_ns = 0u64;
+    // Frame mode: the servo thread's recent off-CPU intervals, each miss's attribution.
+    let mut stalls = StallLog::new();
+    let mut prev_end_ns = 0u64;
 
     loop {
         let shutting_down = stop.load(Relaxed);
@@ -307,6 +311,8 @@ fn servo_thread(
             }
         }
 
+        let mut probe = WaitProbe::new(0);
+        let mut cpu_start_ns = 0;
         let (deadline_ns, cycle_start_ns) = match (&cfg.schedule.mode, &wait) {
             (Mode::Clock, _) => {
                 let tick = limiter.wait();
@@ -322,7 +328,13 @@ fn servo_thread(
                     // The final zero screws go out at the nominal rate, not back to back.
                     crate::rate::sleep_until(monotonic_ns() + period_ns);
                 }
+                // The thread's CPU clock before the wall clock, so the CPU time measured
+                // covers the whole wall time (a 1.5 us syscall, off the frame's critical path
+                // unless the frame is already there).
+                cpu_start_ns = stall::thread_cpu_ns();
                 let start = monotonic_ns();
+                stall::between_cycles(&mut stalls, prev_end_ns, start);
+                probe = WaitProbe::new(start);
                 let until = start + frame_wait_ns;
                 if matches!(w, FrameWait::BusyPoll) && frame.capture_ns != 0 && !shutting_down {
                     // Sleep, then spin: the next frame is not due before the held one's capture
@@ -332,18 +344,23 @@ fn servo_thread(
                     // time slices on a loaded machine.
                     let wake_at = (frame.capture_ns + period_ns).saturating_sub(spin_ns);
                     if wake_at > start {
-                        crate::rate::sleep_until(wake_at.min(until));
+                        let target = wake_at.min(until);
+                        crate::rate::sleep_until(target);
+                        probe.woke(&mut stalls, target, monotonic_ns());
                     }
                 }
                 let mut got = false;
                 while !got && !stop.load(Relaxed) {
                     got = subscriber.has_samples().unwrap_or(false);
                     let now = monotonic_ns();
+                    probe.spun(&mut stalls, now);
                     if got || now >= until {
                         break;
                     }
                     if let FrameWait::Event(listener) = w {
                         let _ = listener.timed_wait(|_| {}, Duration::from_nanos(until - now));
+                        // Woken by the frame's event, the thread should run at once.
+                        probe.woke(&mut stalls, now, monotonic_ns());
                     } else {
                         std::hint::spin_loop();
                     }
@@ -352,15 +369,17 @@ fn servo_thread(
                     shared.frame_gaps.fetch_add(1, Relaxed);
                 }
                 let now = monotonic_ns();
+                probe.spun(&mut stalls, now);
                 (now, now)
             }
         };
 
         alloc_count::set_in_region(true);
         // The stereo rig's other camera is read by stereo tasks only.
-        let n_new = io.receive_newest(camera_id, &mut frame, |other| {
+        let received = io.receive_newest(camera_id, &mut frame, |other| {
             cycle.observe_second(other, monotonic_ns())
         });
+        let n_new = received.new_frames;
         let receive_ns = monotonic_ns();
         let deadline_ns = if cfg.schedule.mode == Mode::Frame && n_new > 0 && frame.publish_ns != 0
         {
@@ -379,6 +398,14 @@ fn servo_thread(
         screw.publish_ns = monotonic_ns();
         io.publish(&screw);
         alloc_count::set_in_region(false);
+        let frame_cycle = cfg.schedule.mode == Mode::Frame && !shutting_down;
+        if frame_cycle {
+            // The wall clock before the CPU clock: the CPU time covers the wall time.
+            let end_ns = monotonic_ns();
+            let cpu_ns = stall::thread_cpu_ns().saturating_sub(cpu_start_ns);
+            probe.finish(&mut stalls, cycle_start_ns, end_ns, cpu_ns);
+            prev_end_ns = end_ns;
+        }
 
         record.times.publish_ns = screw.publish_ns;
         let latency = screw.publish_ns.saturating_sub(receive_ns);
@@ -391,12 +418,27 @@ fn servo_thread(
         if latency > budget_ns {
             shared.over_budget.fetch_add(1, Relaxed);
         }
-        if cfg.schedule.mode == Mode::Frame && !shutting_down {
-            // The frame's deadline: answered within the budget of its publication, none skipped.
-            let misses = frame_mode_misses(n_new, frame.publish_ns, screw.publish_ns, budget_ns);
-            if misses > 0 {
-                shared.deadline_misses.fetch_add(misses, Relaxed);
+        if frame_cycle {
+            // The frame's deadline: answered within the budget of its publication, none
+            // skipped; each miss attributed to the thread's stalls or not.
+            let split = stall::split_frame_misses(
+                n_new,
+                received.oldest_publish_ns,
+                frame.publish_ns,
+                screw.publish_ns,
+                budget_ns,
+                &stalls,
+            );
+            if split.misses > 0 {
+                shared.deadline_misses.fetch_add(split.misses, Relaxed);
+                shared
+                    .deadline_misses_in_stalls
+                    .fetch_add(split.in_stalls, Relaxed);
+                shared
+                    .deadline_misses_outside_stalls
+                    .fetch_add(split.misses - split.in_stalls, Relaxed);
             }
+            shared.stall_max_ns.fetch_max(split.stall_ns, Relaxed);
         }
         shared.latency_max_ns.fetch_max(latency, Relaxed);
         shared.lateness_max_ns.fetch_max(lateness, Relaxed);

@@ -14,6 +14,15 @@ use iceoryx2::prelude::ipc;
 use viservo_protocol::services::{self, ScrewWriter};
 use viservo_protocol::{FeatureFrame, ProtocolError, ServiceNames, VelocityScrew};
 
+/// What one [`ServoIo::receive_newest`] drained.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Received {
+    /// Frames of the servo camera (all but the newest were superseded unanswered).
+    pub new_frames: u64,
+    /// Publish stamp of the oldest of them (0 when none, or unstamped).
+    pub oldest_publish_ns: u64,
+}
+
 /// The servo thread's ports (iceoryx2 ipc ports are not `Send`: build them on that thread).
 pub struct ServoIo {
     pub frames: Subscriber<ipc::Service, FeatureFrame, ()>,
@@ -51,24 +60,28 @@ impl ServoIo {
 
     /// Drains the subscriber; `frame` becomes the newest frame of `camera_id`, and every
     /// frame of another camera (the stereo rig's second one) goes to `other`. Returns how many
-    /// frames of `camera_id` arrived.
+    /// frames of `camera_id` arrived and the oldest one's publish stamp (a superseded frame's
+    /// miss is attributed from it, `crate::stall`).
     #[inline]
     pub fn receive_newest(
         &self,
         camera_id: u32,
         frame: &mut FeatureFrame,
         mut other: impl FnMut(&FeatureFrame),
-    ) -> u64 {
-        let mut n_new = 0u64;
+    ) -> Received {
+        let mut got = Received::default();
         while let Ok(Some(sample)) = self.frames.receive() {
             if sample.camera_id == camera_id {
+                if got.new_frames == 0 {
+                    got.oldest_publish_ns = sample.publish_ns;
+                }
                 *frame = *sample;
-                n_new += 1;
+                got.new_frames += 1;
             } else {
                 other(&sample);
             }
         }
-        n_new
+        got
     }
 
     /// Publishes the screw and wakes the readers sleeping on the screw event (a failed

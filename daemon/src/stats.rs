@@ -11,6 +11,11 @@ pub struct Shared {
     pub deadline_misses: AtomicU64,
     /// Frame mode: waits of 1.5 periods that saw no frame (the source's gaps, not misses).
     pub frame_gaps: AtomicU64,
+    /// Frame mode: misses a stall of the servo thread explains, and the others
+    /// (`crate::stall`); the longest stall of a cycle's frame.
+    pub deadline_misses_in_stalls: AtomicU64,
+    pub deadline_misses_outside_stalls: AtomicU64,
+    pub stall_max_ns: AtomicU64,
     pub over_budget: AtomicU64,
     pub frames_received: AtomicU64,
     pub frames_skipped: AtomicU64,
@@ -46,6 +51,9 @@ impl Shared {
             cycles: self.cycles.load(Relaxed),
             deadline_misses: self.deadline_misses.load(Relaxed),
             frame_gaps: self.frame_gaps.load(Relaxed),
+            deadline_misses_in_stalls: self.deadline_misses_in_stalls.load(Relaxed),
+            deadline_misses_outside_stalls: self.deadline_misses_outside_stalls.load(Relaxed),
+            stall_max_ns: self.stall_max_ns.load(Relaxed),
             over_budget: self.over_budget.load(Relaxed),
             frames_received: self.frames_received.load(Relaxed),
             frames_skipped: self.frames_skipped.load(Relaxed),

@@ -198,7 +198,8 @@ fn stereo_task_cycles_allocate_nothing() {
 /// The servo thread's whole counted region over real iceoryx2 ports: frame receive (the
 /// runtime's `ServoIo::receive_newest`), the 2.5D cycle, and the screw publish with its
 /// wake-up (`ServoIo::publish`, the screw blackboard) allocate nothing, and every screw
-/// reaches a reader with the frame it answers.
+/// reaches a reader with the frame it answers. The frame-mode stall accounting (the CPU
+/// clock, the wait probe, the miss split) runs inside the region too.
 #[test]
 fn cycles_with_the_ipc_receive_and_publish_allocate_nothing() {
     use iceoryx2::prelude::ipc;
@@ -232,13 +233,19 @@ fn cycles_with_the_ipc_receive_and_publish_allocate_nothing() {
         TelemetryRecord::EMPTY,
     );
     let mut moving = 0;
+    let mut stalls = viservo_daemon::stall::StallLog::new();
     let before = on_this_thread();
     for k in 1..=3000u64 {
         let now = monotonic_ns();
         // The sender's side (the sim's), outside the counted region.
         frame_pub.send_copy(render(&cam, &pose, k, now)).unwrap();
         counted(|| {
-            let n_new = io.receive_newest(0, &mut held, |_| {});
+            use viservo_daemon::stall::{self, WaitProbe};
+            let cpu_start = stall::thread_cpu_ns();
+            let mut probe = WaitProbe::new(monotonic_ns());
+            probe.spun(&mut stalls, monotonic_ns());
+            let received = io.receive_newest(0, &mut held, |_| {});
+            let n_new = received.new_frames;
             let t = monotonic_ns();
             let input = CycleInput {
                 deadline_ns: t,
@@ -251,6 +258,17 @@ fn cycles_with_the_ipc_receive_and_publish_allocate_nothing() {
             screw.sequence = k;
             screw.publish_ns = monotonic_ns();
             io.publish(&screw);
+            let end = monotonic_ns();
+            probe.finish(&mut stalls, t, end, stall::thread_cpu_ns() - cpu_start);
+            let split = stall::split_frame_misses(
+                n_new,
+                received.oldest_publish_ns,
+                held.publish_ns,
+                screw.publish_ns,
+                500_000,
+                &stalls,
+            );
+            std::hint::black_box(split);
         });
         let got = reader.next_new().expect("every screw is new to the reader");
         assert_eq!((got.sequence, got.frame_sequence), (k, k));

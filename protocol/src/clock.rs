@@ -3,13 +3,24 @@
 
 /// Nanoseconds of CLOCK_MONOTONIC. Allocation-free and lock-free (a vDSO call on Linux).
 pub fn monotonic_ns() -> u64 {
+    read_clock(libc::CLOCK_MONOTONIC)
+}
+
+/// CPU time of the calling thread, ns (CLOCK_THREAD_CPUTIME_ID). Allocation-free and
+/// lock-free, but a syscall (about 1.5 us on the 2-vCPU VM; CLOCK_MONOTONIC: 40 ns).
+pub fn thread_cpu_ns() -> u64 {
+    read_clock(libc::CLOCK_THREAD_CPUTIME_ID)
+}
+
+fn read_clock(id: libc::clockid_t) -> u64 {
     let mut ts = libc::timespec {
         tv_sec: 0,
         tv_nsec: 0,
     };
-    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux,
-    // so the call cannot fail (its return value is 0).
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    // SAFETY: `ts` is a valid, writable timespec; both clocks read here always exist on
+    // Linux (the calling thread's CPU clock included), so the call cannot fail (its return
+    // value is 0).
+    unsafe { libc::clock_gettime(id, &mut ts) };
     (ts.tv_sec as u64) * 1_000_000_000 + ts.tv_nsec as u64
 }
 

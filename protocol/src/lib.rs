@@ -26,7 +26,7 @@ pub mod sim;
 pub mod status;
 pub mod text;
 
-pub use clock::{monotonic_ns, sleep_until};
+pub use clock::{monotonic_ns, sleep_until, thread_cpu_ns};
 pub use error::ProtocolError;
 pub use frame::{FeatureFrame, FeaturePoint};
 pub use goal::{
@@ -44,7 +44,9 @@ pub use status::{CycleStats, DaemonState, DaemonStatus, ScheduleMode};
 /// rejects (or reports) a payload whose version differs.
 /// 2: goals carry the second camera's image and the stereo options (`GoalSpec::goal_second`,
 /// `GoalSpec::stereo`), and the screw statuses `Calibrating` / `Planning`.
-pub const PROTOCOL_VERSION: u32 = 2;
+/// 3: the status' cycle statistics attribute frame-mode misses to the servo thread's stalls
+/// (`CycleStats::deadline_misses_in_stalls`, `_outside_stalls`, `stall_max_ns`).
+pub const PROTOCOL_VERSION: u32 = 3;
 /// Feature points per frame and per goal image.
 pub const MAX_FRAME_POINTS: usize = 64;
 /// Relay (intermediate) images a goal may carry.

@@ -109,6 +109,16 @@ pub struct CycleStats {
     /// Frame mode: waits of 1.5 frame periods that saw no frame, i.e. gaps in the source's
     /// stream (its own lateness), not the daemon's misses. 0 in clock mode.
     pub frame_gaps: u64,
+    /// Frame mode: deadline misses whose frame's stall (the time the servo thread was kept
+    /// off its CPU between the frame's publication and the screw's: a late wake-up, a gap of
+    /// its spin, wall minus thread CPU time) is at least the miss's lateness past the
+    /// deadline: without the stall the frame would have been answered in time. 0 in clock
+    /// mode.
+    pub deadline_misses_in_stalls: u64,
+    /// Frame mode: the other deadline misses (`deadline_misses` minus the ones in stalls).
+    pub deadline_misses_outside_stalls: u64,
+    /// Frame mode: the longest stall of a cycle's frame since the daemon started, ns.
+    pub stall_max_ns: u64,
 }
 
 /// The daemon's periodic status.

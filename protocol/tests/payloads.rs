@@ -22,7 +22,7 @@ fn payload_sizes_and_alignments_are_fixed() {
             + METADATA_LEN
     );
     assert_eq!(size_of::<StereoOptions>(), 4 * 4 + 3 * 8);
-    assert_eq!(size_of::<CycleStats>(), 16 * 8);
+    assert_eq!(size_of::<CycleStats>(), 19 * 8);
     assert_eq!(
         size_of::<DaemonStatus>(),
         6 * 4 + 6 * 8 + 2 * 8 + size_of::<CycleStats>()

@@ -72,6 +72,9 @@ pub fn to_json(s: &DaemonStatus) -> serde_json::Value {
         "cycles": st.cycles,
         "deadline_misses": st.deadline_misses,
         "frame_gaps": st.frame_gaps,
+        "deadline_misses_in_stalls": st.deadline_misses_in_stalls,
+        "deadline_misses_outside_stalls": st.deadline_misses_outside_stalls,
+        "stall_max_us": st.stall_max_ns as f64 * 1e-3,
         "over_budget": st.over_budget,
         "frames_received": st.frames_received,
         "frames_skipped": st.frames_skipped,
@@ -117,9 +120,12 @@ fn print_text(s: &DaemonStatus) {
         j["last_fault"].as_str().unwrap_or("?")
     );
     println!(
-        "  cycles {}  deadline misses {}  frame gaps {}  over budget {}  frames {} (skipped {}, invalid {})  stale cycles {}  allocations in cycles {} ({:.3} per cycle)",
+        "  cycles {}  deadline misses {} ({} in stalls, {} outside; max stall {:.1} us)  frame gaps {}  over budget {}  frames {} (skipped {}, invalid {})  stale cycles {}  allocations in cycles {} ({:.3} per cycle)",
         st.cycles,
         st.deadline_misses,
+        st.deadline_misses_in_stalls,
+        st.deadline_misses_outside_stalls,
+        st.stall_max_ns as f64 * 1e-3,
         st.frame_gaps,
         st.over_budget,
         st.frames_received,

@@ -8,12 +8,17 @@
 //! CLOCK_MONOTONIC stamps the payloads carry (frame publish -> screw receive, the daemon's
 //! stage breakdown, the cycle period), then sleeps to its next deadline; it hands its
 //! histograms to this process, which only sleeps, reads the daemon's status (deadline misses,
-//! skipped frames, allocations per cycle) and samples the daemon's RSS. Then the same payloads
+//! split into those the servo thread's own stalls explain and the rest, skipped frames,
+//! allocations per cycle) and samples the daemon's RSS. Then the same payloads
 //! ping-pong over the same transports (frame pub-sub, screw board) with an echo process doing
 //! no work, in the same placement (the pinging side sleeps between pings, only the echo
 //! spins): the raw round trip, busy-poll and event. And the daemon's rate limiter runs alone
 //! (`viservo-daemon --bare-loop`), so the daemon's figures are ratios to the transport and
-//! to the machine. Speed is measured and reported here, never asserted in a test.
+//! to the machine; its late cycles are counted past a period (clock mode's miss) and past the
+//! budget (frame mode's threshold), to compare with the daemon's misses outside stalls. The
+//! source also times its own publish (stamp -> sent and notified): a late answer that delay
+//! explains is the source's stall, not the daemon's. Speed is measured and reported here,
+//! never asserted in a test.
 
 pub(super) mod measure;
 mod procs;
@@ -215,6 +220,11 @@ fn check_args(args: &Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The daemon's budget in the bench (frame mode's deadline past a frame's publication), us.
+fn budget_us(args: &Args) -> f64 {
+    (1e6 / args.rate * 0.5).min(500.0)
+}
+
 /// The daemon configuration of one mode (written into the run's directory).
 fn daemon_config(args: &Args, mode: Mode, prefix: &str, dir: &Path) -> String {
     let (sched, wake) = mode.config();
@@ -261,7 +271,7 @@ dir = "{telemetry}"
 path = "{library}"
 "#,
         rate = args.rate,
-        budget = (period_us * 0.5).min(500.0),
+        budget = budget_us(args),
         spin = (period_us * 0.1).min(100.0),
         fx = source::FX,
         fy = source::FY,
@@ -375,6 +385,7 @@ fn run_mode(
         .args(["--points", &args.points.to_string()])
         .args(["--seed", &args.seed.to_string()])
         .args(["--wait", wait])
+        .args(["--budget-us", &budget_us(args).to_string()])
         .args(["--window-start-ns", &window_start.to_string()])
         .args(["--seconds", &args.seconds.to_string()])
         .arg("--report")
@@ -659,6 +670,8 @@ fn run_bare_loop(
             count: l["count"].as_u64().unwrap_or(0),
         },
         deadline_misses: v["deadline_misses"].as_u64().unwrap_or(0),
+        late_over_budget: v["late_over_budget"].as_u64().unwrap_or(0),
+        budget_us: v["budget_us"].as_f64().unwrap_or(f64::NAN),
         cycles: v["cycles"].as_u64().unwrap_or(0),
     })
 }

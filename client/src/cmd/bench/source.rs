@@ -85,6 +85,10 @@ pub struct Args {
     /// Span of the window's first and last parts whose compute time is kept apart (s).
     #[arg(long, default_value_t = 60.0)]
     pub edge_seconds: f64,
+    /// The daemon's budget: an answer later than a frame's publication + this is a miss,
+    /// checked against the source's own publish delay (us).
+    #[arg(long, default_value_t = 500.0)]
+    pub budget_us: f64,
     /// Where to write the measurement when the window ends (needs `--wait`).
     #[arg(long)]
     pub report: Option<PathBuf>,
@@ -222,8 +226,11 @@ fn generate(node: &Node<ipc::Service>, names: &ServiceNames, args: &Args) -> any
             .send()
             .context("sending a frame")?;
         notifier.notify().context("notifying the frame event")?;
+        // Stamp -> sent and notified: a stall here delays the frame past its stamp, unseen
+        // by the daemon.
+        let sent_ns = monotonic_ns();
         if let Some(rx) = receiver.as_mut() {
-            rx.answer(&frame)?;
+            rx.answer(&frame, sent_ns)?;
         }
         // Keep the phase; after a stall skip the missed frames instead of bursting.
         let behind = monotonic_ns().saturating_sub(deadline) / period_ns;
@@ -240,6 +247,7 @@ struct Receiver {
     last: Option<VelocityScrew>,
     window: (u64, u64),
     period_ns: u64,
+    budget_ns: u64,
     report: Option<PathBuf>,
 }
 
@@ -270,13 +278,15 @@ impl Receiver {
             last: None,
             window: (start, end),
             period_ns: (1e9 / args.rate).round() as u64,
+            budget_ns: (args.budget_us.max(0.0) * 1e3) as u64,
             report: args.report.clone(),
         })
     }
 
-    /// Waits up to 100 ms for the screw answering `frame`, records it when the frame is in the
-    /// window, and writes the report once the window has ended.
-    fn answer(&mut self, frame: &FeatureFrame) -> anyhow::Result<()> {
+    /// Waits up to 100 ms for the screw answering `frame` (sent and notified at `sent_ns`),
+    /// records it when the frame is in the window, and writes the report once the window has
+    /// ended.
+    fn answer(&mut self, frame: &FeatureFrame, sent_ns: u64) -> anyhow::Result<()> {
         let wait = match &self.listener {
             Some(l) => AnswerWait::Event(l),
             None => AnswerWait::Spin,
@@ -294,8 +304,17 @@ impl Receiver {
             if late > self.period_ns / 2 {
                 self.samples.source_late_frames += 1;
             }
+            let delay = sent_ns.saturating_sub(frame.publish_ns);
+            self.samples.source_publish_delay.record_ns(delay as i64);
             match answer {
                 Some((s, received)) => {
+                    let deadline = frame.publish_ns + self.budget_ns;
+                    if s.frame_sequence == frame.sequence && s.publish_ns > deadline {
+                        self.samples.late_answers += 1;
+                        if delay >= s.publish_ns - deadline {
+                            self.samples.late_answers_in_source_stalls += 1;
+                        }
+                    }
                     self.samples.add(&s, received, self.last.as_ref());
                     self.last = Some(s);
                 }

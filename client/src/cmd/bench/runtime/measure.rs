@@ -60,6 +60,13 @@ pub struct ScrewSamples {
     /// Frames the source published more than half a period after their deadline (a frame-mode
     /// daemon waiting 1.5 periods from its previous cycle counts a miss for such a frame).
     pub source_late_frames: u64,
+    /// The source's own publish: its frame's publish stamp -> sent and notified.
+    pub source_publish_delay: Latency,
+    /// Answers later than the frame's publication + the daemon's budget (frame mode's
+    /// misses as the receiver sees them), and those the source's publish delay explains (at
+    /// least the lateness: the daemon could not see the frame before).
+    pub late_answers: u64,
+    pub late_answers_in_source_stalls: u64,
     /// Publish stamps before which a screw counts in `compute_first`, from which in
     /// `compute_last`.
     first_until_ns: u64,
@@ -91,6 +98,9 @@ impl ScrewSamples {
             answers_timed_out: 0,
             source_lateness: Latency::new()?,
             source_late_frames: 0,
+            source_publish_delay: Latency::new()?,
+            late_answers: 0,
+            late_answers_in_source_stalls: 0,
             first_until_ns,
             last_from_ns,
             by_status: BTreeMap::new(),
@@ -163,6 +173,7 @@ macro_rules! histograms {
             ("frame_age", &$s.frame_age),
             ("cycle_period", &$s.cycle_period),
             ("source_lateness", &$s.source_lateness),
+            ("source_publish_delay", &$s.source_publish_delay),
         ]
     };
 }
@@ -176,6 +187,8 @@ struct Report {
     frames_unanswered: u64,
     answers_timed_out: u64,
     source_late_frames: u64,
+    late_answers: u64,
+    late_answers_in_source_stalls: u64,
     by_status: BTreeMap<String, u64>,
     /// name -> (V2 bytes, negative samples).
     histograms: BTreeMap<String, (Vec<u8>, u64)>,
@@ -195,6 +208,8 @@ impl ScrewSamples {
             frames_unanswered: self.frames_unanswered,
             answers_timed_out: self.answers_timed_out,
             source_late_frames: self.source_late_frames,
+            late_answers: self.late_answers,
+            late_answers_in_source_stalls: self.late_answers_in_source_stalls,
             by_status: self.by_status.clone(),
             histograms,
         };
@@ -216,6 +231,8 @@ impl ScrewSamples {
         out.frames_unanswered = report.frames_unanswered;
         out.answers_timed_out = report.answers_timed_out;
         out.source_late_frames = report.source_late_frames;
+        out.late_answers = report.late_answers;
+        out.late_answers_in_source_stalls = report.late_answers_in_source_stalls;
         out.by_status = report.by_status;
         let mut missing = Vec::new();
         let names: Vec<&str> = histograms!(out).iter().map(|(n, _)| *n).collect();
@@ -238,7 +255,8 @@ impl ScrewSamples {
                 "wake" => out.wake = l,
                 "frame_age" => out.frame_age = l,
                 "cycle_period" => out.cycle_period = l,
-                _ => out.source_lateness = l,
+                "source_lateness" => out.source_lateness = l,
+                _ => out.source_publish_delay = l,
             }
         }
         anyhow::ensure!(

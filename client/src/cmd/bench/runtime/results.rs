@@ -40,6 +40,12 @@ pub struct StatusDelta {
     pub seen: bool,
     pub cycles: u64,
     pub deadline_misses: u64,
+    /// Frame mode: the misses a stall of the servo thread explains, and the others.
+    pub misses_in_stalls: u64,
+    pub misses_outside_stalls: u64,
+    /// Frame mode: the longest stall of a cycle's frame since the daemon started (so the
+    /// warm-up's too), us.
+    pub stall_max_us: f64,
     /// Frame mode: 1.5-period waits with no frame (the source's gaps, not the daemon's misses).
     pub frame_gaps: u64,
     pub over_budget: u64,
@@ -62,6 +68,13 @@ impl StatusDelta {
             seen: true,
             cycles: y.cycles.saturating_sub(x.cycles),
             deadline_misses: y.deadline_misses.saturating_sub(x.deadline_misses),
+            misses_in_stalls: y
+                .deadline_misses_in_stalls
+                .saturating_sub(x.deadline_misses_in_stalls),
+            misses_outside_stalls: y
+                .deadline_misses_outside_stalls
+                .saturating_sub(x.deadline_misses_outside_stalls),
+            stall_max_us: y.stall_max_ns as f64 / 1e3,
             frame_gaps: y.frame_gaps.saturating_sub(x.frame_gaps),
             over_budget: y.over_budget.saturating_sub(x.over_budget),
             frames_received: y.frames_received.saturating_sub(x.frames_received),
@@ -90,7 +103,11 @@ impl StatusDelta {
 /// The machine's own loop: `viservo-daemon --bare-loop`.
 pub struct BareLoop {
     pub lateness: Summary,
+    /// Cycles late by more than a period, plus skipped deadlines.
     pub deadline_misses: u64,
+    /// Cycles late by more than the daemon's budget (frame mode's threshold), plus skipped.
+    pub late_over_budget: u64,
+    pub budget_us: f64,
     pub cycles: u64,
 }
 
@@ -111,7 +128,7 @@ fn mode_json(m: &ModeResult, raw_for_mode: &PingPong) -> Value {
     let bound = 2.0 * raw.p99 + compute.p99;
     // The daemon's counters are unknown (null), not zero, when no fresh status arrived.
     let counter = |v: u64| if d.seen { json!(v) } else { Value::Null };
-    json!({
+    let mut v = json!({
         "end_to_end_us": e2e,
         "frame_to_screw_publish_us": s.frame_to_screw_publish.summary(),
         "compute_us": compute,
@@ -152,7 +169,19 @@ fn mode_json(m: &ModeResult, raw_for_mode: &PingPong) -> Value {
         "end_to_end_p99_bound_us": bound,
         "end_to_end_p99_within_bound": e2e.p99 <= bound,
         "daemon_exit": m.daemon_exit,
-    })
+    });
+    // Apart from the object above (json!'s recursion limit): the misses' attribution.
+    v["deadline_misses_in_stalls"] = counter(d.misses_in_stalls);
+    v["deadline_misses_outside_stalls"] = counter(d.misses_outside_stalls);
+    v["stall_max_us"] = if d.seen {
+        json!(d.stall_max_us)
+    } else {
+        Value::Null
+    };
+    v["source_publish_delay_us"] = json!(s.source_publish_delay.summary());
+    v["late_answers_seen_by_source"] = json!(s.late_answers);
+    v["late_answers_in_source_stalls"] = json!(s.late_answers_in_source_stalls);
+    v
 }
 
 /// The transport baseline a mode compares to: the event round trip for the event mode, the
@@ -193,7 +222,7 @@ pub fn build_json(
         .map(|m| m.lateness)
         .unwrap_or(lat);
     let (cpus, load) = machine();
-    json!({
+    let mut v = json!({
         "config": {
             "rate_hz": args.rate, "seconds": args.seconds, "baseline_seconds": args.baseline_seconds(),
             "source_wait": format!("{:?}", args.source_wait).to_lowercase(), "points": args.points,
@@ -206,6 +235,9 @@ pub fn build_json(
         "compute_us": main_json["compute_us"],
         "daemon_lateness_us": lat,
         "deadline_misses": main_json["deadline_misses"],
+        "deadline_misses_in_stalls": main_json["deadline_misses_in_stalls"],
+        "deadline_misses_outside_stalls": main_json["deadline_misses_outside_stalls"],
+        "stall_max_us": main_json["stall_max_us"],
         "frame_gaps": main_json["frame_gaps"],
         "source_frames_late_over_half_period": main_json["source_frames_late_over_half_period"],
         "frames_skipped": main_json["frames_skipped"],
@@ -220,10 +252,15 @@ pub fn build_json(
         "raw_rtt_event_lost": raw_event.lost,
         "bare_loop_lateness_us": bare.lateness,
         "bare_loop_deadline_misses": bare.deadline_misses,
+        "bare_loop_late_over_budget": bare.late_over_budget,
+        "bare_loop_budget_us": bare.budget_us,
         "bare_loop_cycles": bare.cycles,
         "clock_lateness_p99_over_bare_loop_p99": ratio(clock_lat.p99, bare.lateness.p99),
         "modes": per_mode,
-    })
+    });
+    // Apart from the object above (json!'s recursion limit).
+    v["late_answers_in_source_stalls"] = main_json["late_answers_in_source_stalls"].clone();
+    v
 }
 
 /// Online CPUs and the 1-minute load average (the bench shares the machine; say how busy).
@@ -277,8 +314,13 @@ pub fn print_tables(
     )?;
     writeln!(
         o,
-        "  raw pongs lost: busy {} event {}; bare loop: {} cycles, {} deadline misses",
-        raw_busy.lost, raw_event.lost, bare.cycles, bare.deadline_misses
+        "  raw pongs lost: busy {} event {}; bare loop: {} cycles, {} late > 1 period (deadline misses), {} late > the {} us budget",
+        raw_busy.lost,
+        raw_event.lost,
+        bare.cycles,
+        bare.deadline_misses,
+        bare.late_over_budget,
+        bare.budget_us
     )?;
     for m in modes {
         let s = &m.samples;
@@ -333,6 +375,10 @@ pub fn print_tables(
                 label: "source lateness (deadline -> pub)",
                 summary: s.source_lateness.summary(),
             },
+            Row {
+                label: "source publish (stamp -> sent)",
+                summary: s.source_publish_delay.summary(),
+            },
         ];
         if m.mode == Mode::Clock {
             rows.push(Row {
@@ -362,6 +408,18 @@ pub fn print_tables(
                 "  status over the window: cycles {}, deadline misses {}, frame gaps {}, over budget {}, frames skipped {}, allocations/cycle {:.3}",
                 d.cycles, d.deadline_misses, d.frame_gaps, d.over_budget, d.frames_skipped, d.allocations_per_cycle()
             )?;
+            if m.mode != Mode::Clock {
+                writeln!(
+                    o,
+                    "  deadline misses in the servo thread's stalls {}, outside stalls {}; longest stall of a frame {:.1} us (since the daemon started)",
+                    d.misses_in_stalls, d.misses_outside_stalls, d.stall_max_us
+                )?;
+                writeln!(
+                    o,
+                    "  answers past the budget seen by the source {}, of which its own publish delay explains {}",
+                    s.late_answers, s.late_answers_in_source_stalls
+                )?;
+            }
         } else {
             writeln!(o, "  no daemon status received: counters unknown")?;
         }
