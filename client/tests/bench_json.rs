@@ -1,6 +1,6 @@
 //! `viservo bench --json` end to end with the real daemon (short, low rate, event wake-up so
-//! nothing spins on the shared machine). Checks that every figure is present and counted,
-//! never how fast anything is.
+//! nothing spins on the shared machine, two rounds so the slices' figures are merged).
+//! Checks that every figure is present and counted, never how fast anything is.
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -52,6 +52,8 @@ fn bench_json_carries_every_figure() {
             "1",
             "--warmup",
             "0.3",
+            "--rounds",
+            "2",
         ])
         .args(["--modes", "frame-event,clock"])
         .arg("--daemon")
@@ -121,6 +123,15 @@ fn bench_json_carries_every_figure() {
     assert_distribution(&v, "compute_first_60s_us");
     assert_distribution(&v, "compute_last_60s_us");
     assert_eq!(v["headline_mode"], "frame-event");
+    // Two rounds: each phase ran twice, every slice's daemon and bare loop counted.
+    assert_eq!(v["config"]["rounds"], 2);
+    assert!(out.join("frame-event-round2/daemon.toml").is_file());
+    assert!(out.join("bare-loop-round2/daemon.toml").is_file());
+    let bare_cycles = v["bare_loop_cycles"].as_u64().unwrap();
+    assert_eq!(
+        v["bare_loop_lateness_us"]["count"].as_u64(),
+        Some(bare_cycles)
+    );
     let clock = &v["modes"]["clock"];
     assert_distribution(clock, "frame_age_us");
     assert_distribution(clock, "cycle_period_us");

@@ -124,6 +124,9 @@ pub struct BareLoopReport {
     /// own late wake-ups at the threshold frame mode counts a miss at.
     pub late_over_budget: u64,
     pub lateness_us: Percentiles,
+    /// The lateness histogram (ns) in hdrhistogram's V2 format, so slices of a run can be
+    /// merged (`viservo bench --rounds`).
+    pub lateness_hdr_v2: Vec<u8>,
 }
 
 /// Runs the limiter with no work for `seconds` and measures each wake-up's lateness, counting
@@ -152,6 +155,17 @@ pub fn bare_loop(
         over_budget += tick.skipped_deadlines + u64::from(late > budget_ns);
         hist.saturating_record(late.max(1));
     }
+    let mut lateness_hdr_v2 = Vec::new();
+    // Serialising into a Vec fails only on a histogram it cannot encode: then no histogram.
+    if hdrhistogram::serialization::Serializer::serialize(
+        &mut hdrhistogram::serialization::V2Serializer::new(),
+        &hist,
+        &mut lateness_hdr_v2,
+    )
+    .is_err()
+    {
+        lateness_hdr_v2.clear();
+    }
     Ok(BareLoopReport {
         rate_hz,
         seconds,
@@ -161,6 +175,7 @@ pub fn bare_loop(
         budget_us: budget_ns as f64 / 1e3,
         late_over_budget: over_budget,
         lateness_us: Percentiles::from_histogram_ns(&hist),
+        lateness_hdr_v2,
     })
 }
 

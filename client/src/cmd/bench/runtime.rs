@@ -17,8 +17,11 @@
 //! to the machine; its late cycles are counted past a period (clock mode's miss) and past the
 //! budget (frame mode's threshold), to compare with the daemon's misses outside stalls. The
 //! source also times its own publish (stamp -> sent and notified): a late answer that delay
-//! explains is the source's stall, not the daemon's. Speed is measured and reported here,
-//! never asserted in a test.
+//! explains is the source's stall, not the daemon's. With `--rounds K` the phases run in K
+//! slices round-robin (each slice its own daemon, source, echo and bare loop, after its own
+//! warm-up), so they see the same machine conditions; distributions and counters are merged
+//! over the slices (the RSS figures and the first/last-60 s split are per slice). Speed is
+//! measured and reported here, never asserted in a test.
 
 pub(super) mod measure;
 mod procs;
@@ -84,7 +87,7 @@ impl Mode {
     }
 }
 
-#[derive(clap::Args, Debug)]
+#[derive(clap::Args, Debug, Clone)]
 // `bench`'s own Args flattens this one: a distinct group id avoids clap's duplicate "Args".
 #[group(id = "bench-runtime")]
 pub struct Args {
@@ -133,6 +136,12 @@ pub struct Args {
     /// a spinning process (it waits out other tasks' time slices), so `event` is the default.
     #[arg(long, value_enum, default_value = "event")]
     pub source_wait: super::source::Wait,
+    /// Run the phases (each mode, the two raw round trips, the bare loop) in this many
+    /// slices, round-robin, so all of them see the same machine conditions; each slice lasts
+    /// 1/K of `--seconds` (`--baseline-seconds`) after its own warm-up, and the figures are
+    /// aggregated over the slices.
+    #[arg(long, default_value_t = 1)]
+    pub rounds: u32,
 }
 
 impl Args {
@@ -157,21 +166,49 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
     let progress = Progress::new();
     let scene = Scene::new(args.points, args.seed);
 
-    let mut modes = Vec::new();
-    for &mode in &args.modes {
-        modes.push(run_mode(
-            &args,
-            mode,
-            &daemon_bin,
-            &me,
-            &work,
-            &scene,
-            &progress,
-        )?);
+    // One slice of every phase per round; a single round is the whole run.
+    let slice = Args {
+        seconds: args.seconds / f64::from(args.rounds),
+        baseline_seconds: Some(args.baseline_seconds() / f64::from(args.rounds)),
+        ..args.clone()
+    };
+    let mut modes: Vec<ModeResult> = Vec::new();
+    let mut baselines: Option<(PingPong, PingPong, BareLoop)> = None;
+    for round in 0..args.rounds {
+        let tag = if args.rounds == 1 {
+            String::new()
+        } else {
+            format!("-round{}", round + 1)
+        };
+        for (k, &mode) in args.modes.iter().enumerate() {
+            let m = run_mode(
+                &slice,
+                mode,
+                &tag,
+                &daemon_bin,
+                &me,
+                &work,
+                &scene,
+                &progress,
+            )?;
+            match modes.get_mut(k) {
+                Some(acc) => acc.merge(m)?,
+                None => modes.push(m),
+            }
+        }
+        let raw_busy = run_ping_pong(&slice, false, &tag, &me, &work, &scene, &progress)?;
+        let raw_event = run_ping_pong(&slice, true, &tag, &me, &work, &scene, &progress)?;
+        let bare = run_bare_loop(&slice, &tag, &daemon_bin, &work, &progress)?;
+        match baselines.as_mut() {
+            Some((b, e, l)) => {
+                b.merge(&raw_busy)?;
+                e.merge(&raw_event)?;
+                l.merge(bare)?;
+            }
+            None => baselines = Some((raw_busy, raw_event, bare)),
+        }
     }
-    let raw_busy = run_ping_pong(&args, false, &me, &work, &scene, &progress)?;
-    let raw_event = run_ping_pong(&args, true, &me, &work, &scene, &progress)?;
-    let bare = run_bare_loop(&args, &daemon_bin, &work, &progress)?;
+    let (raw_busy, raw_event, bare) = baselines.context("no round ran")?;
 
     let summary = build_json(&args, &modes, &raw_busy, &raw_event, &bare);
     if let Some(out) = &args.out {
@@ -216,6 +253,9 @@ fn check_args(args: &Args) -> anyhow::Result<()> {
     }
     if args.modes.is_empty() {
         bail!("--modes names no mode");
+    }
+    if !(1..=100).contains(&args.rounds) {
+        bail!("--rounds must be in 1..=100, got {}", args.rounds);
     }
     Ok(())
 }
@@ -335,21 +375,24 @@ fn latest_status(
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 fn run_mode(
     args: &Args,
     mode: Mode,
+    tag: &str,
     daemon_bin: &Path,
     me: &Path,
     work: &Path,
     scene: &Scene,
     progress: &Progress,
 ) -> anyhow::Result<ModeResult> {
-    let prefix = format!("bench{}-{}", std::process::id(), mode.slug());
-    let dir = work.join(mode.slug());
+    let slug = format!("{}{tag}", mode.slug());
+    let prefix = format!("bench{}-{slug}", std::process::id());
+    let dir = work.join(&slug);
     std::fs::create_dir_all(&dir)?;
     let cfg_path = dir.join("daemon.toml");
     std::fs::write(&cfg_path, daemon_config(args, mode, &prefix, &dir))?;
-    progress.announce(mode.slug());
+    progress.announce(&slug);
 
     let names = ServiceNames::new(&prefix)?;
     let node = services::create_node_with_signals::<ipc::Service>(
@@ -403,7 +446,7 @@ fn run_mode(
     let before = latest_status(&status_sub, 0, Duration::from_millis(500), &mut latest)?;
     // This process only sleeps while the source measures: the progress bar, the RSS sample
     // after 10 s, and a check that both children live.
-    let label = format!("daemon {}", mode.slug());
+    let label = format!("daemon {slug}");
     let rss_at = (window_start + 10_000_000_000).min(window_end);
     let mut rss_after_10s = None;
     let give_up = window_end + 30_000_000_000;
@@ -439,7 +482,7 @@ fn run_mode(
         (Some(a), Some(b)) if b.publish_ns > a.publish_ns => StatusDelta::between(&a, &b),
         _ => StatusDelta::default(),
     };
-    let (lateness, lateness_source) = if mode == Mode::Clock {
+    let (lateness, lateness_source, lateness_hist) = if mode == Mode::Clock {
         let clock = clock_lateness(
             &dir.join("telemetry"),
             window_start,
@@ -452,11 +495,12 @@ fn run_mode(
         if let Some(period) = clock.2 {
             samples.cycle_period = period;
         }
-        (clock.0, clock.1)
+        (clock.0, clock.1, clock.3)
     } else {
         (
             samples.wake.summary(),
             "frame publish -> cycle start (screw stamps)",
+            None,
         )
     };
     if samples.end_to_end.len() == 0 {
@@ -471,6 +515,7 @@ fn run_mode(
         mode,
         samples,
         lateness,
+        lateness_hist,
         lateness_source,
         status_delta,
         daemon_exit: exit.to_string(),
@@ -480,14 +525,14 @@ fn run_mode(
 }
 
 /// Clock-mode lateness: cycle start - deadline of every cycle in the window, from the daemon's
-/// MCAP telemetry (the status' p50/p99/max when no telemetry was written), and the cycle
-/// period between consecutive cycles of that telemetry.
+/// MCAP telemetry (the status' p50/p99/max when no telemetry was written), the cycle
+/// period between consecutive cycles of that telemetry, and the lateness histogram.
 fn clock_lateness(
     dir: &Path,
     start_ns: u64,
     end_ns: u64,
     status: &StatusDelta,
-) -> (Summary, &'static str, Option<Latency>) {
+) -> (Summary, &'static str, Option<Latency>, Option<Latency>) {
     let from_status = || {
         let mut s = Summary::UNMEASURED;
         if status.seen {
@@ -499,6 +544,7 @@ fn clock_lateness(
         (
             s,
             "daemon status (since start; p90/p99.9 not published)",
+            None,
             None,
         )
     };
@@ -531,18 +577,21 @@ fn clock_lateness(
         lat.summary(),
         "cycle start - deadline (daemon telemetry)",
         period,
+        Some(lat),
     )
 }
 
 fn run_ping_pong(
     args: &Args,
     event: bool,
+    tag: &str,
     me: &Path,
     work: &Path,
     scene: &Scene,
     progress: &Progress,
 ) -> anyhow::Result<PingPong> {
     let slug = if event { "raw-event" } else { "raw-busy-poll" };
+    let slug = &format!("{slug}{tag}");
     let prefix = format!("bench{}-{slug}", std::process::id());
     let dir = work.join(slug);
     std::fs::create_dir_all(&dir)?;
@@ -622,13 +671,14 @@ fn frames_subscribers(node: &Node<ipc::Service>, names: &ServiceNames) -> anyhow
 
 fn run_bare_loop(
     args: &Args,
+    tag: &str,
     daemon_bin: &Path,
     work: &Path,
     progress: &Progress,
 ) -> anyhow::Result<BareLoop> {
-    let dir = work.join("bare-loop");
+    let dir = work.join(format!("bare-loop{tag}"));
     std::fs::create_dir_all(&dir)?;
-    let prefix = format!("bench{}-bare", std::process::id());
+    let prefix = format!("bench{}-bare{tag}", std::process::id());
     let cfg_path = dir.join("daemon.toml");
     std::fs::write(&cfg_path, daemon_config(args, Mode::Clock, &prefix, &dir))?;
     progress.announce("bare loop");
@@ -672,6 +722,10 @@ fn run_bare_loop(
         deadline_misses: v["deadline_misses"].as_u64().unwrap_or(0),
         late_over_budget: v["late_over_budget"].as_u64().unwrap_or(0),
         budget_us: v["budget_us"].as_f64().unwrap_or(f64::NAN),
+        lateness_hist: v["lateness_hdr_v2"]
+            .as_array()
+            .and_then(|a| a.iter().map(|b| b.as_u64().map(|b| b as u8)).collect())
+            .and_then(|bytes: Vec<u8>| Latency::deserialize(&bytes, 0).ok()),
         cycles: v["cycles"].as_u64().unwrap_or(0),
     })
 }

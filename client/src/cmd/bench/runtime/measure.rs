@@ -241,29 +241,53 @@ impl ScrewSamples {
                 missing.push(name);
                 continue;
             };
-            let l = Latency::deserialize(bytes, *negative)?;
-            match name {
-                "end_to_end" => out.end_to_end = l,
-                "frame_to_screw_publish" => out.frame_to_screw_publish = l,
-                "receive" => out.receive = l,
-                "estimation" => out.estimation = l,
-                "control" => out.control = l,
-                "publish" => out.publish = l,
-                "compute" => out.compute = l,
-                "compute_first" => out.compute_first = l,
-                "compute_last" => out.compute_last = l,
-                "wake" => out.wake = l,
-                "frame_age" => out.frame_age = l,
-                "cycle_period" => out.cycle_period = l,
-                "source_lateness" => out.source_lateness = l,
-                _ => out.source_publish_delay = l,
-            }
+            *out.histogram_mut(name) = Latency::deserialize(bytes, *negative)?;
         }
         anyhow::ensure!(
             missing.is_empty(),
             "the source's report lacks the histograms {missing:?}"
         );
         Ok(out)
+    }
+}
+
+impl ScrewSamples {
+    /// The histogram named `name` in [`histograms!`] (the last one for any other name).
+    fn histogram_mut(&mut self, name: &str) -> &mut Latency {
+        match name {
+            "end_to_end" => &mut self.end_to_end,
+            "frame_to_screw_publish" => &mut self.frame_to_screw_publish,
+            "receive" => &mut self.receive,
+            "estimation" => &mut self.estimation,
+            "control" => &mut self.control,
+            "publish" => &mut self.publish,
+            "compute" => &mut self.compute,
+            "compute_first" => &mut self.compute_first,
+            "compute_last" => &mut self.compute_last,
+            "wake" => &mut self.wake,
+            "frame_age" => &mut self.frame_age,
+            "cycle_period" => &mut self.cycle_period,
+            "source_lateness" => &mut self.source_lateness,
+            _ => &mut self.source_publish_delay,
+        }
+    }
+
+    /// Adds another slice's samples of the same mode (`--rounds`).
+    pub fn merge(&mut self, other: &ScrewSamples) -> anyhow::Result<()> {
+        for (name, l) in histograms!(other) {
+            self.histogram_mut(name).merge(l)?;
+        }
+        self.screws += other.screws;
+        self.screws_missed += other.screws_missed;
+        self.frames_unanswered += other.frames_unanswered;
+        self.answers_timed_out += other.answers_timed_out;
+        self.source_late_frames += other.source_late_frames;
+        self.late_answers += other.late_answers;
+        self.late_answers_in_source_stalls += other.late_answers_in_source_stalls;
+        for (k, v) in &other.by_status {
+            *self.by_status.entry(k.clone()).or_insert(0) += v;
+        }
+        Ok(())
     }
 }
 
@@ -309,6 +333,14 @@ pub fn await_answer(
 pub struct PingPong {
     pub rtt: Latency,
     pub lost: u64,
+}
+
+impl PingPong {
+    /// Adds another slice's round trips (`--rounds`).
+    pub fn merge(&mut self, other: &PingPong) -> anyhow::Result<()> {
+        self.lost += other.lost;
+        self.rtt.merge(&other.rtt)
+    }
 }
 
 /// The pinging side's ports.
@@ -423,6 +455,7 @@ mod tests {
         let path = std::env::temp_dir().join(format!("viservo-report-{}.json", std::process::id()));
         samples.write_report(&path).unwrap();
         let back = ScrewSamples::read_report(&path).unwrap();
+        let mut twice = ScrewSamples::read_report(&path).unwrap();
         let _ = std::fs::remove_file(&path);
         assert_eq!(back.screws, 5);
         assert_eq!(back.screws_missed, 1);
@@ -433,6 +466,14 @@ mod tests {
             if a.len() > 0 {
                 assert_eq!(a.summary(), b.summary(), "{name}");
             }
+        }
+
+        // Two slices of `--rounds`: every histogram and counter adds up.
+        twice.merge(&back).unwrap();
+        assert_eq!((twice.screws, twice.screws_missed), (10, 2));
+        assert_eq!(twice.by_status.values().sum::<u64>(), 10);
+        for ((name, a), (_, b)) in histograms!(samples).iter().zip(histograms!(twice).iter()) {
+            assert_eq!(2 * a.len(), b.len(), "{name}");
         }
     }
 }

@@ -19,6 +19,9 @@ pub struct ModeResult {
     /// Lateness of the cycle start after its deadline (clock, from telemetry) or after its
     /// frame's publication (frame modes, from the screws).
     pub lateness: Summary,
+    /// Clock mode: the lateness histogram `lateness` summarises (from telemetry), to merge
+    /// slices; None when it came from the status, and in frame modes (`samples.wake`).
+    pub lateness_hist: Option<Latency>,
     pub lateness_source: &'static str,
     pub status_delta: StatusDelta,
     pub daemon_exit: String,
@@ -28,6 +31,32 @@ pub struct ModeResult {
 }
 
 impl ModeResult {
+    /// Adds another slice of the same mode (`--rounds`): distributions and counters add up;
+    /// the RSS figures become the later slice's (each slice runs its own daemon).
+    pub fn merge(&mut self, other: ModeResult) -> anyhow::Result<()> {
+        self.samples.merge(&other.samples)?;
+        self.status_delta.merge(&other.status_delta);
+        match (&mut self.lateness_hist, &other.lateness_hist) {
+            (Some(a), Some(b)) => {
+                a.merge(b)?;
+                self.lateness = a.summary();
+            }
+            _ if self.mode != Mode::Clock => self.lateness = self.samples.wake.summary(),
+            // A slice without telemetry: its status figures, the later slice's.
+            _ => {
+                self.lateness = other.lateness;
+                self.lateness_hist = None;
+                self.lateness_source = other.lateness_source;
+            }
+        }
+        if other.daemon_exit != self.daemon_exit {
+            self.daemon_exit = format!("{}; {}", self.daemon_exit, other.daemon_exit);
+        }
+        self.rss_after_10s_kib = other.rss_after_10s_kib;
+        self.rss_end_kib = other.rss_end_kib;
+        Ok(())
+    }
+
     /// RSS at the end minus RSS after 10 s, KiB (None when either sample is missing).
     pub fn rss_growth_kib(&self) -> Option<i64> {
         Some(self.rss_end_kib? as i64 - self.rss_after_10s_kib? as i64)
@@ -91,6 +120,28 @@ impl StatusDelta {
         }
     }
 
+    /// Adds another slice's increments (`--rounds`); counters are known only if known in
+    /// every slice. The since-start figures become the larger of the two.
+    pub fn merge(&mut self, o: &StatusDelta) {
+        self.seen &= o.seen;
+        self.cycles += o.cycles;
+        self.deadline_misses += o.deadline_misses;
+        self.misses_in_stalls += o.misses_in_stalls;
+        self.misses_outside_stalls += o.misses_outside_stalls;
+        self.stall_max_us = self.stall_max_us.max(o.stall_max_us);
+        self.frame_gaps += o.frame_gaps;
+        self.over_budget += o.over_budget;
+        self.frames_received += o.frames_received;
+        self.frames_skipped += o.frames_skipped;
+        self.invalid_frames += o.invalid_frames;
+        self.stale_cycles += o.stale_cycles;
+        self.telemetry_dropped += o.telemetry_dropped;
+        self.allocations += o.allocations;
+        self.lateness_p50_us = self.lateness_p50_us.max(o.lateness_p50_us);
+        self.lateness_p99_us = self.lateness_p99_us.max(o.lateness_p99_us);
+        self.lateness_max_us = self.lateness_max_us.max(o.lateness_max_us);
+    }
+
     pub fn allocations_per_cycle(&self) -> f64 {
         if self.seen && self.cycles > 0 {
             self.allocations as f64 / self.cycles as f64
@@ -108,7 +159,30 @@ pub struct BareLoop {
     /// Cycles late by more than the daemon's budget (frame mode's threshold), plus skipped.
     pub late_over_budget: u64,
     pub budget_us: f64,
+    /// The histogram `lateness` summarises, when the daemon handed it over (to merge slices).
+    pub lateness_hist: Option<Latency>,
     pub cycles: u64,
+}
+
+impl BareLoop {
+    /// Adds another slice's bare loop (`--rounds`). Without both histograms the lateness
+    /// becomes the later slice's.
+    pub fn merge(&mut self, other: BareLoop) -> anyhow::Result<()> {
+        self.deadline_misses += other.deadline_misses;
+        self.late_over_budget += other.late_over_budget;
+        self.cycles += other.cycles;
+        match (&mut self.lateness_hist, &other.lateness_hist) {
+            (Some(a), Some(b)) => {
+                a.merge(b)?;
+                self.lateness = a.summary();
+            }
+            _ => {
+                self.lateness = other.lateness;
+                self.lateness_hist = None;
+            }
+        }
+        Ok(())
+    }
 }
 
 fn ratio(a: f64, b: f64) -> f64 {
@@ -228,6 +302,7 @@ pub fn build_json(
             "source_wait": format!("{:?}", args.source_wait).to_lowercase(), "points": args.points,
             "law": format!("{:?}", args.law), "warmup_s": args.warmup,
             "modes": args.modes.iter().map(|m| m.slug()).collect::<Vec<_>>(),
+            "rounds": args.rounds,
         },
         "machine": { "cpus": cpus, "loadavg_1min": load },
         "headline_mode": main.map(|m| m.mode.slug()),
@@ -284,12 +359,13 @@ pub fn print_tables(
 ) -> anyhow::Result<()> {
     writeln!(
         o,
-        "viservo bench: {} Hz, {} points, law {:?}, {} s per mode, {} s per baseline, receiver waits by {} (machine: {} CPUs, load {})",
+        "viservo bench: {} Hz, {} points, law {:?}, {} s per mode, {} s per baseline, in {} round(s), receiver waits by {} (machine: {} CPUs, load {})",
         args.rate,
         args.points,
         args.law,
         args.seconds,
         args.baseline_seconds(),
+        args.rounds,
         summary["config"]["source_wait"].as_str().unwrap_or("?"),
         summary["machine"]["cpus"],
         summary["machine"]["loadavg_1min"]

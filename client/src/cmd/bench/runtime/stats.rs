@@ -81,6 +81,15 @@ impl Latency {
         .collect()
     }
 
+    /// Adds `other`'s samples (the same phase measured in another slice of `--rounds`).
+    pub fn merge(&mut self, other: &Latency) -> anyhow::Result<()> {
+        self.hist
+            .add(&other.hist)
+            .map_err(|e| anyhow::anyhow!("merging histograms: {e:?}"))?;
+        self.negative += other.negative;
+        Ok(())
+    }
+
     /// hdrhistogram's V2 serialisation (readable by HdrHistogram's tools in every language).
     pub fn serialize(&self) -> anyhow::Result<Vec<u8>> {
         let mut out = Vec::new();
@@ -131,6 +140,21 @@ mod tests {
         let again = Latency::deserialize(&bytes, l.negative).unwrap();
         assert_eq!(again.summary(), l.summary());
         assert_eq!(again.negative, 1);
+    }
+
+    #[test]
+    fn merging_adds_the_samples() {
+        let (mut a, mut b) = (Latency::new().unwrap(), Latency::new().unwrap());
+        for us in 1..=500 {
+            a.record_ns(us * 1000);
+            b.record_ns((us + 500) * 1000);
+        }
+        b.record_ns(-1);
+        a.merge(&b).unwrap();
+        let s = a.summary();
+        assert_eq!((s.count, a.negative), (1001, 1));
+        assert!((s.p50 - 500.0).abs() <= 1.0, "{s:?}");
+        assert!((s.max - 1000.0).abs() <= 1.0, "{s:?}");
     }
 
     #[test]
