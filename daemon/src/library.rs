@@ -6,7 +6,7 @@ use std::path::Path;
 
 use rusqlite::{params, Connection, OptionalExtension, TransactionBehavior};
 use thiserror::Error;
-use viservo_protocol::{text, GoalSpec, NAME_LEN, PROTOCOL_VERSION};
+use viservo_protocol::{text, GoalSpec, GOAL_SPEC_LAYOUT, NAME_LEN};
 
 #[derive(Debug, Error)]
 pub enum LibraryError {
@@ -69,6 +69,7 @@ impl Library {
         conn.execute_batch(
             "CREATE TABLE IF NOT EXISTS goals (
                 name TEXT PRIMARY KEY NOT NULL,
+                -- GOAL_SPEC_LAYOUT of `spec` (the column's name predates that constant).
                 protocol_version INTEGER NOT NULL,
                 camera_id INTEGER NOT NULL,
                 n_points INTEGER NOT NULL,
@@ -97,7 +98,7 @@ impl Library {
              VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
             params![
                 name,
-                PROTOCOL_VERSION,
+                GOAL_SPEC_LAYOUT,
                 spec.camera_id,
                 spec.goal.n_points,
                 spec.created_unix_s as i64,
@@ -121,7 +122,7 @@ impl Library {
             .optional()?;
         match row {
             None => Ok(None),
-            Some((PROTOCOL_VERSION, bytes)) => GoalSpec::from_bytes(&bytes)
+            Some((GOAL_SPEC_LAYOUT, bytes)) => GoalSpec::from_bytes(&bytes)
                 .map(Some)
                 .ok_or_else(|| LibraryError::Corrupt(name.to_owned())),
             Some(_) => Err(LibraryError::Corrupt(name.to_owned())),
@@ -139,13 +140,13 @@ impl Library {
     }
 
     /// Every stored goal of camera `camera_id` with its name, in name order (the relay
-    /// images of Mezouar Sec. 7.1 are retrieved among them). Goals of another protocol
-    /// version or corrupt ones are skipped: they cannot be relays.
+    /// images of Mezouar Sec. 7.1 are retrieved among them). Goals of another layout
+    /// version (`GOAL_SPEC_LAYOUT`) or corrupt ones are skipped: they cannot be relays.
     pub fn goals_of_camera(&self, camera_id: u32) -> Result<Vec<(String, GoalSpec)>, LibraryError> {
         let mut stmt = self.conn.prepare(
             "SELECT name, spec FROM goals WHERE camera_id = ?1 AND protocol_version = ?2 ORDER BY name",
         )?;
-        let rows = stmt.query_map(params![camera_id, PROTOCOL_VERSION], |r| {
+        let rows = stmt.query_map(params![camera_id, GOAL_SPEC_LAYOUT], |r| {
             Ok((r.get::<_, String>(0)?, r.get::<_, Vec<u8>>(1)?))
         })?;
         let mut out = Vec::new();

@@ -400,6 +400,13 @@ impl Default for GoalOptions {
     }
 }
 
+/// Version of [`GoalSpec`]'s byte layout, which the goal library stores beside each goal.
+/// Kept apart from [`crate::PROTOCOL_VERSION`] (which also changes with the status and
+/// frame payloads) so that goals taught under an earlier protocol stay loadable as long as
+/// their own layout has not changed. Bump it with any change to `GoalSpec` or to a type it
+/// contains; it was last changed with protocol version 2 (the stereo goal image).
+pub const GOAL_SPEC_LAYOUT: u32 = 2;
+
 /// A complete goal: the desired image (points with ids, pixels of camera `camera_id`),
 /// optional relay images, options and metadata. Stored byte for byte in the library.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]

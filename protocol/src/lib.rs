@@ -32,7 +32,7 @@ pub use frame::{FeatureFrame, FeaturePoint};
 pub use goal::{
     EstimatorKind, GoalOp, GoalOptions, GoalRequest, GoalResponse, GoalSpec, ImagePoints,
     InteractionKind, LawKind, MezouarCriterion, PlannerKind, RejectCode, StereoOptions,
-    StereoProfileKind, StereoTaskKind,
+    StereoProfileKind, StereoTaskKind, GOAL_SPEC_LAYOUT,
 };
 pub use joints::{ArmJointState, ARM_JOINTS};
 pub use screw::{ScrewStatus, VelocityScrew};

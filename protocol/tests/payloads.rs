@@ -318,3 +318,11 @@ fn call_reports_a_missing_server_after_its_timeout() {
     .unwrap_err();
     assert!(err.to_string().contains("no server connected"), "{err}");
 }
+
+#[test]
+fn goal_spec_layout_version_is_pinned_to_its_size() {
+    // The goal library stores GoalSpec bytes tagged with GOAL_SPEC_LAYOUT. A change of
+    // GoalSpec's size must bump GOAL_SPEC_LAYOUT (and this pair); a change of its field order
+    // at equal size must too (goal.rs says so at the constant).
+    assert_eq!((GOAL_SPEC_LAYOUT, size_of::<GoalSpec>()), (2, 15840));
+}
