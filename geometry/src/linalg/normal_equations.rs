@@ -68,13 +68,14 @@ impl NormalEquations<3> {
     /// the two smallest eigenvalues of N is certified above `min_gap` trace(N); `Ok(None)`
     /// otherwise (then solve the same rows with [`super::NullSpace`]).
     ///
-    /// Closed form: the eigenvalues of the symmetric 3x3 N by the trigonometric solution of its
-    /// characteristic cubic ([`symmetric3_eigenvalues`]); the eigenvector of the smallest,
+    /// Closed form: the two smallest eigenvalues of the symmetric 3x3 N by Newton's method on its
+    /// characteristic cubic ([`two_smallest_eigenvalues`]); the eigenvector of the smallest,
     /// lambda_3, as the largest cross product of two rows of N - lambda_3 I (rank 2 when
     /// lambda_2 - lambda_3 > 0), then once more with the Rayleigh quotient for lambda_3, accurate
     /// to ~eps lambda_1 / (lambda_2 - lambda_3) < 1e-11 once certified. nalgebra's
     /// `SymmetricEigen` gives the same in ~1 us on this machine; this takes ~0.05 us, and HL
-    /// solves three such systems per estimate.
+    /// solves three such systems per estimate (the trigonometric closed form,
+    /// [`symmetric3_eigenvalues`], cost ~250 instructions more per solve).
     ///
     /// Errors: as `NullSpace::solve`: a non-finite row (`NotFinite`), fewer than 2 rows
     /// (`TooFewPoints`).
@@ -89,14 +90,11 @@ impl NormalEquations<3> {
             });
         }
         let n = &self.n;
-        let (a00, a01, a02, a11, a12, a22) = (n[0][0], n[0][1], n[0][2], n[1][1], n[1][2], n[2][2]);
-        let trace = a00 + a11 + a22;
+        let trace = n[0][0] + n[1][1] + n[2][2];
         if !(trace > 0.0 && trace.is_finite()) {
             return Ok(None);
         }
-        let Some([_, middle, smallest]) =
-            symmetric3_eigenvalues(&Matrix3::new(a00, a01, a02, a01, a11, a12, a02, a12, a22))
-        else {
+        let Some((smallest, middle)) = two_smallest_eigenvalues(n, trace) else {
             return Ok(None);
         };
         if !(middle - smallest > min_gap * trace) {
@@ -112,6 +110,62 @@ impl NormalEquations<3> {
         };
         Ok(Some(canonical_sign(best.data.0[0])))
     }
+}
+
+/// Newton steps allowed on the characteristic cubic. From 0 the iterates rise monotonically to
+/// the smallest root (left of it the cubic is increasing and concave); at a simple root well
+/// below the others that takes 2-3 steps, and a root within 1e-4 of the next one (the gap the
+/// callers require) takes about 12 linear steps before the quadratic ones, so an iteration
+/// that has not stopped by then has no certifiable gap.
+const NEWTON_STEPS: usize = 40;
+
+/// The two smallest eigenvalues (smallest, middle) of the symmetric positive semi-definite N
+/// (upper triangle, trace `trace` > 0), without trigonometry: Newton's method from 0 on the
+/// characteristic cubic q(l) = l^3 - c2 l^2 + c1 l - c0 of N / trace for the smallest, then
+/// the other two from their sum c2 - l and product c1 - l (c2 - l). The smallest is exact to
+/// ~eps trace (the callers refine it by a Rayleigh quotient anyway); the middle one, which
+/// only serves the gap test, to ~eps trace, or ~sqrt(eps) trace when the two largest coincide
+/// (far below the gaps tested, 1e-4 trace). The closed form of [`symmetric3_eigenvalues`]
+/// costs an acos and two cos, as much as the rest of a solve. None when no gap can be found
+/// (c1 <= 0: two eigenvalues are zero) or the iteration does not settle.
+fn two_smallest_eigenvalues(n: &[[f64; 3]; 3], trace: f64) -> Option<(f64, f64)> {
+    let s = 1.0 / trace; // entries of N / trace are at most 1: no overflow in the cubic
+    let (a00, a01, a02) = (n[0][0] * s, n[0][1] * s, n[0][2] * s);
+    let (a11, a12, a22) = (n[1][1] * s, n[1][2] * s, n[2][2] * s);
+    let c2 = a00 + a11 + a22;
+    let c1 = a00 * a11 - a01 * a01 + a00 * a22 - a02 * a02 + a11 * a22 - a12 * a12;
+    let c0 = a00 * (a11 * a22 - a12 * a12) - a01 * (a01 * a22 - a12 * a02)
+        + a02 * (a01 * a12 - a11 * a02);
+    if !(c1 > 0.0) {
+        return None;
+    }
+    let tol = 4.0 * f64::EPSILON * c2;
+    let mut l = 0.0f64;
+    let mut settled = false;
+    for _ in 0..NEWTON_STEPS {
+        let q = ((l - c2) * l + c1) * l - c0;
+        let dq = (3.0 * l - 2.0 * c2) * l + c1;
+        if !(dq > 0.0) {
+            return None;
+        }
+        let step = q / dq;
+        l -= step;
+        if !(step.abs() > tol) {
+            settled = step.abs() <= tol;
+            break;
+        }
+    }
+    if !settled {
+        return None;
+    }
+    let sum = c2 - l;
+    let product = c1 - l * sum;
+    if !(product > 0.0) {
+        return None;
+    }
+    let disc = (sum * sum - 4.0 * product).max(0.0);
+    let middle = 2.0 * product / (sum + disc.sqrt());
+    Some((l * trace, middle * trace))
 }
 
 /// The eigenvalue of the symmetric `a` near its simple eigenvalue `lambda`, refined by the

@@ -21,6 +21,23 @@ fn cross(o: &Vector2<f64>, a: &Vector2<f64>, b: &Vector2<f64>) -> f64 {
     (a.x - o.x) * (b.y - o.y) - (a.y - o.y) * (b.x - o.x)
 }
 
+/// Up to this many hull vertices all C(h, 3) triangles cost less than the rotating search
+/// (h ~ 7 for 12 random points: 35 areas instead of ~110 with the search's bookkeeping).
+const SMALL_HULL: usize = 10;
+
+/// A point with its index in the caller's slice: the hull and the rotating search read the
+/// coordinates directly (through indices they were a visible part of HL's cost at N = 12).
+#[derive(Debug, Clone, Copy)]
+struct Vertex {
+    p: Vector2<f64>,
+    index: u16,
+}
+
+const NO_VERTEX: Vertex = Vertex {
+    p: Vector2::new(0.0, 0.0),
+    index: 0,
+};
+
 /// Indices of the three desired points spanning the triangle of largest area.
 ///
 /// Errors: fewer than 3 or more than [`MAX_POINTS`] points, a non-finite coordinate, or all
@@ -42,42 +59,81 @@ pub fn choose_reference_points(desired: &[Vector2<f64>]) -> Result<[usize; 3]> {
     {
         return Err(GeometryError::NotFinite { index });
     }
-    // u16 indices (n <= MAX_POINTS = 256): these fixed-capacity arrays are written on every
-    // call, so their size shows in HL's time.
-    let mut sorted = [0u16; MAX_POINTS];
-    for (i, s) in sorted.iter_mut().enumerate().take(n) {
-        *s = i as u16;
-    }
-    sorted[..n].sort_unstable_by(|&a, &b| {
-        let (p, q) = (&desired[a as usize], &desired[b as usize]);
-        p.x.total_cmp(&q.x).then(p.y.total_cmp(&q.y))
-    });
-    // Monotone chain: lower hull then upper hull, collinear points dropped.
-    let mut hull = [0u16; 2 * MAX_POINTS + 1];
-    let mut h = 0usize;
-    let at = |i: u16| &desired[i as usize];
-    for &i in &sorted[..n] {
-        while h >= 2 && cross(at(hull[h - 2]), at(hull[h - 1]), at(i)) <= 0.0 {
-            h -= 1;
-        }
-        hull[h] = i;
-        h += 1;
-    }
-    let lower = h + 1;
-    for &i in sorted[..n.saturating_sub(1)].iter().rev() {
-        while h >= lower && cross(at(hull[h - 2]), at(hull[h - 1]), at(i)) <= 0.0 {
-            h -= 1;
-        }
-        hull[h] = i;
-        h += 1;
-    }
-    let h = h.saturating_sub(1); // the last point repeats the first
-    if h < 3 {
+    // Fixed-capacity arrays are written on every call, so their size is picked near N (the
+    // hull needs up to 2 N + 1 slots while it is built).
+    let best = match n {
+        0..=16 => largest_triangle::<16, 33>(desired),
+        17..=64 => largest_triangle::<64, 129>(desired),
+        _ => largest_triangle::<MAX_POINTS, { 2 * MAX_POINTS + 1 }>(desired),
+    };
+    let Some(mut best) = best else {
+        return Err(GeometryError::InvalidReferencePoints {
+            reason: "all points are collinear",
+        });
+    };
+    best.sort_unstable();
+    if !(triangle_shape(&desired[best[0]], &desired[best[1]], &desired[best[2]]) > COLLINEAR_TOL) {
         return Err(GeometryError::InvalidReferencePoints {
             reason: "all points are collinear",
         });
     }
-    let area = |a: usize, b: usize, c: usize| cross(at(hull[a]), at(hull[b]), at(hull[c])).abs();
+    Ok(best)
+}
+
+/// The largest triangle of `desired` (finite, 3 <= N <= CAP points, HULL = 2 CAP + 1), None
+/// when the hull has fewer than three vertices.
+fn largest_triangle<const CAP: usize, const HULL: usize>(
+    desired: &[Vector2<f64>],
+) -> Option<[usize; 3]> {
+    let n = desired.len().min(CAP);
+    let mut sorted = [NO_VERTEX; CAP];
+    for (i, (s, p)) in sorted.iter_mut().zip(desired).enumerate() {
+        *s = Vertex {
+            p: *p,
+            index: i as u16, // i < MAX_POINTS = 256
+        };
+    }
+    sorted[..n].sort_unstable_by(|a, b| a.p.x.total_cmp(&b.p.x).then(a.p.y.total_cmp(&b.p.y)));
+    // Monotone chain: lower hull then upper hull, collinear points dropped.
+    let mut hull = [NO_VERTEX; HULL];
+    let mut h = 0usize;
+    for v in &sorted[..n] {
+        while h >= 2 && cross(&hull[h - 2].p, &hull[h - 1].p, &v.p) <= 0.0 {
+            h -= 1;
+        }
+        hull[h] = *v;
+        h += 1;
+    }
+    let lower = h + 1;
+    for v in sorted[..n.saturating_sub(1)].iter().rev() {
+        while h >= lower && cross(&hull[h - 2].p, &hull[h - 1].p, &v.p) <= 0.0 {
+            h -= 1;
+        }
+        hull[h] = *v;
+        h += 1;
+    }
+    let h = h.saturating_sub(1); // the last point repeats the first
+    if h < 3 {
+        return None;
+    }
+    let hull = &hull[..h];
+    let area = |a: usize, b: usize, c: usize| cross(&hull[a].p, &hull[b].p, &hull[c].p).abs();
+    if h <= SMALL_HULL {
+        // Every triangle of the hull, without the rotating search's branches.
+        let (mut best, mut best_area) = ([0usize, 1, 2], -1.0f64);
+        for i in 0..h {
+            for j in i + 1..h {
+                for k in j + 1..h {
+                    let a = area(i, j, k);
+                    if a > best_area {
+                        best_area = a;
+                        best = [i, j, k];
+                    }
+                }
+            }
+        }
+        return Some(best.map(|v| hull[v].index as usize));
+    }
     let (mut best, mut best_area) = ([0usize, 1, 2], -1.0f64);
     // Cyclic successor on the hull (no integer division in the inner loops).
     let next = |x: usize| if x + 1 == h { 0 } else { x + 1 };
@@ -102,17 +158,11 @@ pub fn choose_reference_points(desired: &[Vector2<f64>]) -> Result<[usize; 3]> {
             }
             if a > best_area {
                 best_area = a;
-                best = [hull[i] as usize, hull[j] as usize, hull[k] as usize];
+                best = [i, j, k];
             }
         }
     }
-    best.sort_unstable();
-    if !(triangle_shape(&desired[best[0]], &desired[best[1]], &desired[best[2]]) > COLLINEAR_TOL) {
-        return Err(GeometryError::InvalidReferencePoints {
-            reason: "all points are collinear",
-        });
-    }
-    Ok(best)
+    Some(best.map(|v| hull[v].index as usize))
 }
 
 #[cfg(test)]

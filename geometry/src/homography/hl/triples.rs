@@ -61,6 +61,9 @@ pub(crate) struct TripleSchedule {
     /// Positions in angular order (u16: n <= MAX_POINTS = 256; the array is written per call).
     order: [u16; MAX_POINTS],
     offsets: [(usize, usize); OFFSET_FRACTIONS.len()],
+    /// How many starting points each offset pair takes (`distinct_starts`): n, n / 3 for
+    /// the pair (n/3, 2n/3), 0 for a pair that repeats an earlier one's triples.
+    starts: [usize; OFFSET_FRACTIONS.len()],
     /// How many of `offsets` are used (triples per point).
     per_point: usize,
     n: usize,
@@ -73,6 +76,10 @@ impl TripleSchedule {
         let n = n.min(MAX_POINTS);
         let all = set == TripleSet::All || choose3(n) <= OFFSET_FRACTIONS.len() * n;
         let mut offsets = [(0, 0); OFFSET_FRACTIONS.len()];
+        let mut starts = [0; OFFSET_FRACTIONS.len()];
+        let per_point = BOUNDED_ROWS
+            .div_ceil(n.max(1))
+            .clamp(MIN_PER_POINT, OFFSET_FRACTIONS.len());
         let order = if all {
             [0u16; MAX_POINTS]
         } else {
@@ -81,14 +88,13 @@ impl TripleSchedule {
                 let b = ((fb * n as f64).round() as usize).clamp(a + 1, n - 1);
                 *o = (a, b);
             }
+            starts = distinct_starts(n, &offsets, per_point);
             angular_order(n, point)
         };
-        let per_point = BOUNDED_ROWS
-            .div_ceil(n.max(1))
-            .clamp(MIN_PER_POINT, OFFSET_FRACTIONS.len());
         Self {
             order,
             offsets,
+            starts,
             per_point,
             n,
             all,
@@ -109,10 +115,10 @@ impl TripleSchedule {
             return;
         }
         let order = &self.order[..n];
-        for &(a, b) in &self.offsets[..self.per_point] {
+        for (&(a, b), &starts) in self.offsets.iter().zip(&self.starts).take(self.per_point) {
             // (j, j + a, j + b) mod n, with the wrap-around taken by hand (no division).
             let (mut k, mut l) = (a, b);
-            for &oj in order {
+            for &oj in &order[..starts] {
                 f(oj as usize, order[k] as usize, order[l] as usize);
                 k += 1;
                 if k == n {
@@ -125,6 +131,37 @@ impl TripleSchedule {
             }
         }
     }
+}
+
+/// For each offset pair (a, b) of the schedule, how many starting points j give triples
+/// (j, j + a, j + b) mod n not already given: the triple's cyclic gaps (a, b - a, n - b) fix
+/// its set of n triples up to the start, so a pair whose gaps are a rotation of an earlier
+/// pair's repeats that pair's triples (0 starts), and gaps (n/3, n/3, n/3) repeat each triple
+/// three times (n / 3 starts). The fractions are not rotations of each other, but rounding
+/// makes them so at small n: at n = 9 (N = 12) 15 of the 54 triples were repeats, which
+/// only weighted a few rows double and cost 28% of the cubic system's time.
+fn distinct_starts(
+    n: usize,
+    offsets: &[(usize, usize); OFFSET_FRACTIONS.len()],
+    per_point: usize,
+) -> [usize; OFFSET_FRACTIONS.len()] {
+    let gaps = |(a, b): (usize, usize)| [a, b - a, n - b];
+    let mut starts = [0; OFFSET_FRACTIONS.len()];
+    for i in 0..per_point {
+        let g = gaps(offsets[i]);
+        let repeated = offsets[..i].iter().any(|&o| {
+            let h = gaps(o);
+            (0..3).any(|r| (0..3).all(|s| h[(r + s) % 3] == g[s]))
+        });
+        starts[i] = if repeated {
+            0
+        } else if g[0] == g[1] && g[1] == g[2] {
+            n / 3
+        } else {
+            n
+        };
+    }
+    starts
 }
 
 /// A pseudo-angle of (dx, dy), strictly increasing with the true angle over one turn starting
@@ -191,6 +228,23 @@ mod tests {
                 assert_eq!(count, 4 * n, "n = {n}: four per point");
             }
             assert!(seen.iter().all(|&s| s > 0), "every point used at n = {n}");
+        }
+    }
+
+    #[test]
+    fn bounded_set_repeats_no_triple() {
+        // Rounding of the fractions makes some offset pairs equivalent at n = 8, 9, 12, 15, 18.
+        for n in 8usize..=60 {
+            let pts = circle(n);
+            let mut seen = std::collections::HashSet::new();
+            let mut count = 0;
+            TripleSchedule::new(n, |j| pts[j], TripleSet::Bounded).for_each(|j, k, l| {
+                let mut t = [j, k, l];
+                t.sort_unstable();
+                assert!(seen.insert(t), "n = {n}: {t:?} twice");
+                count += 1;
+            });
+            assert!(count >= 4 * n - 2 * n / 3, "n = {n}: only {count} triples");
         }
     }
 

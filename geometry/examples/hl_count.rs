@@ -1,0 +1,74 @@
+//! Instruction-count probe for HL (+ decomposition): `valgrind --tool=callgrind` on this
+//! binary counts per-call instructions, which (unlike wall-clock time on the shared 2-core
+//! machine) are stable to a fraction of a percent. Scenes as `viservo bench geometry`: N points
+//! in a 20 cm cube 0.8 m in front of the desired camera, generic displacement, seeded.
+//!
+//! `cargo build --release --example hl_count -p viservo-geometry`, then
+//! `valgrind --tool=callgrind --callgrind-out-file=/tmp/cg.out target/release/examples/hl_count 12 hl 1000`
+//! and divide the total (`callgrind_annotate`) by the number of calls (calls x 8 scenes).
+
+use std::hint::black_box;
+
+use nalgebra::{Matrix3, Vector2, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use viservo_geometry::decompose::decompose;
+use viservo_geometry::homography::{self, HomographyOptions, Method};
+use viservo_geometry::so3;
+
+// The seeded helpers of the core tests (random_unit).
+#[path = "../tests/core_support/mod.rs"]
+mod support;
+use support::random_unit;
+
+const SCENES: usize = 8;
+
+type Scene = (Vec<Vector2<f64>>, Vec<Vector2<f64>>);
+
+fn scene(rng: &mut ChaCha8Rng, n: usize) -> Scene {
+    'retry: loop {
+        let r: Matrix3<f64> = so3::exp(&(random_unit(rng) * rng.gen_range(0.1..0.5)));
+        let t = random_unit(rng) * rng.gen_range(0.05..0.3);
+        let (mut des, mut cur) = (Vec::new(), Vec::new());
+        for _ in 0..n {
+            let p = Vector3::new(
+                rng.gen_range(-0.1..0.1),
+                rng.gen_range(-0.1..0.1),
+                0.8 + rng.gen_range(-0.1..0.1),
+            );
+            let q = r * p + t;
+            if q.z < 0.1 {
+                continue 'retry;
+            }
+            des.push(Vector2::new(p.x / p.z, p.y / p.z));
+            cur.push(Vector2::new(q.x / q.z, q.y / q.z));
+        }
+        return (des, cur);
+    }
+}
+
+fn main() {
+    let mut args = std::env::args().skip(1);
+    let n: usize = args.next().and_then(|a| a.parse().ok()).unwrap_or(12);
+    let what = args.next().unwrap_or_else(|| "hl".into());
+    let calls: usize = args.next().and_then(|a| a.parse().ok()).unwrap_or(1000);
+    let mut rng = ChaCha8Rng::seed_from_u64(2026);
+    let scenes: Vec<Scene> = (0..SCENES).map(|_| scene(&mut rng, n)).collect();
+    let options = HomographyOptions {
+        method: Method::Hl,
+        ..Default::default()
+    };
+    let mut checksum = 0.0;
+    for _ in 0..calls {
+        for (d, c) in &scenes {
+            let e = homography::estimate(black_box(d), black_box(c), &options).unwrap();
+            checksum += e.h[(0, 0)];
+            if what == "hl+decompose" {
+                let r = e.reference_points.unwrap_or([0, 1, 2]);
+                let dec = decompose(&e.h, &r.map(|i| d[i]), &r.map(|i| c[i]), None).unwrap();
+                checksum += dec.det_h;
+            }
+        }
+    }
+    println!("{checksum}");
+}
