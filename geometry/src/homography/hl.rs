@@ -285,7 +285,7 @@ fn cubic_rows<const CAP: usize>(
     schedule: &TripleSchedule,
     sink: &mut NullSpace<MONOMIALS>,
 ) {
-    let mut products = [[[0.0; 3]; 3]; CAP];
+    let mut products = [[0.0; 6]; CAP];
     for (u, (p, m)) in products
         .iter_mut()
         .zip(pts.des.iter().zip(&pts.cur))

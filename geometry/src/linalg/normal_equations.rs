@@ -268,31 +268,31 @@ pub fn symmetric3_eigenvalues(a: &Matrix3<f64>) -> Option<[f64; 3]> {
     Some([largest, middle.max(smallest).min(largest), smallest])
 }
 
-/// Lower Cholesky factor L (row-major, L L^T = a) of a symmetric matrix, or None when a is not
-/// (numerically) positive definite.
-pub(crate) fn cholesky<const C: usize>(a: &[[f64; C]; C]) -> Option<[[f64; C]; C]> {
-    let mut l = [[0.0f64; C]; C];
+/// Whether the symmetric `a` is (numerically) positive definite: its Cholesky factor L
+/// (L L^T = a) exists. Computed row by row in place on the lower triangle of `a`, which it
+/// overwrites (no factor returned: the gap test of `NullSpace::solve_separated` needs only
+/// the answer, and a copied factor cost as much as the factorisation).
+pub(crate) fn positive_definite<const C: usize>(a: &mut [[f64; C]; C]) -> bool {
     for j in 0..C {
-        let d = a[j][j] - l[j][..j].iter().map(|v| v * v).sum::<f64>();
-        if !(d > 0.0 && d.is_finite()) {
-            return None;
-        }
-        let ljj = d.sqrt();
-        l[j][j] = ljj;
-        let inv = 1.0 / ljj;
-        let (upper, lower) = l.split_at_mut(j + 1);
-        let lj = &upper[j];
-        for (li, ai) in lower.iter_mut().zip(&a[j + 1..]) {
-            let s = ai[j]
-                - li[..j]
+        let (done, rest) = a.split_at_mut(j);
+        let row = &mut rest[0];
+        // Row j of L: l_jk = (a_jk - sum_(m<k) l_jm l_km) / l_kk for k < j, then l_jj.
+        for (k, lk) in done.iter().enumerate() {
+            let s = row[k]
+                - lk[..k]
                     .iter()
-                    .zip(&lj[..j])
+                    .zip(&row[..k])
                     .map(|(x, y)| x * y)
                     .sum::<f64>();
-            li[j] = s * inv;
+            row[k] = s / lk[k];
         }
+        let d = row[j] - row[..j].iter().map(|v| v * v).sum::<f64>();
+        if !(d > 0.0 && d.is_finite()) {
+            return false;
+        }
+        row[j] = d.sqrt();
     }
-    Some(l)
+    true
 }
 
 /// The vector with its largest entry positive (the convention of `NullSpace`).

@@ -16,7 +16,7 @@
 use nalgebra::SVector;
 
 use super::jacobi_svd;
-use super::normal_equations::cholesky;
+use super::normal_equations::positive_definite;
 use crate::error::{GeometryError, Result};
 
 /// Rows buffered before a Householder fold.
@@ -152,7 +152,7 @@ impl<const C: usize> NullSpace<C> {
     /// The null vector and whether the second smallest singular value of A exceeds `ratio`
     /// times the largest, for callers whose only rank test is that one comparison.
     ///
-    /// The comparison is first certified (`normal_equations::cholesky`'s interlacing test on
+    /// The comparison is first certified (`normal_equations::positive_definite`'s interlacing test on
     /// G = R^T R with mu = ratio^2 ||R||_F^2 >= ratio^2 sigma_1^2), which costs one C x C
     /// product and Cholesky; only when that fails are the spectrum estimates of
     /// [`NullSpace::solve`] computed, and compared as they would be there.
@@ -183,7 +183,7 @@ impl<const C: usize> NullSpace<C> {
                     }
                     g[i][i] -= mu;
                 }
-                if cholesky(&g).is_some() {
+                if positive_definite(&mut g) {
                     return Ok((canonical_sign(x), true));
                 }
             }

@@ -46,22 +46,34 @@ const _: () = {
     }
 };
 
-/// p_b m_c for the six pairs b != c, indexed [b][c] (the diagonal is unused): the products of
-/// one point's two images that every coefficient below is built from.
+/// The first index a of each slot's pair (`triple_row_with` spreads its factors this way).
+const SLOT_A: [usize; 6] = [0, 1, 0, 1, 2, 2];
+const _: () = {
+    let mut i = 0;
+    while i < 6 {
+        assert!(PAIRS[i].0 == SLOT_A[i]);
+        i += 1;
+    }
+};
+
+/// -s p_b m_c for the slots' pairs (a, b) with c the third index and s the sign of (a, b, c)
+/// (see `PAIRS`): the products of one point's two images that every x_(a,b) coefficient
+/// below is built from, in slot order and with the slot's sign (multiplying by -1 is exact,
+/// so the row is the same as with the sign applied to the sum).
 #[inline(always)]
-fn pm(p: &Vector3<f64>, m: &Vector3<f64>) -> [[f64; 3]; 3] {
-    [
-        [0.0, p[0] * m[1], p[0] * m[2]],
-        [p[1] * m[0], 0.0, p[1] * m[2]],
-        [p[2] * m[0], p[2] * m[1], 0.0],
-    ]
+fn pm(p: &Vector3<f64>, m: &Vector3<f64>) -> [f64; 6] {
+    let mut u = [0.0; 6];
+    for (u, &(_, b, c, s)) in u.iter_mut().zip(&PAIRS) {
+        *u = -s * (p[b] * m[c]);
+    }
+    u
 }
 
 /// One row of C_h (eq. 30): the coefficients of det[l_j l_k l_l] in the monomials x.
 /// `m` are the current points m~ and `p` the desired points m~* of the triple (j, k, l).
 ///
-/// The coefficients of the module doc, with the products regrouped so each is formed once:
-/// m . (e_b x e_a) = -s m_c, so for the slot (a, b)
+/// The coefficients of the module doc (Malis eq. 30-31, Appendix A), with the products
+/// regrouped so each is formed once: m . (e_b x e_a) = -s m_c, so for the slot (a, b)
 ///   x_(a,b) coefficient = -s [E_a p_k,a p_l,b m_l,c - B_a p_k,b m_k,c + C_a p_j,b m_j,c]
 /// with E_a = p_j,a (P_jk)_a, B_a = p_j,a p_l,a (P_jl)_a, C_a = p_k,a p_l,a (P_kl)_a, and the
 /// h_u h_v h_w coefficient sum_(a,b) s p_k,b [p_l,c (P_kl)_c p_j,a m_j,c - E_a p_l,c m_l,a].
@@ -71,10 +83,10 @@ pub(crate) fn triple_row(m: [&Vector3<f64>; 3], p: [&Vector3<f64>; 3]) -> [f64; 
     triple_row_with(m, p, [&u[0], &u[1], &u[2]])
 }
 
-/// The products p_b m_c of one point's two images (see `pm`), which depend on the point
-/// alone: `cubic_rows` forms them once per point instead of once per triple (each point is in
-/// up to 18 triples).
-pub(crate) type PointProducts = [[f64; 3]; 3];
+/// The signed products -s p_b m_c of one point's two images (see `pm`), which depend on the
+/// point alone: `cubic_rows` forms them once per point instead of once per triple (each point
+/// is in up to 18 triples).
+pub(crate) type PointProducts = [f64; 6];
 
 /// [`PointProducts`] of the point with desired image `p` and current image `m`.
 #[inline]
@@ -83,7 +95,7 @@ pub(crate) fn point_products(p: &Vector3<f64>, m: &Vector3<f64>) -> PointProduct
 }
 
 /// [`triple_row`] with the three points' [`PointProducts`] given (bit-identical result).
-#[inline]
+#[inline(always)]
 pub(crate) fn triple_row_with(
     m: [&Vector3<f64>; 3],
     p: [&Vector3<f64>; 3],
@@ -96,24 +108,27 @@ pub(crate) fn triple_row_with(
     let pkl = mk.cross(ml);
     let [uj, uk, ul] = u;
     let e = [pj[0] * pjk[0], pj[1] * pjk[1], pj[2] * pjk[2]];
+    let ek = [e[0] * pk[0], e[1] * pk[1], e[2] * pk[2]];
     let b = [
         pj[0] * pl[0] * pjl[0],
         pj[1] * pl[1] * pjl[1],
         pj[2] * pl[2] * pjl[2],
     ];
-    let c = [
-        pk[0] * pl[0] * pkl[0],
-        pk[1] * pl[1] * pkl[1],
-        pk[2] * pl[2] * pkl[2],
-    ];
-    let d = [pl[0] * pkl[0], pl[1] * pkl[1], pl[2] * pkl[2]];
+    let d = Vector3::new(pl[0] * pkl[0], pl[1] * pkl[1], pl[2] * pkl[2]);
+    let c = [pk[0] * d[0], pk[1] * d[1], pk[2] * d[2]];
     let mut row = [0.0; MONOMIALS];
-    let mut mixed = 0.0;
-    for (slot, &(a, bb, cc, s)) in PAIRS.iter().enumerate() {
-        row[slot] = -s * (e[a] * pk[a] * ul[bb][cc] - b[a] * uk[bb][cc] + c[a] * uj[bb][cc]);
-        mixed += s * pk[bb] * (d[cc] * uj[a][cc] - e[a] * ul[cc][a]);
+    // Slot by slot with the factors spread to the slots first: six independent lanes that
+    // the compiler packs two by two.
+    let spread = |v: [f64; 3]| [v[0], v[1], v[0], v[1], v[2], v[2]]; // v[SLOT_A[i]]
+    let (ek6, b6, c6) = (spread(ek), spread(b), spread(c));
+    for i in 0..6 {
+        row[i] = ek6[i] * ul[i] - b6[i] * uk[i] + c6[i] * uj[i];
     }
-    row[6] = mixed;
+    // The h_u h_v h_w coefficient of the module doc summed over the six permutations (a, b, c)
+    // with their signs s: two determinants, det[p_j, p_k, D o m_j] - det[E o m_l, p_k, p_l]
+    // (D_c = p_l,c (P_kl)_c, o the entrywise product), 34 flops instead of 36 in six terms.
+    let em = Vector3::new(e[0] * ml[0], e[1] * ml[1], e[2] * ml[2]);
+    row[6] = pj.dot(&pk.cross(&d.component_mul(mj))) - em.dot(&pk.cross(pl));
     row
 }
 
