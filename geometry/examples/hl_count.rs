@@ -6,6 +6,8 @@
 //! `cargo build --release --example hl_count -p viservo-geometry`, then
 //! `valgrind --tool=callgrind --callgrind-out-file=/tmp/cg.out target/release/examples/hl_count 12 hl 1000`
 //! and divide the total (`callgrind_annotate`) by the number of calls (calls x 8 scenes).
+//! With a fourth argument `time` it prints the fastest per-call wall-clock time over batches
+//! of 800 calls instead.
 
 use std::hint::black_box;
 
@@ -59,16 +61,36 @@ fn main() {
         ..Default::default()
     };
     let mut checksum = 0.0;
-    for _ in 0..calls {
-        for (d, c) in &scenes {
-            let e = homography::estimate(black_box(d), black_box(c), &options).unwrap();
-            checksum += e.h[(0, 0)];
-            if what == "hl+decompose" {
-                let r = e.reference_points.unwrap_or([0, 1, 2]);
-                let dec = decompose(&e.h, &r.map(|i| d[i]), &r.map(|i| c[i]), None).unwrap();
-                checksum += dec.det_h;
+    let mut run = |calls: usize| {
+        for _ in 0..calls {
+            for (d, c) in &scenes {
+                let e = homography::estimate(black_box(d), black_box(c), &options).unwrap();
+                checksum += e.h[(0, 0)];
+                if what == "hl+decompose" {
+                    let r = e.reference_points.unwrap_or([0, 1, 2]);
+                    let dec = decompose(&e.h, &r.map(|i| d[i]), &r.map(|i| c[i]), None).unwrap();
+                    checksum += dec.det_h;
+                }
             }
         }
+    };
+    if args.next().as_deref() == Some("time") {
+        // Wall-clock on a shared machine: the fastest of many short batches, which a
+        // preemption rarely spoils entirely (a median would mix in the other load).
+        let batch = 100;
+        let mut best = f64::INFINITY;
+        for _ in 0..calls.div_ceil(batch) {
+            let start = std::time::Instant::now();
+            run(batch);
+            let per_call = start.elapsed().as_secs_f64() / (batch * SCENES) as f64;
+            best = best.min(per_call);
+        }
+        println!(
+            "{what} N = {n}: fastest batch {:.3} us per call",
+            best * 1e6
+        );
+    } else {
+        run(calls);
     }
     println!("{checksum}");
 }

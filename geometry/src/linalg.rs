@@ -1,7 +1,7 @@
 //! Shared linear-algebra kernels of the estimators: Hartley normalisation, a heap-free
 //! incremental least-squares null-space solver ([`NullSpace`], see `linalg/null_space.rs`),
-//! its certified fast path for three columns ([`NormalEquations`], closed-form symmetric 3x3
-//! eigenvalues, see `linalg/normal_equations.rs`), and an accurate 3x3 SVD ([`svd3`]).
+//! its certified fast path for three columns ([`NormalEquations`], symmetric 3x3 eigenvalues
+//! without trigonometry, see `linalg/normal_equations.rs`), and an accurate 3x3 SVD ([`svd3`]).
 //!
 //! Every homogeneous linear estimator of the crate (DLT, HL, VP, 8-point) solves
 //! min ||A x|| subject to ||x|| = 1. Stacking A (N x C) and taking its SVD would need O(N C)

@@ -12,7 +12,7 @@
 //!    values of C are graded, ~1, 1e-1..1e-2, 1e-3..1e-4, 0 on generic scenes, so squaring
 //!    them costs up to 1e-8); the null vector x gives h by eq. 32 (corrected).
 //!    The 3-column systems (the zero-parallax fit of step 4, eq. 32, the epipole) go through
-//!    the normal equations and a closed-form 3x3 eigen-solve when their gap is certified large
+//!    the normal equations and a trig-free 3x3 eigen-solve when their gap is certified large
 //!    enough for that to be exact to ~1e-12 (`linalg::NormalEquations`), the QR otherwise;
 //!    `tests.rs` checks that both paths give the same H.
 //! 3. Small parallax (t -> 0, e.g. |t| < 1 mm). The linear system combines O(1) monomial

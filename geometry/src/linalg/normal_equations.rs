@@ -4,12 +4,12 @@
 //! Why two paths. Forming N = A^T A squares the condition number: the null vector then carries
 //! an error ~ eps lambda_1 / (lambda_2 - lambda_3) instead of QR's ~ eps sigma_1 / sigma_2 (see
 //! `null_space.rs`). When the two smallest eigenvalues of N are well separated that error is
-//! below 1e-11, and N costs 6 multiply-adds per row and a closed-form 3x3 eigen-solve instead of
-//! a Householder fold and inverse iteration. When they are not (rank-deficient or nearly
+//! below 1e-11, and N costs 6 multiply-adds per row and a 3x3 eigen-solve (Newton on the
+//! characteristic cubic, no trigonometry) instead of a Householder fold and inverse iteration. When they are not (rank-deficient or nearly
 //! degenerate data), [`NormalEquations::solve`] says so (`None`) and the caller runs the
 //! backward-stable [`super::NullSpace`] on the same rows.
 //!
-//! [`cholesky`] also certifies gaps for `NullSpace`: for a unit x and B > 0 the eigenvalues of
+//! [`positive_definite`] (a Cholesky factorisation) also certifies gaps for `NullSpace`: for a unit x and B > 0 the eigenvalues of
 //! G + B x x^T interlace those of G from above (a positive rank-one update), so its smallest is
 //! at most lambda_2(G); if G + B x x^T - mu I has a Cholesky factor it is positive definite, so
 //! lambda_2(G) > mu (Cholesky is backward stable: its rounding, ~C eps ||G||, is far below the
@@ -68,8 +68,8 @@ impl NormalEquations<3> {
     /// the two smallest eigenvalues of N is certified above `min_gap` trace(N); `Ok(None)`
     /// otherwise (then solve the same rows with [`super::NullSpace`]).
     ///
-    /// Closed form: the two smallest eigenvalues of the symmetric 3x3 N by Newton's method on its
-    /// characteristic cubic ([`two_smallest_eigenvalues`]); the eigenvector of the smallest,
+    /// Method: the two smallest eigenvalues of the symmetric 3x3 N by Newton's method on its
+    /// characteristic cubic (`two_smallest_eigenvalues`); the eigenvector of the smallest,
     /// lambda_3, as the largest cross product of two rows of N - lambda_3 I (rank 2 when
     /// lambda_2 - lambda_3 > 0), then once more with the Rayleigh quotient for lambda_3, accurate
     /// to ~eps lambda_1 / (lambda_2 - lambda_3) < 1e-11 once certified. nalgebra's

@@ -327,8 +327,10 @@ fn mul_r<const C: usize>(r: &[[f64; C]; C], x: &[f64; C]) -> [f64; C] {
     y
 }
 
-/// Solves R^T y = x then R z = y in place (z = (R^T R)^-1 x), with pivots `d` (the diagonal
-/// of R, floored away from zero).
+/// Solves R^T y = x then R z = y in place (z = (R^T R)^-1 x), with `d` the reciprocals of the
+/// pivots (the diagonal of R, floored away from zero): each substitution step then waits for
+/// a multiplication instead of a division (the chain of 2 C dependent divisions was a visible
+/// part of HL's latency at N = 12).
 fn inverse_step<const C: usize>(r: &[[f64; C]; C], d: &[f64; C], x: &mut [f64; C]) {
     // Forward: R^T is lower triangular, (R^T)_ij = R_ji.
     for i in 0..C {
@@ -336,7 +338,7 @@ fn inverse_step<const C: usize>(r: &[[f64; C]; C], d: &[f64; C], x: &mut [f64; C
         for k in 0..i {
             s -= r[k][i] * x[k];
         }
-        x[i] = s / d[i];
+        x[i] = s * d[i];
     }
     normalize(x); // keeps the iterate in range when s1 is ~0
     for i in (0..C).rev() {
@@ -346,7 +348,7 @@ fn inverse_step<const C: usize>(r: &[[f64; C]; C], d: &[f64; C], x: &mut [f64; C
                 .zip(&x[i + 1..])
                 .map(|(a, b)| a * b)
                 .sum::<f64>();
-        x[i] = s / d[i];
+        x[i] = s * d[i];
     }
     normalize(x);
 }
@@ -361,20 +363,22 @@ fn start<const C: usize>(phase: f64) -> [f64; C] {
     x
 }
 
-/// The diagonal of R with zero pivots (rank deficiency) floored at eps ||R||: a backward
-/// perturbation of the size of the rounding already in R, which keeps the solves finite.
+/// The reciprocals of the diagonal of R, with zero pivots (rank deficiency) floored at
+/// eps ||R||: a backward perturbation of the size of the rounding already in R, which keeps
+/// the solves finite.
 fn pivots<const C: usize>(r: &[[f64; C]; C], scale: f64) -> [f64; C] {
     let floor = f64::EPSILON * scale;
     let mut d = [0.0; C];
     for (i, di) in d.iter_mut().enumerate() {
         let p = r[i][i];
-        *di = if p.abs() >= floor {
-            p
-        } else if p < 0.0 {
-            -floor
-        } else {
-            floor
-        };
+        *di = 1.0
+            / if p.abs() >= floor {
+                p
+            } else if p < 0.0 {
+                -floor
+            } else {
+                floor
+            };
     }
     d
 }

@@ -5,8 +5,9 @@
 //! The largest triangle has its vertices on the convex hull, so: Andrew's monotone chain
 //! (O(N log N)), then for each first vertex i a rotating pair (j, k) on the hull (for fixed
 //! i and j the area is unimodal in k along a convex polygon, and the best k advances with j),
-//! O(h^2) for h hull vertices. Exact, heap-free, and about 65k area evaluations in the worst
-//! case (N = 256 points all on the hull) instead of 2.8M for all triples.
+//! O(h^2) for h hull vertices (up to [`SMALL_HULL`] of them, every hull triangle instead).
+//! Exact, heap-free, and about 65k area evaluations in the worst case (N = 256 points all on
+//! the hull) instead of 2.8M for all triples.
 
 use nalgebra::Vector2;
 

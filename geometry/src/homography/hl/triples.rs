@@ -7,7 +7,8 @@
 //! lines through points far apart in angle meet at large angles, which conditions their
 //! concurrency), and each point j is combined with the points at fixed fractions of the
 //! turn away from it, (j, j + a, j + b) mod n for [`OFFSET_FRACTIONS`]: six per point up to
-//! 30 points, then fewer (down to four) as n grows (see [`MIN_PER_POINT`]).
+//! 30 points, then fewer (down to four) as n grows (see [`MIN_PER_POINT`]), less the triples
+//! that rounding of the fractions repeats at small n (`distinct_starts`: 39 of 54 at N = 12).
 //! `viservo compare-estimators` compares this set with all triples under noise.
 
 use nalgebra::Vector2;
