@@ -65,6 +65,7 @@ pub fn choose_reference_points(desired: &[Vector2<f64>]) -> Result<[usize; 3]> {
     let best = match n {
         0..=16 => largest_triangle::<16, 33>(desired),
         17..=64 => largest_triangle::<64, 129>(desired),
+        65..=128 => largest_triangle::<128, 257>(desired),
         _ => largest_triangle::<MAX_POINTS, { 2 * MAX_POINTS + 1 }>(desired),
     };
     let Some(mut best) = best else {
@@ -95,27 +96,34 @@ fn largest_triangle<const CAP: usize, const HULL: usize>(
         };
     }
     sorted[..n].sort_unstable_by(|a, b| a.p.x.total_cmp(&b.p.x).then(a.p.y.total_cmp(&b.p.y)));
-    // Monotone chain: lower hull then upper hull, collinear points dropped.
-    let mut hull = [NO_VERTEX; HULL];
+    // Monotone chain: lower hull then upper hull, collinear points dropped. The chain holds
+    // positions into `sorted` (u16: 2 bytes per slot to zero instead of 24).
+    let mut chain = [0u16; HULL];
+    let at = |c: u16| &sorted[c as usize].p;
     let mut h = 0usize;
-    for v in &sorted[..n] {
-        while h >= 2 && cross(&hull[h - 2].p, &hull[h - 1].p, &v.p) <= 0.0 {
+    for (i, v) in sorted[..n].iter().enumerate() {
+        while h >= 2 && cross(at(chain[h - 2]), at(chain[h - 1]), &v.p) <= 0.0 {
             h -= 1;
         }
-        hull[h] = *v;
+        chain[h] = i as u16;
         h += 1;
     }
     let lower = h + 1;
-    for v in sorted[..n.saturating_sub(1)].iter().rev() {
-        while h >= lower && cross(&hull[h - 2].p, &hull[h - 1].p, &v.p) <= 0.0 {
+    for (i, v) in sorted[..n.saturating_sub(1)].iter().enumerate().rev() {
+        while h >= lower && cross(at(chain[h - 2]), at(chain[h - 1]), &v.p) <= 0.0 {
             h -= 1;
         }
-        hull[h] = *v;
+        chain[h] = i as u16;
         h += 1;
     }
     let h = h.saturating_sub(1); // the last point repeats the first
     if h < 3 {
         return None;
+    }
+    // The hull's vertices themselves, for the search below (at most n of them).
+    let mut hull = [NO_VERTEX; CAP];
+    for (v, &c) in hull.iter_mut().zip(&chain[..h]) {
+        *v = sorted[c as usize];
     }
     let hull = &hull[..h];
     let area = |a: usize, b: usize, c: usize| cross(&hull[a].p, &hull[b].p, &hull[c].p).abs();
