@@ -1,6 +1,7 @@
 //! `viservo compare-estimators --quick`: writes the CSV and the plots, and reproduces the
 //! robust part of Malis's claims (Sec. 5.1-5.2.1): on a planar target HL is far more accurate
-//! than EL (whose epipole is undefined), and under pure rotation HL beats VP.
+//! than EL (whose epipole is undefined), under pure rotation HL beats VP, and under pure
+//! translation the refined HL beats the linear one from N = 20.
 
 use std::collections::HashMap;
 use std::process::Command;
@@ -49,7 +50,7 @@ fn quick_comparison_writes_csv_and_plots() {
         );
         rows += 1;
     }
-    assert_eq!(rows, 5 * 4 * 5, "5 cases x 4 sizes x 5 estimators");
+    assert_eq!(rows, 5 * 4 * 6, "5 cases x 4 sizes x 6 estimators");
     for case in [
         "planar",
         "null-rotation",
@@ -70,6 +71,15 @@ fn quick_comparison_writes_csv_and_plots() {
         assert!(
             get("pure-rotation", n, "HL") < get("pure-rotation", n, "VP"),
             "pure rotation N = {n}"
+        );
+    }
+    // The Sampson refinement (hl/refine.rs) under pure translation, where the linear HL is
+    // least accurate. (Against EL the outcome depends on the target at this sample size: on
+    // this seed EL still wins at N = 28, 2.9 vs 3.6 deg.)
+    for n in [20, 28] {
+        assert!(
+            get("pure-translation", n, "HL") < get("pure-translation", n, "HL-linear"),
+            "pure translation N = {n}"
         );
     }
     let _ = std::fs::remove_dir_all(&dir);

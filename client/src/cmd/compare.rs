@@ -2,8 +2,9 @@
 //! the simulations of Malis Sec. 5 (Figures 14-18). For each displacement (planar target;
 //! null rotation; rotation (6, 6, 6) deg; translation (6, 6, 6) cm; generic t = (-38, 38, 45)
 //! cm, u theta = (64, -16, 138) deg) and each number of points N = 8..30, `samples` noisy image
-//! pairs (1 px by default) are given to EL (R, t from the essential matrix), VP, HL, HL over
-//! all triples (as printed, O(N^3)) and the planar DLT (all points for the planar target, the
+//! pairs (1 px by default) are given to EL (R, t from the essential matrix), VP, HL (refined
+//! by the Sampson error over all points, `hl::estimate`), HL-linear (the paper's linear HL),
+//! HL over all triples (as printed, linear, O(N^3)) and the planar DLT (all points for the planar target, the
 //! 4 coplanar points alone otherwise). Homographies are decomposed and the candidate closest
 //! to the true normal kept (the paper's second plane or known normal). Errors (Sec. 5): the
 //! rotation angle of R R-hat^T and the angle between t and t-hat, in degrees.
@@ -53,16 +54,20 @@ pub struct Args {
 pub enum Estimator {
     El,
     Vp,
+    /// HL refined by the Sampson error over all points (`hl::estimate`, what the daemon runs).
     Hl,
+    /// The paper's linear HL (`hl::estimate_linear`).
+    HlLinear,
     HlAll,
     /// Planar DLT: all points (planar target) or the 4 coplanar points (non-planar).
     Dlt,
 }
 
-const ESTIMATORS: [Estimator; 5] = [
+const ESTIMATORS: [Estimator; 6] = [
     Estimator::El,
     Estimator::Vp,
     Estimator::Hl,
+    Estimator::HlLinear,
     Estimator::HlAll,
     Estimator::Dlt,
 ];
@@ -73,6 +78,7 @@ impl Estimator {
             Estimator::El => "EL",
             Estimator::Vp => "VP",
             Estimator::Hl => "HL",
+            Estimator::HlLinear => "HL-linear",
             Estimator::HlAll => "HL-all",
             Estimator::Dlt if planar => "DLT",
             Estimator::Dlt => "DLT-coplanar",
@@ -221,6 +227,7 @@ fn motion(
         }
         Estimator::Vp => vp::estimate(des, cur, refs),
         Estimator::Hl => hl::estimate_with_noise(des, cur, refs, image_noise),
+        Estimator::HlLinear => hl::estimate_linear(des, cur, refs, image_noise),
         Estimator::HlAll => hl::estimate_all_triples(des, cur, refs),
         Estimator::Dlt if planar => dlt::estimate(des, cur),
         Estimator::Dlt => dlt::estimate(&des[..4], &cur[..4]),
@@ -305,12 +312,14 @@ fn table(results: &[CaseResult], samples: usize, noise: f64) -> String {
     s
 }
 
-/// Malis's claims (Sec. 5): HL at least as accurate as EL and VP for the planar target, the
-/// pure rotations and the pure translation; and HL (bounded triples) against all triples.
+/// Malis's claims (Sec. 5): HL (the refined default) at least as accurate as EL and VP for the
+/// planar target, the pure rotations and the pure translation; and the linear HL on the
+/// bounded triples against all triples (the same algorithm on fewer rows).
 fn claims(results: &[CaseResult]) -> String {
     let idx = |e: Estimator| ESTIMATORS.iter().position(|&x| x == e).unwrap_or(0);
-    let (hl, all, elx, vpx, dltx) = (
+    let (hl, linear, all, elx, vpx, dltx) = (
         idx(Estimator::Hl),
+        idx(Estimator::HlLinear),
         idx(Estimator::HlAll),
         idx(Estimator::El),
         idx(Estimator::Vp),
@@ -331,7 +340,7 @@ fn claims(results: &[CaseResult]) -> String {
                     trans_ok += 1;
                 }
             }
-            ratio_sum += row[hl].rotation.median / row[all].rotation.median;
+            ratio_sum += row[linear].rotation.median / row[all].rotation.median;
         }
         let n = r.cells.len();
         let _ = write!(
@@ -344,7 +353,7 @@ fn claims(results: &[CaseResult]) -> String {
         }
         let _ = writeln!(
             s,
-            "; mean HL / HL-all rotation median {:.3}",
+            "; mean HL-linear / HL-all rotation median {:.3}",
             ratio_sum / n as f64
         );
     }
@@ -354,8 +363,9 @@ fn claims(results: &[CaseResult]) -> String {
                 let row = &g.cells[ni];
                 let _ = writeln!(
                     s,
-                    "  generic N = {n:>2}: rotation median HL {} HL-all {} EL {} VP {} DLT-coplanar {}",
+                    "  generic N = {n:>2}: rotation median HL {} HL-linear {} HL-all {} EL {} VP {} DLT-coplanar {}",
                     fmt(row[hl].rotation.median),
+                    fmt(row[linear].rotation.median),
                     fmt(row[all].rotation.median),
                     fmt(row[elx].rotation.median),
                     fmt(row[vpx].rotation.median),

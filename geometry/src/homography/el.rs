@@ -101,25 +101,22 @@ fn triangulate(
     Some((z_des, z_cur))
 }
 
-/// EL estimate of the Euclidean homography of the plane of `reference_points` (largest
-/// desired triangle when `None`); the epipole is t (current image, normalised coordinates).
+/// H_e = R + t n*^T / d* (Malis eq. 36) of the plane through the three reference points,
+/// triangulated with the motion (R, t) (any scale of t: it cancels in t / d*).
 ///
-/// Errors: as [`estimate_motion`], `InvalidReferencePoints`, and `Degenerate` when the
-/// reference plane passes through the desired optical centre or a reference point cannot be
-/// triangulated.
-pub fn estimate(
+/// Errors: `Degenerate` when a reference point has no parallax or the plane passes through
+/// the desired optical centre.
+pub(crate) fn reference_plane_homography(
+    r: &Matrix3<f64>,
+    t: &Vector3<f64>,
     desired: &[Vector2<f64>],
     current: &[Vector2<f64>],
-    reference_points: Option<[usize; 3]>,
-) -> Result<HomographyEstimate> {
-    validate_correspondences(desired, current, MIN_POINTS)?;
-    let refs = resolve_reference_points(desired, current, reference_points)?;
-    let motion = estimate_motion(desired, current)?;
-    let (r, t) = (motion.rotation, motion.translation);
+    refs: [usize; 3],
+) -> Result<Matrix3<f64>> {
     let mut x = [Vector3::zeros(); 3];
     for (xi, &i) in x.iter_mut().zip(&refs) {
         let (z_des, _) =
-            triangulate(&r, &t, &desired[i], &current[i]).ok_or(GeometryError::Degenerate {
+            triangulate(r, t, &desired[i], &current[i]).ok_or(GeometryError::Degenerate {
                 reason: "a reference point has no parallax",
             })?;
         *xi = Vector3::new(desired[i].x, desired[i].y, 1.0) * z_des;
@@ -136,7 +133,25 @@ pub fn estimate(
         n = -n;
         d = -d;
     }
-    let h = r + t * n.transpose() / d;
+    Ok(r + t * n.transpose() / d)
+}
+
+/// EL estimate of the Euclidean homography of the plane of `reference_points` (largest
+/// desired triangle when `None`); the epipole is t (current image, normalised coordinates).
+///
+/// Errors: as [`estimate_motion`], `InvalidReferencePoints`, and `Degenerate` when the
+/// reference plane passes through the desired optical centre or a reference point cannot be
+/// triangulated.
+pub fn estimate(
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+    reference_points: Option<[usize; 3]>,
+) -> Result<HomographyEstimate> {
+    validate_correspondences(desired, current, MIN_POINTS)?;
+    let refs = resolve_reference_points(desired, current, reference_points)?;
+    let motion = estimate_motion(desired, current)?;
+    let (r, t) = (motion.rotation, motion.translation);
+    let h = reference_plane_homography(&r, &t, desired, current, refs)?;
     Ok(HomographyEstimate {
         h: normalize_euclidean(&h)?,
         method: Method::El,

@@ -39,27 +39,55 @@
 //!    reported as undetermined. At N <= 9 the F-test cannot decide (`hl/zero_parallax.rs`);
 //!    when the caller gives the image noise, a chi-square test of the DLT residual does.
 //!
-//! Known limit, measured (`viservo compare-estimators`, pure translation (6, 6, 6) cm, 1 px):
-//! HL loses to EL (rotation 5.14 vs 2.30 deg median at N = 28). The frame M takes the three
-//! reference points as exact, so their noise enters H whatever N: with noise on those three
-//! points alone HL gets 4.3 deg at N = 28 (EL 0.8), with noise on the others alone 3.1 (EL 1.8).
-//! Not the cause: the triple set (all triples: 4.9 deg), the polish (forced at N = 28: 5.05),
-//! the zero-parallax test (never fires at N = 28). At N <= 9 the F-test has one or two
-//! residual degrees of freedom and no power (at N = 8 it took that translation for zero
-//! parallax in 82% of the samples); with the noise known ([`estimate_with_noise`]) a
-//! chi-square test of the DLT decides instead, but HL's own answer there is no better
-//! (26.6 deg at N = 8, as with the wrong fallback: 26.5).
-//! Tried and not kept: HL on K = 2..4 disjoint reference triangles (the paper's, then the
-//! largest remaining desired-image triangles), each decomposed, the rotations averaged by
-//! their chordal mean and the translation directions on the sphere. Under pure translation it
-//! helps (K = 3, N = 28: 3.02 deg, HL 5.60, EL 1.99; N = 12: 6.07, HL 7.35, EL 4.54), still
-//! short of EL, but it hurts the generic case (N = 20: 7.87 vs 6.47 deg; K = 2: 8.00) and
-//! the rotations (N = 12: 0.29 vs 0.19 deg; K = 4 fails in null rotation at N = 12, 7.75):
-//! the extra triangles, off any plane and smaller, are worse conditioned than the first.
+//! 5. Refinement (`hl/refine.rs`), where eq. 30 resolved the parallax (an epipole, no
+//!    small-gap polish): HL's H is decomposed; from each candidate with the reference points
+//!    in front, Levenberg-Marquardt on (R, t/|t|) minimises the Sampson error of E = [t]x R
+//!    (Hartley-Zisserman eq. 11.9) over all points, with t re-solved for each R (variable
+//!    projection); the lowest cost wins, the three reference points are triangulated with it
+//!    and H_e = R + t n*^T / d* (eq. 36) is rebuilt, the epipole being the refined t. Steps
+//!    are taken only when they lower the cost, and none below a floor (noise-free data stay
+//!    exact). Above 40 points it runs on an evenly strided subset of about 40.
+//!    [`estimate_linear`] is the paper's algorithm without this step.
+//!
+//! Why step 5, measured (`viservo compare-estimators`, pure translation (6, 6, 6) cm, 1 px):
+//! the linear HL lost to EL (rotation 5.14 vs 2.30 deg median at N = 28, 7.62 vs 4.56 at
+//! N = 12): the frame M takes the three reference points as exact, so their noise enters H
+//! whatever N (with noise on those three points alone it got 4.3 deg at N = 28, EL 0.8).
+//! Refined: 1.39 deg at N = 28, 3.63 at N = 12 (EL 2.30, 4.56), HL <= min(EL, VP) at 21 of 23
+//! N; generic case 1.92 / 2.92 / 4.23 deg at N = 28 / 12 / 8 (linear 5.15 / 7.27 / 12.27,
+//! EL 2.85 / 5.19 / 53.94); planar, null and pure rotations unchanged (the zero-parallax
+//! fallback answers there). What the refinement needed: starting from the candidate along
+//! HL's epipole alone, 40% of the samples at N = 28 stopped in a local minimum ~15 deg away
+//! (2.66 deg median even with 60 iterations); every candidate as a start fixes that. Without
+//! the variable projection, 10 iterations left it in the rotation / translation valley
+//! (3.9 deg at N = 28; EL as the start got 1.35, the true motion 1.36: the cost was right).
+//!
+//! The claim depends on the target: with the targets of `--seed 2 / 3 / 4` the refined HL
+//! is at least as accurate as EL and VP under pure translation at 20 / 5 / 14 of 23 N
+//! (N = 28: 1.47 / 3.71 / 1.76 deg, EL 2.16 / 3.65 / 2.01; N = 12: 4.04 / 7.63 / 5.02, EL
+//! 4.21 / 4.28 / 3.56), against 21 with the default seed 1; the other cases stay at 23 of 23
+//! (generic 22 with seed 2). Adding EL's motion as a further start did not change that
+//! (seed 3: 13 of 23, seed 4: 13; seed 1 fell to 19): at these N the minimum of the Sampson
+//! cost is not always nearer the truth than EL's linear answer.
+//!
+//! Known limit: at N = 8 and 9 HL still loses under pure translation (24.7 and 17.1 deg; EL
+//! 9.05 and 6.72). Five points off the plane leave the 5-dof fit one to three residual degrees
+//! of freedom: with EL's answer as a further start (kept when its cost is lower) it was still
+//! 18.5 / 11.8 deg, and even from the true motion the minimum lies 5.6 deg away (EL + the
+//! same refinement: 8.3). At N <= 9 the zero-parallax F-test has one or two residual degrees
+//! of freedom and no power (at N = 8 it took that translation for zero parallax in 82% of
+//! the samples); with the noise known ([`estimate_with_noise`]) a chi-square test of the
+//! DLT decides instead. At N = 10 the F-test still takes 23% of the samples for zero parallax
+//! (20 deg median on those), so N = 10 passes only narrowly (4.56 vs EL 4.85).
+//! Tried and not kept: HL on K = 2..4 disjoint reference triangles, each decomposed, the
+//! rotations averaged (pure translation N = 28: 3.02 deg; it hurt the generic case and the
+//! rotations); the refinement from the lowest-cost start alone (generic N = 8: 6.1 deg
+//! instead of 4.2).
 
 mod cubic;
 pub(crate) mod frame;
 mod reference;
+mod refine;
 mod triples;
 mod zero_parallax;
 
@@ -98,7 +126,8 @@ pub const MIN_POINTS: usize = 8;
 /// just below it and takes an HL step whenever the parallax drifts above it.
 const RESIDUAL_FLOOR: f64 = 1e-6;
 
-/// Malis HL with the bounded O(N) triple set. `reference_points`: the three points that
+/// Malis HL with the bounded O(N) triple set, refined by the Sampson error over all points
+/// (step 5 of the module documentation). `reference_points`: the three points that
 /// define the plane of the homography; `None` chooses the largest triangle of the desired
 /// image.
 ///
@@ -125,35 +154,52 @@ pub fn estimate_with_noise(
     reference_points: Option<[usize; 3]>,
     noise: Option<f64>,
 ) -> Result<HomographyEstimate> {
+    estimate_bounded(desired, current, reference_points, noise, true)
+}
+
+/// The paper's linear HL (Malis Sec. 2.2.5, eq. 26-32) without the Sampson refinement of
+/// `hl/refine.rs`: [`estimate_with_noise`] minus step 5 of the module documentation. For
+/// comparisons (`viservo compare-estimators`, column HL-linear).
+pub fn estimate_linear(
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+    reference_points: Option<[usize; 3]>,
+    noise: Option<f64>,
+) -> Result<HomographyEstimate> {
+    estimate_bounded(desired, current, reference_points, noise, false)
+}
+
+/// [`estimate_with_noise`] (`refine`) or [`estimate_linear`]: the noise checked, the bounded
+/// triple set, the fast solver.
+fn estimate_bounded(
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+    reference_points: Option<[usize; 3]>,
+    noise: Option<f64>,
+    refine: bool,
+) -> Result<HomographyEstimate> {
     if noise.is_some_and(|s| !(s > 0.0 && s.is_finite())) {
         return Err(GeometryError::InvalidNoise {
             reason: "the standard deviation must be positive and finite",
         });
     }
-    estimate_with(
-        desired,
-        current,
-        reference_points,
-        noise,
-        TripleSet::Bounded,
-        Solver::Fast,
-    )
+    let config = (TripleSet::Bounded, Solver::Fast, refine);
+    estimate_configured(desired, current, reference_points, noise, config)
 }
 
-/// Malis HL with every triple of epipolar lines, exactly as printed (O(N^3) rows). For
-/// comparisons with [`estimate`] only (`viservo compare-estimators`).
+/// Malis HL with every triple of epipolar lines, exactly as printed (O(N^3) rows, linear, no
+/// refinement). For comparisons with [`estimate`] only (`viservo compare-estimators`).
 pub fn estimate_all_triples(
     desired: &[Vector2<f64>],
     current: &[Vector2<f64>],
     reference_points: Option<[usize; 3]>,
 ) -> Result<HomographyEstimate> {
-    estimate_with(
+    estimate_configured(
         desired,
         current,
         reference_points,
         None,
-        TripleSet::All,
-        Solver::Fast,
+        (TripleSet::All, Solver::Fast, false),
     )
 }
 
@@ -302,6 +348,8 @@ fn cubic_rows<const CAP: usize>(
     });
 }
 
+/// HL refined by `hl/refine.rs` (the default) with the given triple set and solver.
+#[cfg(test)]
 pub(crate) fn estimate_with(
     desired: &[Vector2<f64>],
     current: &[Vector2<f64>],
@@ -309,6 +357,23 @@ pub(crate) fn estimate_with(
     noise: Option<f64>,
     set: TripleSet,
     solver: Solver,
+) -> Result<HomographyEstimate> {
+    estimate_configured(
+        desired,
+        current,
+        reference_points,
+        noise,
+        (set, solver, true),
+    )
+}
+
+/// HL with (triple set, solver, Sampson refinement).
+fn estimate_configured(
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+    reference_points: Option<[usize; 3]>,
+    noise: Option<f64>,
+    (set, solver, refine): (TripleSet, Solver, bool),
 ) -> Result<HomographyEstimate> {
     validate_correspondences(desired, current, MIN_POINTS)?;
     let refs = resolve_reference_points(desired, current, reference_points)?;
@@ -320,6 +385,7 @@ pub(crate) fn estimate_with(
         noise,
         set,
         solver,
+        refine,
     };
     match desired.len() {
         n if n <= SMALL_CAPACITY => estimate_framed::<SMALL_CAPACITY>(&frame, &input),
@@ -341,6 +407,8 @@ struct Input<'a> {
     noise: Option<f64>,
     set: TripleSet,
     solver: Solver,
+    /// Step 5: the Sampson refinement of `hl/refine.rs`.
+    refine: bool,
 }
 
 /// HL in the reference frame with the non-reference points in arrays of capacity CAP >= N.
@@ -355,6 +423,7 @@ fn estimate_framed<const CAP: usize>(
         noise,
         set,
         solver,
+        refine: refine_motion,
     } = *input;
     let pts = FramedPoints::<CAP>::new(frame, desired, current, &refs);
     let n = pts.len;
@@ -413,6 +482,13 @@ fn estimate_framed<const CAP: usize>(
         // The concurrency system has no unique solution: only zero parallax explains that.
         Err(GeometryError::Degenerate { .. }) => None,
         Err(e) => return Err(e),
+    };
+    // Step 5, only where eq. 30 resolved the parallax (no polish for a small gap).
+    let hl_choice = match hl_choice {
+        Some((homography, epipole)) if refine_motion && separated => Some(
+            refine::refine(&homography, desired, current, refs).unwrap_or((homography, epipole)),
+        ),
+        other => other,
     };
     match hl_choice {
         Some((homography, epipole)) => Ok(HomographyEstimate {

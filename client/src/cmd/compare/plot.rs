@@ -8,10 +8,11 @@ use plotters::prelude::*;
 
 use super::{CaseResult, ESTIMATORS};
 
-const COLOURS: [RGBColor; 5] = [
+const COLOURS: [RGBColor; 6] = [
     RGBColor(200, 30, 30),
     RGBColor(30, 120, 200),
     RGBColor(20, 150, 60),
+    RGBColor(150, 200, 60),
     RGBColor(140, 60, 170),
     RGBColor(90, 90, 90),
 ];
