@@ -45,40 +45,45 @@
 //!    (Hartley-Zisserman eq. 11.9) over all points, with t re-solved for each R (variable
 //!    projection); the lowest cost wins, the three reference points are triangulated with it
 //!    and H_e = R + t n*^T / d* (eq. 36) is rebuilt, the epipole being the refined t. Steps
-//!    are taken only when they lower the cost, and none below a floor (noise-free data stay
-//!    exact). Above 40 points it runs on an evenly strided subset of about 40.
-//!    [`estimate_linear`] is the paper's algorithm without this step.
+//!    are taken only when they lower the cost, none below a floor (noise-free data stay
+//!    exact), and the result is kept only when its cost per degree of freedom is below that
+//!    of the linear answer's own F = [e]x H: E assumes the intrinsics, HL does not, and on
+//!    images read with wrong intrinsics the linear H stays the exact collineation
+//!    (`control/tests/planner_mezouar.rs`). Above 40 points it runs on an evenly strided
+//!    subset of about 40. [`estimate_linear`] is the paper's algorithm without this step.
 //!
 //! Why step 5, measured (`viservo compare-estimators`, pure translation (6, 6, 6) cm, 1 px):
 //! the linear HL lost to EL (rotation 5.14 vs 2.30 deg median at N = 28, 7.62 vs 4.56 at
 //! N = 12): the frame M takes the three reference points as exact, so their noise enters H
 //! whatever N (with noise on those three points alone it got 4.3 deg at N = 28, EL 0.8).
-//! Refined: 1.39 deg at N = 28, 3.63 at N = 12 (EL 2.30, 4.56), HL <= min(EL, VP) at 21 of 23
-//! N; generic case 1.92 / 2.92 / 4.23 deg at N = 28 / 12 / 8 (linear 5.15 / 7.27 / 12.27,
+//! Refined: 1.39 deg at N = 28, 3.76 at N = 12 (EL 2.30, 4.56), HL <= min(EL, VP) at 20 of 23
+//! N; generic case 1.92 / 3.07 / 6.25 deg at N = 28 / 12 / 8 (linear 5.15 / 7.27 / 12.27,
 //! EL 2.85 / 5.19 / 53.94); planar, null and pure rotations unchanged (the zero-parallax
 //! fallback answers there). What the refinement needed: starting from the candidate along
 //! HL's epipole alone, 40% of the samples at N = 28 stopped in a local minimum ~15 deg away
 //! (2.66 deg median even with 60 iterations); every candidate as a start fixes that. Without
 //! the variable projection, 10 iterations left it in the rotation / translation valley
 //! (3.9 deg at N = 28; EL as the start got 1.35, the true motion 1.36: the cost was right).
+//! The test against F = [e]x H costs a little at small N (without it: 3.63 deg at N = 12,
+//! generic N = 8 4.23 deg, 21 of 23 N).
 //!
 //! The claim depends on the target: with the targets of `--seed 2 / 3 / 4` the refined HL
-//! is at least as accurate as EL and VP under pure translation at 20 / 5 / 14 of 23 N
-//! (N = 28: 1.47 / 3.71 / 1.76 deg, EL 2.16 / 3.65 / 2.01; N = 12: 4.04 / 7.63 / 5.02, EL
-//! 4.21 / 4.28 / 3.56), against 21 with the default seed 1; the other cases stay at 23 of 23
-//! (generic 22 with seed 2). Adding EL's motion as a further start did not change that
-//! (seed 3: 13 of 23, seed 4: 13; seed 1 fell to 19): at these N the minimum of the Sampson
-//! cost is not always nearer the truth than EL's linear answer.
+//! is at least as accurate as EL and VP under pure translation at 20 / 5 / 13 of 23 N
+//! (N = 28: 1.49 / 3.82 / 1.76 deg, EL 2.16 / 3.65 / 2.01; N = 12: 4.07 / 7.63 / 5.08, EL
+//! 4.21 / 4.28 / 3.56); the other cases stay at 23 of 23 (generic 22 with seed 2). Adding
+//! EL's motion as a further start did not change that (seed 3: 13 of 23, seed 4: 13; seed 1
+//! fell to 19): at these N the minimum of the Sampson cost is not always nearer the truth
+//! than EL's linear answer.
 //!
-//! Known limit: at N = 8 and 9 HL still loses under pure translation (24.7 and 17.1 deg; EL
-//! 9.05 and 6.72). Five points off the plane leave the 5-dof fit one to three residual degrees
+//! Known limit: at N = 8, 9 and 10 HL still loses under pure translation (24.6, 18.4 and
+//! 6.0 deg; EL 9.05, 6.72 and 4.85). Five points off the plane leave the 5-dof fit one to three residual degrees
 //! of freedom: with EL's answer as a further start (kept when its cost is lower) it was still
 //! 18.5 / 11.8 deg, and even from the true motion the minimum lies 5.6 deg away (EL + the
 //! same refinement: 8.3). At N <= 9 the zero-parallax F-test has one or two residual degrees
 //! of freedom and no power (at N = 8 it took that translation for zero parallax in 82% of
 //! the samples); with the noise known ([`estimate_with_noise`]) a chi-square test of the
 //! DLT decides instead. At N = 10 the F-test still takes 23% of the samples for zero parallax
-//! (20 deg median on those), so N = 10 passes only narrowly (4.56 vs EL 4.85).
+//! (20 deg median on those): without the test against F, N = 10 passed narrowly (4.56).
 //! Tried and not kept: HL on K = 2..4 disjoint reference triangles, each decomposed, the
 //! rotations averaged (pure translation N = 28: 3.02 deg; it hurt the generic case and the
 //! rotations); the refinement from the lowest-cost start alone (generic N = 8: 6.1 deg
@@ -486,7 +491,8 @@ fn estimate_framed<const CAP: usize>(
     // Step 5, only where eq. 30 resolved the parallax (no polish for a small gap).
     let hl_choice = match hl_choice {
         Some((homography, epipole)) if refine_motion && separated => Some(
-            refine::refine(&homography, desired, current, refs).unwrap_or((homography, epipole)),
+            refine::refine(&homography, &epipole, desired, current, refs)
+                .unwrap_or((homography, epipole)),
         ),
         other => other,
     };

@@ -52,6 +52,7 @@ const DAMPING: f64 = 1e-6;
 /// parallax): the caller then keeps the linear HL answer.
 pub(super) fn refine(
     h: &Matrix3<f64>,
+    epipole: &Vector3<f64>,
     desired: &[Vector2<f64>],
     current: &[Vector2<f64>],
     refs: [usize; 3],
@@ -87,6 +88,17 @@ pub(super) fn refine(
         }
     }
     let best = best?;
+    // The refined motion must explain the images better than the linear HL's own epipolar
+    // geometry F = [e]x H (Malis eq. 16-17), which is projective: exact on noise-free images
+    // read with wrong intrinsics, where no Euclidean E = [t]x R fits and the refinement would
+    // spoil HL's independence of the calibration (`control/tests/planner_mezouar.rs`).
+    // Costs per residual degree of freedom: a fundamental matrix has 7, (R, t/|t|) 5, and at
+    // N = 8 the raw costs would favour F whatever the data.
+    let n = points.len() as f64;
+    let linear = sampson_cost(&points, &(skew(epipole) * h)) / (n - 7.0);
+    if !(best.normal.cost / (n - 5.0) < linear) {
+        return None;
+    }
     let h = reference_plane_homography(&best.r, &best.t, desired, current, refs).ok()?;
     Some((h, best.t))
 }
@@ -120,10 +132,14 @@ impl<'a> Points<'a> {
         self.desired.iter().zip(self.current).step_by(self.stride)
     }
 
+    /// How many points the refinement uses.
+    fn len(&self) -> usize {
+        self.desired.len().div_ceil(self.stride)
+    }
+
     /// The cost below which there is nothing to refine ([`RESIDUAL_FLOOR`] per point).
     fn floor(&self) -> f64 {
-        let n = self.desired.len().div_ceil(self.stride);
-        RESIDUAL_FLOOR * RESIDUAL_FLOOR * n as f64
+        RESIDUAL_FLOOR * RESIDUAL_FLOOR * self.len() as f64
     }
 }
 
@@ -202,16 +218,12 @@ fn best_translation(points: &Points, r: &Matrix3<f64>, t0: &Vector3<f64>) -> Vec
     let e = skew(t0) * r;
     let mut m = Matrix3::zeros();
     for (d, c) in points.iter() {
-        let m_des = Vector3::new(d.x, d.y, 1.0);
-        let m_cur = Vector3::new(c.x, c.y, 1.0);
-        let a = e * m_des;
-        let b = e.tr_mul(&m_cur);
-        let g = a.x * a.x + a.y * a.y + b.x * b.x + b.y * b.y;
-        if !(g > 0.0) {
+        let p = Epipolar::new(&e, d, c);
+        if !(p.g > 0.0) {
             continue;
         }
-        let ci = (r * m_des).cross(&m_cur);
-        m += ci * ci.transpose() / g;
+        let ci = (r * p.m_des).cross(&p.m_cur);
+        m += ci * ci.transpose() / p.g;
     }
     let adj = adjugate(&m);
     let x = adj * (adj * t0);
@@ -235,6 +247,47 @@ fn adjugate(a: &Matrix3<f64>) -> Matrix3<f64> {
         a[(i1, j1)] * a[(i2, j2)] - a[(i1, j2)] * a[(i2, j1)]
     };
     Matrix3::from_fn(|i, j| c(j, i))
+}
+
+/// The Sampson error of a fundamental (or essential) matrix F summed over the points
+/// (Hartley-Zisserman eq. 11.9).
+fn sampson_cost(points: &Points, f: &Matrix3<f64>) -> f64 {
+    let mut cost = 0.0;
+    for (d, c) in points.iter() {
+        let p = Epipolar::new(f, d, c);
+        if p.g > 0.0 {
+            cost += p.s * p.s / p.g;
+        }
+    }
+    cost
+}
+
+/// The terms of the Sampson error of one correspondence under F: a = F m*, b = F^T m, the
+/// algebraic residual s = m^T F m* and the denominator g (Hartley-Zisserman eq. 11.9).
+struct Epipolar {
+    m_des: Vector3<f64>,
+    m_cur: Vector3<f64>,
+    a: Vector3<f64>,
+    b: Vector3<f64>,
+    s: f64,
+    g: f64,
+}
+
+impl Epipolar {
+    fn new(f: &Matrix3<f64>, d: &Vector2<f64>, c: &Vector2<f64>) -> Self {
+        let m_des = Vector3::new(d.x, d.y, 1.0);
+        let m_cur = Vector3::new(c.x, c.y, 1.0);
+        let a = f * m_des;
+        let b = f.tr_mul(&m_cur);
+        Self {
+            m_des,
+            m_cur,
+            a,
+            b,
+            s: m_cur.dot(&a),
+            g: a.x * a.x + a.y * a.y + b.x * b.x + b.y * b.y,
+        }
+    }
 }
 
 /// The Sampson error of E = [t]x R summed over all points (Hartley-Zisserman eq. 11.9:
@@ -262,12 +315,14 @@ fn sampson_normal_equations(
         jtr: Vector5::zeros(),
     };
     for (d, c) in points.iter() {
-        let m_des = Vector3::new(d.x, d.y, 1.0);
-        let m_cur = Vector3::new(c.x, c.y, 1.0);
-        let a = e * m_des;
-        let b = e.tr_mul(&m_cur);
-        let s = m_cur.dot(&a);
-        let g = a.x * a.x + a.y * a.y + b.x * b.x + b.y * b.y;
+        let Epipolar {
+            m_des,
+            m_cur,
+            a,
+            b,
+            s,
+            g,
+        } = Epipolar::new(&e, d, c);
         if !(g > 0.0) {
             // Both epipolar lines undefined (the point is at an epipole): no constraint.
             continue;
