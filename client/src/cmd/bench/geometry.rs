@@ -18,7 +18,7 @@ use nalgebra::{Matrix3, Vector2, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use viservo_geometry::decompose::decompose;
-use viservo_geometry::homography::{self, HomographyEstimate, HomographyOptions, Method};
+use viservo_geometry::homography::{self, hl, HomographyEstimate, HomographyOptions, Method};
 use viservo_geometry::{so3, GeometryError};
 
 #[derive(clap::Args)]
@@ -29,7 +29,8 @@ pub struct Args {
     /// Timed calls per estimator and point count (after the warm-up).
     #[arg(long, default_value_t = 20_000)]
     pub samples: usize,
-    /// Time only this estimator (dlt, hl, vp, el, decompose, hl+decompose), e.g. for a profiler.
+    /// Time only this estimator (dlt, hl, vp, el, decompose, hl+decompose, hl-linear,
+    /// hl-linear+decompose), e.g. for a profiler.
     #[arg(long)]
     pub only: Option<String>,
     /// Time only this point count (one of 8, 12, 28, 100), e.g. for a profiler.
@@ -211,6 +212,27 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
                 })?,
             );
         }
+        // The paper's linear HL without the Sampson refinement of `hl/refine.rs` (the issue's
+        // speed targets were set for it; on these noise-free scenes the refinement stops early,
+        // under 1 px of noise it costs about twice as much at N = 12).
+        if wanted("hl-linear") {
+            push(
+                "hl-linear",
+                time(&cube, args.samples, |s| {
+                    hl::estimate_linear(&s.desired, &s.current, None, None)
+                })?,
+            );
+        }
+        if wanted("hl-linear+decompose") {
+            push(
+                "hl-linear+decompose",
+                time(&cube, args.samples, |s| {
+                    let e = hl::estimate_linear(&s.desired, &s.current, None, None)?;
+                    let (d, c) = reference_points(s, &e);
+                    decompose(&e.h, &d, &c, None)
+                })?,
+            );
+        }
         if wanted("hl+decompose") {
             push(
                 "hl+decompose",
@@ -234,12 +256,12 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             args.samples
         );
         out += &format!(
-            "{:<14} {:>4} {:>12} {:>12}\n",
+            "{:<20} {:>4} {:>12} {:>12}\n",
             "estimator", "N", "median_us", "p99_us"
         );
         for r in &rows {
             out += &format!(
-                "{:<14} {:>4} {:>12.3} {:>12.3}\n",
+                "{:<20} {:>4} {:>12.3} {:>12.3}\n",
                 r.estimator, r.n, r.median_us, r.p99_us
             );
         }
