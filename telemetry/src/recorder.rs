@@ -22,7 +22,7 @@ use crate::wire::{self, CycleMsg, FrameMsg, ScrewMsg, SimPoseMsg, StatusMsg, TOP
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Rotation {
     /// Close the file before its message payload (uncompressed JSON bytes) would exceed this.
-    /// The file on disk is smaller (zstd chunks) plus a few KiB of index.
+    /// The file on disk is smaller (LZ4 chunks) plus a few KiB of index.
     pub max_bytes: Option<u64>,
     /// Close the file before a message more than this many ns (log time) after its first one.
     pub max_span_ns: Option<u64>,
@@ -58,7 +58,7 @@ pub struct RecorderConfig {
     /// Close the current chunk and flush to disk when this many ns of log time have passed
     /// since the last flush, so a crash loses at most that much.
     pub flush_every_ns: Option<u64>,
-    /// zstd-compress the chunks.
+    /// LZ4-compress the chunks (see `start_file` for why not zstd).
     pub compress: bool,
 }
 
@@ -274,7 +274,13 @@ impl Recorder {
         path: PathBuf,
         log_ns: u64,
     ) -> Result<OpenFile, TelemetryError> {
-        let compression = self.config.compress.then_some(Compression::Zstd);
+        // LZ4, not zstd: mcap 0.9 builds a new zstd encoder for every chunk with
+        // `multithread(physical cores)`, so each chunk (~0.27 s of telemetry at 1 kHz) mapped
+        // and unmapped a 40 MB buffer and spawned and joined two worker threads (strace of the
+        // daemon's logging thread). Under mlockall every map is faulted in at once: the
+        // daemon's RSS swung by 16-40 MB and the other core lost that work. lz4_flex's frame
+        // encoder is single-threaded with small buffers; Foxglove and the mcap reader read both.
+        let compression = self.config.compress.then_some(Compression::Lz4);
         let write_err = |source| TelemetryError::Write {
             path: path.clone(),
             source,
