@@ -6,8 +6,10 @@
 //! `cargo build --release --example hl_count -p viservo-geometry`, then
 //! `valgrind --tool=callgrind --callgrind-out-file=/tmp/cg.out target/release/examples/hl_count 12 hl 1000`
 //! and divide the total (`callgrind_annotate`) by the number of calls (calls x 8 scenes).
-//! With a fourth argument `time` it prints the fastest per-call wall-clock time over batches
-//! of 800 calls instead.
+//! `what`: `hl`, `hl+decompose`, `hl-linear`, `hl-linear+decompose` (the paper's linear HL).
+//! With a further argument `time` it prints the fastest per-call wall-clock time over batches
+//! of 800 calls instead; with `noise=P` the images carry Gaussian noise of P pixels (f = 800 px),
+//! where HL's refinement runs (on noise-free images it stops at its first check).
 
 use std::hint::black_box;
 
@@ -27,7 +29,15 @@ const SCENES: usize = 8;
 
 type Scene = (Vec<Vector2<f64>>, Vec<Vector2<f64>>);
 
-fn scene(rng: &mut ChaCha8Rng, n: usize) -> Scene {
+fn scene(rng: &mut ChaCha8Rng, n: usize, noise: f64) -> Scene {
+    let normal = rand_distr::Normal::new(0.0, noise / 800.0).expect("finite noise");
+    let jitter = |v: Vector2<f64>, rng: &mut ChaCha8Rng| {
+        if noise > 0.0 {
+            v + Vector2::new(rng.sample(normal), rng.sample(normal))
+        } else {
+            v
+        }
+    };
     'retry: loop {
         let r: Matrix3<f64> = so3::exp(&(random_unit(rng) * rng.gen_range(0.1..0.5)));
         let t = random_unit(rng) * rng.gen_range(0.05..0.3);
@@ -42,8 +52,8 @@ fn scene(rng: &mut ChaCha8Rng, n: usize) -> Scene {
             if q.z < 0.1 {
                 continue 'retry;
             }
-            des.push(Vector2::new(p.x / p.z, p.y / p.z));
-            cur.push(Vector2::new(q.x / q.z, q.y / q.z));
+            des.push(jitter(Vector2::new(p.x / p.z, p.y / p.z), rng));
+            cur.push(jitter(Vector2::new(q.x / q.z, q.y / q.z), rng));
         }
         return (des, cur);
     }
@@ -54,10 +64,18 @@ fn main() {
     let n: usize = args.next().and_then(|a| a.parse().ok()).unwrap_or(12);
     let what = args.next().unwrap_or_else(|| "hl".into());
     let calls: usize = args.next().and_then(|a| a.parse().ok()).unwrap_or(1000);
+    let rest: Vec<String> = args.collect();
+    let timed = rest.iter().any(|a| a == "time");
+    let noise: f64 = rest
+        .iter()
+        .find_map(|a| a.strip_prefix("noise=")?.parse().ok())
+        .unwrap_or(0.0);
     let mut rng = ChaCha8Rng::seed_from_u64(2026);
-    let scenes: Vec<Scene> = (0..SCENES).map(|_| scene(&mut rng, n)).collect();
+    let scenes: Vec<Scene> = (0..SCENES).map(|_| scene(&mut rng, n, noise)).collect();
+    // `hl-linear...`: the paper's linear HL (what `calibrated: false` runs).
     let options = HomographyOptions {
         method: Method::Hl,
+        calibrated: !what.starts_with("hl-linear"),
         ..Default::default()
     };
     let mut checksum = 0.0;
@@ -66,7 +84,7 @@ fn main() {
             for (d, c) in &scenes {
                 let e = homography::estimate(black_box(d), black_box(c), &options).unwrap();
                 checksum += e.h[(0, 0)];
-                if what == "hl+decompose" {
+                if what.ends_with("+decompose") {
                     let r = e.reference_points.unwrap_or([0, 1, 2]);
                     let dec = decompose(&e.h, &r.map(|i| d[i]), &r.map(|i| c[i]), None).unwrap();
                     checksum += dec.det_h;
@@ -74,7 +92,7 @@ fn main() {
             }
         }
     };
-    if args.next().as_deref() == Some("time") {
+    if timed {
         // Wall-clock on a shared machine: the fastest of many short batches, which a
         // preemption rarely spoils entirely (a median would mix in the other load).
         let batch = 100;

@@ -190,11 +190,14 @@ type NormalisedHomography = (Matrix3<f64>, Vec<Vector2<f64>>, Vec<Vector2<f64>>)
 
 /// The homography of the reference plane in K-hat-normalised coordinates (H-hat = K-hat^-1 G
 /// K-hat, at the estimator's scale), with the desired and current points normalised with K-hat.
+/// `calibrated: false` when K-hat is known to be wrong (the self-calibration): HL is then the
+/// paper's linear one, whose H is the collineation whatever K-hat (`HomographyOptions`).
 fn estimate_homography(
     cam: &CameraIntrinsics,
     desired_px: &[Vector2<f64>],
     current_px: &[Vector2<f64>],
     reference_points: Option<[usize; 3]>,
+    calibrated: bool,
 ) -> Result<NormalisedHomography, ControlError> {
     let md: Vec<Vector2<f64>> = desired_px
         .iter()
@@ -209,6 +212,7 @@ fn estimate_homography(
         // Noise-free images are planar only when a homography transfers every point within
         // ~1e-6 (normalised); real noise calls for the scenario's reference points.
         planar_tolerance: 1e-6,
+        calibrated,
         ..Default::default()
     };
     let est = homography::estimate(&md, &mc, &opts)?;
@@ -223,7 +227,7 @@ fn estimate_collineation(
     current_px: &[Vector2<f64>],
     reference_points: Option<[usize; 3]>,
 ) -> Result<EstimatedCollineation, ControlError> {
-    let (h, md, mc) = estimate_homography(cam, desired_px, current_px, reference_points)?;
+    let (h, md, mc) = estimate_homography(cam, desired_px, current_px, reference_points, true)?;
     let dec = decompose::decompose(&h, &md, &mc, None)?;
     let g0 = cam.matrix() * dec.h_normalized * cam.inverse_matrix();
     Ok((g0, dec, md, mc))
@@ -334,6 +338,7 @@ pub fn self_calibrated_camera(ctx: &PlanContext) -> Result<Option<CameraIntrinsi
         &ctx.desired_pixels,
         &ctx.initial_pixels,
         ctx.reference_points,
+        false,
     )?;
     let one_pixel = 1.0 / cam.fx.max(cam.fy);
     let Some(e) = image_epipole(&h, &md, &mc, one_pixel) else {

@@ -82,7 +82,7 @@ pub fn estimate_motion(
 
 /// Depths (Z*, Z) of a correspondence under (R, t): Z* minimises |m x (Z* R m* + t)| and
 /// Z = (R X* + t)_z. None when the rays are parallel (no parallax for this point).
-fn triangulate(
+pub(crate) fn triangulate(
     r: &Matrix3<f64>,
     t: &Vector3<f64>,
     des: &Vector2<f64>,

@@ -38,10 +38,20 @@
 //!    noisy H ~ R. This is a detect-and-fall-back, not a reformulation; the epipole is then
 //!    reported as undetermined. At N <= 9 the F-test cannot decide (`hl/zero_parallax.rs`);
 //!    when the caller gives the image noise, a chi-square test of the DLT residual does.
+//!    The F-test sees HL's linear residuals, in which the noise of the three reference points
+//!    inflates the epipolar one: when it keeps one homography, or finds a parallax within 3x
+//!    of its 95% point, the refined motion of step 5 gets a second opinion, a nested F-test
+//!    of its Sampson cost over all points against the all-points DLT's geometric residual
+//!    (`zero_parallax::epipolar_fits_better`). Measured (`viservo compare-estimators`, 6
+//!    targets): under pure translation the first test alone took 23% of the samples at
+//!    N = 10 for zero parallax (88% with one target), and under pure rotation 14% at N = 20
+//!    for a parallax; with the second opinion the rotation tails (mean absolute deviation and
+//!    maximum) went from better than EL and VP at 4-16 of 23 N to 19-23 of 23.
 //!
 //! 5. Refinement (`hl/refine.rs`), where eq. 30 resolved the parallax (an epipole, no
 //!    small-gap polish): HL's H is decomposed; from each candidate with the reference points
-//!    in front, Levenberg-Marquardt on (R, t/|t|) minimises the Sampson error of E = [t]x R
+//!    in front, and from the motion nearest F = [e]x H, Levenberg-Marquardt on (R, t/|t|)
+//!    minimises the Sampson error of E = [t]x R
 //!    (Hartley-Zisserman eq. 11.9) over all points, with t re-solved for each R (variable
 //!    projection); the lowest cost wins, the three reference points are triangulated with it
 //!    and H_e = R + t n*^T / d* (eq. 36) is rebuilt, the epipole being the refined t. Steps
@@ -67,23 +77,27 @@
 //! The test against F = [e]x H costs a little at small N (without it: 3.63 deg at N = 12,
 //! generic N = 8 4.23 deg, 21 of 23 N).
 //!
-//! The claim depends on the target: with the targets of `--seed 2 / 3 / 4` the refined HL
-//! is at least as accurate as EL and VP under pure translation at 20 / 5 / 13 of 23 N
-//! (N = 28: 1.49 / 3.82 / 1.76 deg, EL 2.16 / 3.65 / 2.01; N = 12: 4.07 / 7.63 / 5.08, EL
-//! 4.21 / 4.28 / 3.56); the other cases stay at 23 of 23 (generic 22 with seed 2). Adding
-//! EL's motion as a further start did not change that (seed 3: 13 of 23, seed 4: 13; seed 1
-//! fell to 19): at these N the minimum of the Sampson cost is not always nearer the truth
-//! than EL's linear answer.
+//! Starts from F = [e]x H: from the candidates of H alone, some samples ended in a second
+//! basin ~15 deg away whose cost was above the true motion's (seed 1, pure translation,
+//! N = 20: the rotation error's maximum over 100 samples is 7.1 deg from the true motion, 24.4
+//! from the candidates, 16.3 with the starts from F); the motion nearest F adds the
+//! epipole's information. Tried and not kept: EL's motion as a
+//! start (it needs the 8-point solve, and did no better), the Procrustes rotation of the
+//! bearings (no better under translation, worse tails under rotation).
 //!
-//! Known limit: at N = 8, 9 and 10 HL still loses under pure translation (24.6, 18.4 and
-//! 6.0 deg; EL 9.05, 6.72 and 4.85). Five points off the plane leave the 5-dof fit one to three residual degrees
-//! of freedom: with EL's answer as a further start (kept when its cost is lower) it was still
-//! 18.5 / 11.8 deg, and even from the true motion the minimum lies 5.6 deg away (EL + the
-//! same refinement: 8.3). At N <= 9 the zero-parallax F-test has one or two residual degrees
-//! of freedom and no power (at N = 8 it took that translation for zero parallax in 82% of
-//! the samples); with the noise known ([`estimate_with_noise`]) a chi-square test of the
-//! DLT decides instead. At N = 10 the F-test still takes 23% of the samples for zero parallax
-//! (20 deg median on those): without the test against F, N = 10 passed narrowly (4.56).
+//! The claim (HL at least as accurate as EL and VP, median rotation error, `viservo
+//! compare-estimators --seed 1..6`): planar, null and pure rotations 23 of 23 N with every
+//! target; generic 23 of 23; pure translation 21 / 21 / 15 / 19 / 23 / 20 of 23 (it was
+//! 20 / 19 / 5 / 13 / 19 / 17), translation-direction median 21-23 of 23. Where it still loses:
+//! N = 8-10 (five to seven points off the plane: at N = 8, 15.7 deg against EL's 9.05 with
+//! seed 1; even from the true motion the minimum of the Sampson cost lies 5.6 deg away), and
+//! N = 13-18 with the target of seed 3 (4.5 vs 3.9 deg at N = 14), where the Sampson minimum
+//! is farther from the truth than EL's linear answer (its cost is lower than the true
+//! motion's: no start helps). The paper's own claim for this case is about the tails (Malis
+//! Sec. 5.2.2: "the median error is similar for all algorithms, the average deviation and the
+//! maximal error are divided by factor 2 using the HL and VP algorithms"): the rotation's
+//! tails of the refined HL are not below EL's under pure translation (mean absolute deviation
+//! at 0-14 of 23 N), though its translation direction's are (20-23 of 23).
 //! Tried and not kept: HL on K = 2..4 disjoint reference triangles, each decomposed, the
 //! rotations averaged (pure translation N = 28: 3.02 deg; it hurt the generic case and the
 //! rotations); the refinement from the lowest-cost start alone (generic N = 8: 6.1 deg
@@ -465,36 +479,59 @@ fn estimate_framed<const CAP: usize>(
     });
 
     let flat_residual = transfer_residual(&homography_flat, &pts);
+    // The all-points DLT of the zero-parallax answer, formed at most once.
+    let mut flat_dlt = None;
     let hl_choice = match hl {
         Ok((homography, epipole)) => {
             let floor = RESIDUAL_FLOOR * RESIDUAL_FLOOR;
-            let explained = match noise {
-                Some(sigma) if zero_parallax::needs_the_noise(n) => {
+            let noise_decides = noise.is_some() && zero_parallax::needs_the_noise(n);
+            let (explained, clear) = match noise {
+                Some(sigma) if noise_decides => {
                     let flat = dlt::estimate(desired, current)?;
-                    zero_parallax::one_homography_fits(desired, current, &flat.h, sigma)
+                    let fits = zero_parallax::one_homography_fits(desired, current, &flat.h, sigma);
+                    flat_dlt = Some(flat);
+                    (fits, true)
                 }
                 _ => {
                     let epi = epipolar_residual(&homography, &epipole, &pts);
-                    zero_parallax::one_homography_explains(flat_residual, epi, n, floor)
+                    let explained =
+                        zero_parallax::one_homography_explains(flat_residual, epi, n, floor);
+                    (
+                        explained,
+                        explained || zero_parallax::clear_parallax(flat_residual, epi, n),
+                    )
                 }
             };
-            if explained {
-                None
+            // Step 5, only where eq. 30 resolved the parallax (no polish for a small gap).
+            let refined = if refine_motion && separated {
+                refine::refine(&homography, &epipole, desired, current, refs)
             } else {
-                Some((homography, epipole))
+                None
+            };
+            let linear = Some((homography, epipole));
+            match refined {
+                Some(r) if !explained && clear => r.plane.or(linear),
+                None if !explained => linear,
+                // One homography was kept, or a parallax found only marginally, on HL's
+                // linear residuals: the refined motion's residual over all points gets a
+                // second opinion (`epipolar_fits_better`).
+                Some(r) if !noise_decides => {
+                    let flat = dlt::estimate(desired, current)?;
+                    let res_h = zero_parallax::homography_residual(desired, current, &flat.h);
+                    flat_dlt = Some(flat);
+                    if zero_parallax::epipolar_fits_better(res_h, r.cost, desired.len()) {
+                        r.plane.or(linear)
+                    } else {
+                        None
+                    }
+                }
+                Some(r) if !explained => r.plane.or(linear),
+                _ => None,
             }
         }
         // The concurrency system has no unique solution: only zero parallax explains that.
         Err(GeometryError::Degenerate { .. }) => None,
         Err(e) => return Err(e),
-    };
-    // Step 5, only where eq. 30 resolved the parallax (no polish for a small gap).
-    let hl_choice = match hl_choice {
-        Some((homography, epipole)) if refine_motion && separated => Some(
-            refine::refine(&homography, &epipole, desired, current, refs)
-                .unwrap_or((homography, epipole)),
-        ),
-        other => other,
     };
     match hl_choice {
         Some((homography, epipole)) => Ok(HomographyEstimate {
@@ -504,7 +541,10 @@ fn estimate_framed<const CAP: usize>(
             epipole: Some(epipole),
         }),
         None => {
-            let flat = dlt::estimate(desired, current)?;
+            let flat = match flat_dlt {
+                Some(flat) => flat,
+                None => dlt::estimate(desired, current)?,
+            };
             Ok(HomographyEstimate {
                 h: zero_parallax::rotation_or_homography(desired, current, &flat.h)?,
                 method: Method::Hl,

@@ -36,7 +36,13 @@ pub fn estimate(
 ) -> Result<HomographyEstimate> {
     match options.method {
         Method::Dlt => dlt::estimate(desired, current),
-        Method::Hl => hl::estimate_with_noise(
+        Method::Hl if options.calibrated => hl::estimate_with_noise(
+            desired,
+            current,
+            options.reference_points,
+            options.image_noise,
+        ),
+        Method::Hl => hl::estimate_linear(
             desired,
             current,
             options.reference_points,
@@ -188,6 +194,12 @@ pub struct HomographyOptions {
     /// HL (and `Auto`) use it at N <= 9, where the data alone cannot tell zero parallax from a
     /// real one (`hl::estimate_with_noise`); `None` keeps the data-only F-test.
     pub image_noise: Option<f64>,
+    /// Whether the normalised coordinates were read with the true intrinsics. HL refines its
+    /// motion by the Sampson error of E = [t]x R (`hl::estimate`), which assumes them; `false`
+    /// runs the paper's linear HL (`hl::estimate_linear`), whose homography is the exact
+    /// collineation on noise-free images whatever the intrinsics (Mezouar's self-calibration
+    /// reads the images with a wrong K-hat to find it).
+    pub calibrated: bool,
 }
 
 impl Default for HomographyOptions {
@@ -198,6 +210,7 @@ impl Default for HomographyOptions {
             planar: None,
             planar_tolerance: 1e-3,
             image_noise: None,
+            calibrated: true,
         }
     }
 }

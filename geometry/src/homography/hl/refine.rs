@@ -8,23 +8,29 @@
 //! afterwards (n*, d*), which the rotation and the translation direction no longer depend on.
 //!
 //! Steps:
+//! 0. Nothing to refine when the linear answer's own F = [e]x H fits to rounding (noise-free
+//!    images): the linear answer is exact, and HL costs what the paper's does.
 //! 1. Starts: the Faugeras-Lustman candidates (R, t/|t|) of HL's H (`decompose`) with the
-//!    reference points in front (usually two), in order of their cost.
+//!    reference points in front (usually two), and the two rotations of F = [e]x H read as an
+//!    essential matrix (a twisted pair, [`essential_starts`]), each with t re-solved.
 //! 2. Levenberg-Marquardt on 5 dof (R <- exp([w]x) R on SO(3), t on the unit sphere) of the
 //!    sum of the Sampson errors of E = [t]x R (Hartley-Zisserman eq. 11.9, the first-order
 //!    geometric distance of a correspondence to the epipolar constraint m^T E m* = 0,
 //!    Malis eq. 19) over all points, in normalised coordinates, with t re-solved for each new
 //!    R (variable projection, [`best_translation`]). A step is taken only when it lowers the
-//!    cost, and none below [`RESIDUAL_FLOOR`], so noise-free data stay exact (and a start at
-//!    the floor ends the search). The lowest final cost of the starts is kept.
+//!    cost, and none below [`RESIDUAL_FLOOR`], so noise-free data stay exact. Every start runs
+//!    [`TOURNAMENT_ITERATIONS`], then the lowest goes on alone; [`untwist`] puts the winner's
+//!    points in front of the cameras.
 //! 3. The three reference points triangulated with the refined (R, t), their plane n*, d*, and
 //!    H_e = R + t n*^T / d* (Malis eq. 36, `el::reference_plane_homography`); the epipole is
-//!    the refined t.
+//!    the refined t. With a reference point behind a camera there is no plane, only the
+//!    refined cost, which `hl.rs` still uses to decide about zero parallax.
 
 use nalgebra::{Matrix3, SMatrix, SVector, Vector2, Vector3};
 
 use crate::decompose::decompose;
-use crate::homography::el::reference_plane_homography;
+use crate::homography::el::{reference_plane_homography, triangulate};
+use crate::linalg::svd3;
 use crate::so3::{exp, skew};
 
 use super::tangent_basis;
@@ -37,6 +43,9 @@ type Vector5 = SVector<f64, 5>;
 /// translation N = 28: 1.39 vs 1.37 deg); without it 10 were not enough (3.9 deg).
 const MAX_ITERATIONS: usize = 5;
 
+/// Iterations of every start before the lowest goes on alone.
+const TOURNAMENT_ITERATIONS: usize = 2;
+
 /// Stop when a step lowers the cost by less than this fraction of it.
 const CONVERGED: f64 = 1e-6;
 
@@ -47,25 +56,44 @@ const RESIDUAL_FLOOR: f64 = 1e-10;
 /// Initial damping, relative to the diagonal of J^T J (Marquardt's scaling).
 const DAMPING: f64 = 1e-6;
 
+/// What the refinement found: the Sampson cost of the refined E over all N points
+/// (normalised units^2, for the zero-parallax decision of `hl.rs`) and, when the three
+/// reference points are in front of both cameras under the refined motion, the homography of
+/// their plane and the epipole (the unit translation).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Refined {
+    pub cost: f64,
+    pub plane: Option<(Matrix3<f64>, Vector3<f64>)>,
+}
+
 /// The refined homography of the plane of `refs` and the epipole (unit t), or None when the
 /// refinement cannot run (no decomposition candidate in front, a reference point without
-/// parallax): the caller then keeps the linear HL answer.
+/// parallax) or does not explain the images better than the linear answer: the caller then
+/// keeps the linear HL answer.
 pub(super) fn refine(
     h: &Matrix3<f64>,
     epipole: &Vector3<f64>,
     desired: &[Vector2<f64>],
     current: &[Vector2<f64>],
     refs: [usize; 3],
-) -> Option<(Matrix3<f64>, Vector3<f64>)> {
+) -> Option<Refined> {
+    let points = Points::new(desired, current);
+    // The linear answer's own epipolar geometry F = [e]x H (Malis eq. 16-17): on noise-free
+    // images it fits to rounding and there is nothing to refine (this also skips the
+    // decomposition and the Jacobian passes, a quarter of HL's cost at N = 12).
+    let f_linear = skew(epipole) * h;
+    let linear_cost = sampson_cost(&points, &f_linear);
+    if !(linear_cost > points.floor()) {
+        return None;
+    }
     let ref_des = refs.map(|i| desired[i]);
     let ref_cur = refs.map(|i| current[i]);
     let dec = decompose(h, &ref_des, &ref_cur, None).ok()?;
-    let points = Points::new(desired, current);
     // Every candidate with the reference points in front is a start: the one along HL's
     // epipole is not reliably the right one (under pure translation the epipole is far outside
     // the image and poorly determined), and from the wrong one Levenberg-Marquardt stops in a
     // local minimum ~15 deg away (measured in 40% of the samples at N = 28).
-    let mut starts = [None; 4];
+    let mut starts = [None; 6];
     let mut count = 0;
     for i in (0..dec.count).filter(|&i| dec.in_front[i]) {
         let pose = &dec.candidates[i];
@@ -75,32 +103,114 @@ pub(super) fn refine(
             count += 1;
         }
     }
+    // One more start from the linear answer's F = [e]x H read as an essential matrix (its
+    // nearest motion), which depends on the epipole and on all points, not only on the plane
+    // of the reference points: under pure translation it cut the rotation error's mean
+    // absolute deviation at N = 28 from 1.13 to 0.89 deg (`viservo compare-estimators`).
+    for state in essential_starts(&points, &f_linear).into_iter().flatten() {
+        starts[count] = Some(state);
+        count += 1;
+    }
     let starts = &mut starts[..count];
     starts.sort_unstable_by(|a, b| cost_of(a).total_cmp(&cost_of(b)));
-    let mut best: Option<State> = None;
+    if !(cost_of(&starts[0]) > points.floor()) {
+        return None; // noise-free to rounding (unreachable after the check on F above)
+    }
+    // A tournament: a few iterations from every start, then the lowest goes on alone (running
+    // every start to the end cost ~2x, for the same answer in `viservo compare-estimators`).
+    let mut best: Option<Search> = None;
     for start in starts.iter().flatten() {
-        let state = minimise_sampson(&points, *start);
-        if best.is_none_or(|b| state.normal.cost < b.normal.cost) {
-            best = Some(state);
-        }
-        if !(start.normal.cost > points.floor()) {
-            break; // noise-free to rounding: the best start is the answer
+        let search = Search::new(*start).run(&points, TOURNAMENT_ITERATIONS);
+        if best.is_none_or(|b| search.state.normal.cost < b.state.normal.cost) {
+            best = Some(search);
         }
     }
-    let best = best?;
+    let best = best?
+        .run(&points, MAX_ITERATIONS - TOURNAMENT_ITERATIONS)
+        .state;
     // The refined motion must explain the images better than the linear HL's own epipolar
     // geometry F = [e]x H (Malis eq. 16-17), which is projective: exact on noise-free images
     // read with wrong intrinsics, where no Euclidean E = [t]x R fits and the refinement would
     // spoil HL's independence of the calibration (`control/tests/planner_mezouar.rs`).
     // Costs per residual degree of freedom: a fundamental matrix has 7, (R, t/|t|) 5, and at
-    // N = 8 the raw costs would favour F whatever the data.
+    // N = 8 the raw costs would favour F whatever the data. (Accepting the refined answer
+    // unless its variance was significantly larger, by F(n - 5, n - 7) at 95%, helped
+    // `viservo compare-estimators` at N = 8 (generic 4.1 instead of 6.1 deg) but made the
+    // noisy 9-point 2.5D loop of `control/tests/sim_scenarios.rs` stop on a decomposition
+    // failure near the goal, and spoiled the self-calibration of `planner_tracking.rs`.)
     let n = points.len() as f64;
-    let linear = sampson_cost(&points, &(skew(epipole) * h)) / (n - 7.0);
-    if !(best.normal.cost / (n - 5.0) < linear) {
+    if !(best.normal.cost / (n - 5.0) < linear_cost / (n - 7.0)) {
         return None;
     }
-    let h = reference_plane_homography(&best.r, &best.t, desired, current, refs).ok()?;
-    Some((h, best.t))
+    let (r, t) = untwist(&points, &best);
+    let cost = if points.stride == 1 {
+        best.normal.cost
+    } else {
+        let all = Points {
+            stride: 1,
+            ..points
+        };
+        sampson_cost(&all, &(skew(&t) * r))
+    };
+    // The plane is rebuilt from the three reference points: each must be in front of both
+    // cameras under the refined motion, or the plane (and H) is noise (near the goal, where
+    // the parallax is of the size of the noise, `control/tests/sim_scenarios.rs`).
+    let in_front = |&i: &usize| matches!(triangulate(&r, &t, &desired[i], &current[i]), Some((zd, zc)) if zd > 0.0 && zc > 0.0);
+    let plane = refs
+        .iter()
+        .all(in_front)
+        .then(|| reference_plane_homography(&r, &t, desired, current, refs).ok())
+        .flatten()
+        .map(|h| (h, t));
+    Some(Refined { cost, plane })
+}
+
+/// Two starts from F taken as an essential matrix (Hartley-Zisserman Result 9.19:
+/// R = U W V^T and U W^T V^T from F = U S V^T), t re-solved for each R ([`best_translation`]).
+/// The two rotations are a twisted pair (R' = R_t(pi) R, E' = -E): both are kept because
+/// Levenberg-Marquardt from the twisted one explores the mirror image of the same cost,
+/// i.e. is a second start; [`untwist`] puts the winner in front of the cameras.
+fn essential_starts(points: &Points, f: &Matrix3<f64>) -> [Option<State>; 2] {
+    let Ok(svd) = svd3(f) else {
+        return [None; 2];
+    };
+    let (mut u, mut v) = (svd.u, svd.v);
+    if u.determinant() < 0.0 {
+        u = -u;
+    }
+    if v.determinant() < 0.0 {
+        v = -v;
+    }
+    let w = Matrix3::new(0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0);
+    let u3: Vector3<f64> = u.column(2).into_owned();
+    [u * w * v.transpose(), u * w.transpose() * v.transpose()].map(|r| {
+        let t = best_translation(points, &r, &u3);
+        Some(State::new(points, r, t))
+    })
+}
+
+/// The motion of `state` or its twisted pair (R_t(pi) R, the same E up to sign), whichever
+/// puts more points in front of both cameras; the sign of t is free (E is homogeneous and
+/// `reference_plane_homography` gives the same H for t and -t).
+fn untwist(points: &Points, state: &State) -> (Matrix3<f64>, Vector3<f64>) {
+    let t = state.t;
+    // R_t(pi) = 2 t t^T - I for unit t.
+    let twisted = (t * t.transpose() * 2.0 - Matrix3::identity()) * state.r;
+    let mut best = (0, state.r, t);
+    for r in [state.r, twisted] {
+        for t in [t, -t] {
+            let in_front = points
+                .iter()
+                .filter(|(d, c)| {
+                    matches!(triangulate(&r, &t, d, c), Some((zd, zc)) if zd > 0.0 && zc > 0.0)
+                })
+                .count();
+            if in_front > best.0 {
+                best = (in_front, r, t);
+            }
+        }
+    }
+    (best.1, best.2)
 }
 
 fn cost_of(state: &Option<State>) -> f64 {
@@ -173,37 +283,56 @@ struct Normal {
     jtr: Vector5,
 }
 
-/// Step 2: Levenberg-Marquardt on the Sampson cost from `state` (|t| = 1). After each step t
-/// is re-solved for the new R ([`best_translation`]).
-fn minimise_sampson(points: &Points, mut state: State) -> State {
-    let mut lambda = DAMPING;
-    let floor = points.floor();
-    for _ in 0..MAX_ITERATIONS {
-        if !(state.normal.cost > floor) {
-            break;
-        }
-        let mut a = state.normal.jtj;
-        for i in 0..5 {
-            a[(i, i)] *= 1.0 + lambda;
-        }
-        let Some(chol) = a.cholesky() else { break };
-        let delta = -chol.solve(&state.normal.jtr);
-        let r = exp(&Vector3::new(delta[0], delta[1], delta[2])) * state.r;
-        let t = (state.t + state.basis[0] * delta[3] + state.basis[1] * delta[4]).normalize();
-        let t = best_translation(points, &r, &t);
-        let next = State::new(points, r, t);
-        if next.normal.cost < state.normal.cost {
-            let converged = state.normal.cost - next.normal.cost <= CONVERGED * state.normal.cost;
-            state = next;
-            lambda = (lambda * 0.1).max(DAMPING);
-            if converged {
-                break;
-            }
-        } else {
-            lambda *= 100.0;
+/// Step 2: Levenberg-Marquardt on the Sampson cost (|t| = 1), resumable (the tournament of
+/// `refine`). After each step t is re-solved for the new R ([`best_translation`]); a trial
+/// point is judged by its cost alone, and its Jacobian formed only when it is taken.
+#[derive(Clone, Copy)]
+struct Search {
+    state: State,
+    lambda: f64,
+    done: bool,
+}
+
+impl Search {
+    fn new(state: State) -> Self {
+        Self {
+            state,
+            lambda: DAMPING,
+            done: false,
         }
     }
-    state
+
+    fn run(mut self, points: &Points, iterations: usize) -> Self {
+        let floor = points.floor();
+        for _ in 0..iterations {
+            let state = &self.state;
+            if self.done || !(state.normal.cost > floor) {
+                self.done = true;
+                break;
+            }
+            let mut a = state.normal.jtj;
+            for i in 0..5 {
+                a[(i, i)] *= 1.0 + self.lambda;
+            }
+            let Some(chol) = a.cholesky() else {
+                self.done = true;
+                break;
+            };
+            let delta = -chol.solve(&state.normal.jtr);
+            let r = exp(&Vector3::new(delta[0], delta[1], delta[2])) * state.r;
+            let t = (state.t + state.basis[0] * delta[3] + state.basis[1] * delta[4]).normalize();
+            let t = best_translation(points, &r, &t);
+            let cost = sampson_cost(points, &(skew(&t) * r));
+            if cost < state.normal.cost {
+                self.done = state.normal.cost - cost <= CONVERGED * state.normal.cost;
+                self.state = State::new(points, r, t);
+                self.lambda = (self.lambda * 0.1).max(DAMPING);
+            } else {
+                self.lambda *= 100.0;
+            }
+        }
+        self
+    }
 }
 
 /// For a fixed R, the t (unit) minimising the Sampson cost with its denominators frozen at
@@ -300,15 +429,7 @@ fn sampson_normal_equations(
     t: &Vector3<f64>,
     basis: &[Vector3<f64>; 2],
 ) -> Normal {
-    let tx = skew(t);
-    let e = tx * r;
-    let de = [
-        tx * skew(&Vector3::x()) * r,
-        tx * skew(&Vector3::y()) * r,
-        tx * skew(&Vector3::z()) * r,
-        skew(&basis[0]) * r,
-        skew(&basis[1]) * r,
-    ];
+    let e = skew(t) * r;
     let mut out = Normal {
         cost: 0.0,
         jtj: Matrix5::zeros(),
@@ -330,14 +451,36 @@ fn sampson_normal_equations(
         let inv = 1.0 / g.sqrt();
         let res = s * inv;
         out.cost += res * res;
-        // d res / dE = (m m*^T - (s/g) (P a m*^T + m (P b)^T)) / sqrt(g), P = diag(1, 1, 0).
+        // d res / dE = G = (p m*^T - m q^T) / sqrt(g), p = m - (s/g) P a, q = (s/g) P b,
+        // P = diag(1, 1, 0); d res = G : dE. With u = R m* and w = R q, by the triple
+        // product: for dE = [t]x [e_j]x R (R <- exp([w]x) R), G : dE = e_j . (u x (p x t)
+        // - w x (m x t)) / sqrt(g); for dE = [b]x R (t <- t + b), G : dE = b . (u x p - w x m)
+        // / sqrt(g). (Half the flops of forming G and five 3x3 products.)
         let k = s / g;
         let p = Vector3::new(m_cur.x - k * a.x, m_cur.y - k * a.y, m_cur.z);
         let q = Vector3::new(k * b.x, k * b.y, 0.0);
-        let grad = (p * m_des.transpose() - m_cur * q.transpose()) * inv;
-        let jac = Vector5::from_fn(|j, _| grad.dot(&de[j]));
-        out.jtj += jac * jac.transpose();
+        let (u, w) = (r * m_des, r * q);
+        let rot = (u.cross(&p.cross(t)) - w.cross(&m_cur.cross(t))) * inv;
+        let trans = (u.cross(&p) - w.cross(&m_cur)) * inv;
+        let jac = Vector5::new(
+            rot.x,
+            rot.y,
+            rot.z,
+            basis[0].dot(&trans),
+            basis[1].dot(&trans),
+        );
+        // J^T J is symmetric: the upper triangle, mirrored once after the loop.
+        for i in 0..5 {
+            for j in i..5 {
+                out.jtj[(i, j)] += jac[i] * jac[j];
+            }
+        }
         out.jtr += jac * res;
+    }
+    for i in 0..5 {
+        for j in 0..i {
+            out.jtj[(i, j)] = out.jtj[(j, i)];
+        }
     }
     out
 }

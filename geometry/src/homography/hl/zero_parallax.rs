@@ -79,6 +79,20 @@ pub(crate) fn one_homography_explains(res_flat: f64, res_epi: f64, n: usize, flo
     f <= f_quantile_95(nu1, nu2) || variance_ratio <= FLAT_VARIANCE_RATIO
 }
 
+/// Whether the F statistic of [`one_homography_explains`] is beyond [`SECOND_OPINION_MARGIN`]
+/// times its 95% point (a parallax no second opinion is needed for). Below, `hl.rs` asks
+/// [`epipolar_fits_better`] with the refined motion: under pure rotation the first test took
+/// 14% of the samples for a parallax at N = 20 (5% expected), and the refinement then fitted
+/// its t to the noise (rotation errors up to 50 deg in `viservo compare-estimators`).
+pub(crate) fn clear_parallax(res_flat: f64, res_epi: f64, n: usize) -> bool {
+    if n <= 4 || !(res_epi > 0.0) {
+        return res_epi == 0.0 && res_flat > 0.0;
+    }
+    let (nu1, nu2) = ((n + 2) as f64, (n - 4) as f64);
+    let f = ((res_flat - res_epi) / nu1) / (res_epi / nu2);
+    f > SECOND_OPINION_MARGIN * f_quantile_95(nu1, nu2)
+}
+
 /// Whether the epipolar model keeps too few residual degrees of freedom (n - 4 <= 2, i.e.
 /// N <= 9 with the three reference points) for [`one_homography_explains`] to work. Its
 /// F-test then has no power: the 95% points of F(n + 2, 1) and F(n + 2, 2) are 237 and 19.4,
@@ -110,11 +124,23 @@ pub(crate) fn one_homography_fits(
     if n <= 4 {
         return true;
     }
+    let dof = (2 * n - 8) as f64;
+    homography_residual(desired, current, h) <= chi_square_quantile_95(dof) * sigma * sigma
+}
+
+/// The first-order geometric residual of one homography `h` over the N points (normalised
+/// units^2), as [`one_homography_fits`] defines it: sigma^2 chi^2(2 N - 8) under the
+/// one-homography model. Infinite when a point maps to infinity.
+pub(crate) fn homography_residual(
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+    h: &Matrix3<f64>,
+) -> f64 {
     let mut sum = 0.0;
     for (d, c) in desired.iter().zip(current) {
         let q = h * Vector3::new(d.x, d.y, 1.0);
         if !(q.z.abs() > 1e-12 * (q.x.abs() + q.y.abs())) {
-            return false;
+            return f64::INFINITY;
         }
         let (u, v) = (q.x / q.z, q.y / q.z);
         // d proj(H x) / dx = (H_(0..1, 0..1) - (u, v)^T H_(2, 0..1)) / q.z
@@ -126,14 +152,41 @@ pub(crate) fn one_homography_fits(
         ) / q.z;
         let covariance = Matrix2::identity() + jacobian * jacobian.transpose();
         let Some(information) = covariance.try_inverse() else {
-            return false;
+            return f64::INFINITY;
         };
         let r = c - Vector2::new(u, v);
         sum += (r.transpose() * information * r)[(0, 0)];
     }
-    let dof = (2 * n - 8) as f64;
-    sum <= chi_square_quantile_95(dof) * sigma * sigma
+    sum
 }
+
+/// Second opinion on zero parallax, when [`one_homography_explains`] kept one homography but
+/// HL's refinement found a motion: whether the refined epipolar geometry E = [t]x R (Sampson
+/// cost `res_epipolar` over the N points, N - 5 residual degrees of freedom) explains the
+/// images significantly better than the all-points DLT (`res_homography`, by
+/// [`homography_residual`], 2 N - 8), by the nested F-test
+/// F = ((res_H - res_E) / (N - 3)) / (res_E / (N - 5)) at 95%. Both residuals are first-order
+/// geometric distances with the noise of both images, so under one homography (pure rotation,
+/// a plane) both are sigma^2 chi^2 with those degrees of freedom.
+/// Why: the first test compares HL's own residuals in the frame of the reference points, whose
+/// noise inflates the epipolar one; under a real parallax of ~20 px (`viservo
+/// compare-estimators`, translation (6, 6, 6) cm) it still took the images for zero parallax in
+/// 23% of the samples at N = 10 and 15% at N = 20 with some targets, and the fallback's
+/// rotation then absorbed the translation (17-28 deg of error).
+pub(crate) fn epipolar_fits_better(res_homography: f64, res_epipolar: f64, n: usize) -> bool {
+    if n <= 5 || !(res_epipolar >= 0.0) || !(res_homography >= res_epipolar) {
+        return false;
+    }
+    let (nu1, nu2) = ((n - 3) as f64, (n - 5) as f64);
+    if res_epipolar == 0.0 {
+        return res_homography > 0.0;
+    }
+    let f = ((res_homography - res_epipolar) / nu1) / (res_epipolar / nu2);
+    f > SECOND_OPINION_MARGIN * f_quantile_95(nu1, nu2)
+}
+
+/// How far beyond its 95% point the F statistic of [`epipolar_fits_better`] must be.
+const SECOND_OPINION_MARGIN: f64 = 3.0;
 
 /// 95% quantile of chi^2(k) by the Wilson-Hilferty cube-root approximation (Abramowitz-Stegun
 /// 26.4.17; within 1% for k >= 3).
