@@ -27,6 +27,7 @@ use nalgebra::{Matrix3, Vector2, Vector3};
 
 use crate::error::{GeometryError, Result};
 
+use normal_equations::gram_eigenvectors;
 pub use normal_equations::{refine_eigenvalue, symmetric3_eigenvalues, NormalEquations};
 pub use null_space::{NullSpace, NullVector, BLOCK};
 
@@ -133,6 +134,16 @@ pub fn jacobi_svd<const C: usize>(
         *col = [0.0; C];
         col[j] = 1.0;
     }
+    jacobi_sweeps(cols, v)
+}
+
+/// The sweeps of [`jacobi_svd`] on `cols` = A V0 with `v` = V0 orthogonal on entry (A V0 V0^T
+/// = A): on return `cols` = A V, `v` = V. A V0 with nearly orthogonal columns needs fewer
+/// sweeps; the answer is that of the sweeps whatever V0.
+fn jacobi_sweeps<const C: usize>(
+    cols: &mut [[f64; C]; C],
+    v: &mut [[f64; C]; C],
+) -> Result<[f64; C]> {
     let mut norms = [0.0f64; C];
     for j in 0..C {
         norms[j] = dot(&cols[j], &cols[j]);
@@ -206,12 +217,19 @@ pub fn svd3(m: &Matrix3<f64>) -> Result<Svd3> {
     if let Some(i) = m.iter().position(|x| !x.is_finite()) {
         return Err(GeometryError::NotFinite { index: i });
     }
+    // Jacobi from the eigenvectors of M^T M (closed form, rough near repeated eigenvalues):
+    // M V0 has nearly orthogonal columns, so the sweeps (4-5 from V0 = I on the homographies
+    // of `viservo bench geometry`) mostly only confirm, and the SVD keeps the accuracy of
+    // one-sided Jacobi (V0 only has to be orthogonal, which it is to rounding).
+    let gram = m.transpose() * m;
+    let mut v =
+        gram_eigenvectors(&gram).unwrap_or([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]);
     let mut cols = [[0.0f64; 3]; 3];
-    for (j, col) in cols.iter_mut().enumerate() {
-        *col = [m[(0, j)], m[(1, j)], m[(2, j)]];
+    for (col, vj) in cols.iter_mut().zip(&v) {
+        let c = m * Vector3::from(*vj);
+        *col = [c.x, c.y, c.z];
     }
-    let mut v = [[0.0f64; 3]; 3];
-    let norms = jacobi_svd(&mut cols, &mut v)?;
+    let norms = jacobi_sweeps(&mut cols, &mut v)?;
     // Sort descending (three elements: a fixed sorting network).
     let mut order = [0usize, 1, 2];
     if norms[order[0]] < norms[order[1]] {

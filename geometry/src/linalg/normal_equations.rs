@@ -112,8 +112,8 @@ impl NormalEquations<3> {
     }
 }
 
-/// Newton steps allowed on the characteristic cubic. From 0 the iterates rise monotonically to
-/// the smallest root (left of it the cubic is increasing and concave); at a simple root well
+/// Newton steps allowed on the characteristic cubic. From below the iterates rise monotonically
+/// to the smallest root (left of it the cubic is increasing and concave); at a simple root well
 /// below the others that takes 2-3 steps, and a root within 1e-4 of the next one (the gap the
 /// callers require) takes about 12 linear steps before the quadratic ones, so an iteration
 /// that has not stopped by then has no certifiable gap.
@@ -140,7 +140,10 @@ fn two_smallest_eigenvalues(n: &[[f64; 3]; 3], trace: f64) -> Option<(f64, f64)>
         return None;
     }
     let tol = 4.0 * f64::EPSILON * c2;
-    let mut l = 0.0f64;
+    // Start at c0 / c1 = l1 l2 l3 / (l1 l2 + l1 l3 + l2 l3), between l3 / 3 and l3: still left
+    // of the smallest root, where the iterates rise monotonically, but a few steps from it
+    // (from 0 it took ~10 when the eigenvalues are of one size, as those of H^T H in `svd3`).
+    let mut l = (c0 / c1).max(0.0);
     let mut settled = false;
     for _ in 0..NEWTON_STEPS {
         let q = ((l - c2) * l + c1) * l - c0;
@@ -218,6 +221,35 @@ fn eigenvector(n: &[[f64; 3]; 3], lambda: f64) -> Option<Vector3<f64>> {
     } else {
         None
     }
+}
+
+/// An orthonormal basis of eigenvectors of the symmetric positive semi-definite `g` (columns
+/// v[0], v[1], v[2] for the eigenvalues in descending order, det +1), rough where eigenvalues
+/// are close (the start of `svd3`'s Jacobi sweeps, which only needs it orthogonal): the
+/// smallest and largest eigenvalues by `two_smallest_eigenvalues`, their eigenvectors as
+/// cross products, the second made orthogonal to the first. None when no gap is found.
+pub(crate) fn gram_eigenvectors(g: &Matrix3<f64>) -> Option<[[f64; 3]; 3]> {
+    let upper = [
+        [g[(0, 0)], g[(0, 1)], g[(0, 2)]],
+        [0.0, g[(1, 1)], g[(1, 2)]],
+        [0.0, 0.0, g[(2, 2)]],
+    ];
+    let trace = upper[0][0] + upper[1][1] + upper[2][2];
+    if !(trace > 0.0 && trace.is_finite()) {
+        return None;
+    }
+    let (smallest, middle) = two_smallest_eigenvalues(&upper, trace)?;
+    let largest = trace - smallest - middle;
+    let v1 = eigenvector(&upper, largest)?;
+    let v3 = eigenvector(&upper, smallest)?;
+    let v3 = v3 - v1 * v1.dot(&v3);
+    let norm = v3.norm();
+    if !(norm > 0.5) {
+        return None; // the two vectors were not near orthogonal: no gap to speak of
+    }
+    let v3 = v3 / norm;
+    let v2 = v3.cross(&v1);
+    Some([v1.data.0[0], v2.data.0[0], v3.data.0[0]])
 }
 
 /// Below this distance of |r| from 1, [`symmetric3_eigenvalues`] declines (close eigenvalues).

@@ -106,10 +106,8 @@ impl<const C: usize> NullSpace<C> {
     }
 
     /// Adds one row of A given as an array (callers building rows in place).
+    #[inline(never)]
     pub fn push(&mut self, row: [f64; C]) {
-        if self.first_non_finite.is_none() && row.iter().any(|v| !v.is_finite()) {
-            self.first_non_finite = Some(self.rows);
-        }
         self.rows += 1;
         let i = self.buffered;
         for (col, &v) in self.block.iter_mut().zip(&row) {
@@ -117,8 +115,17 @@ impl<const C: usize> NullSpace<C> {
         }
         self.buffered += 1;
         if self.buffered == BLOCK {
+            self.check_finite();
             fold::<C, BLOCK>(&mut self.r, &mut self.block);
             self.buffered = 0;
+        }
+    }
+
+    /// Records the first non-finite buffered row, if none was found before.
+    fn check_finite(&mut self) {
+        if self.first_non_finite.is_none() {
+            self.first_non_finite =
+                first_non_finite(&self.block, self.buffered).map(|i| self.rows - self.buffered + i);
         }
     }
 
@@ -194,7 +201,9 @@ impl<const C: usize> NullSpace<C> {
 
     /// R with the buffered rows folded in, after the checks of [`NullSpace::solve`].
     fn factor(&self) -> Result<[[f64; C]; C]> {
-        if let Some(index) = self.first_non_finite {
+        let in_block =
+            || first_non_finite(&self.block, self.buffered).map(|i| self.rows - self.buffered + i);
+        if let Some(index) = self.first_non_finite.or_else(in_block) {
             return Err(GeometryError::NotFinite { index });
         }
         if C == 0 || self.rows + 1 < C {
@@ -213,6 +222,23 @@ impl<const C: usize> NullSpace<C> {
         }
         Ok(r)
     }
+}
+
+/// The first of the `buffered` rows of the block with a non-finite entry (unused slots are
+/// zero). Checked per block rather than per row: one pass of v * 0 (NaN for an infinity or a
+/// NaN, 0 otherwise) over the contiguous columns vectorises, where a test of every entry of
+/// every pushed row was about a third of the cost of a push.
+fn first_non_finite<const C: usize>(block: &[[f64; BLOCK]; C], buffered: usize) -> Option<usize> {
+    let mut lanes = [0.0f64; BLOCK];
+    for col in block {
+        for (s, v) in lanes.iter_mut().zip(col) {
+            *s += v * 0.0;
+        }
+    }
+    if lanes.iter().all(|s| *s == 0.0) {
+        return None;
+    }
+    (0..buffered).find(|&i| block.iter().any(|col| !col[i].is_finite()))
 }
 
 /// Folds the buffered rows (the first L of the block) into R: Householder QR of [R; B]

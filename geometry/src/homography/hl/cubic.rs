@@ -103,32 +103,46 @@ pub(crate) fn triple_row_with(
 ) -> [f64; MONOMIALS] {
     let [mj, mk, ml] = m;
     let [pj, pk, pl] = p;
-    let pjk = mj.cross(mk);
-    let pjl = mj.cross(ml);
-    let pkl = mk.cross(ml);
     let [uj, uk, ul] = u;
-    let e = [pj[0] * pjk[0], pj[1] * pjk[1], pj[2] * pjk[2]];
-    let ek = [e[0] * pk[0], e[1] * pk[1], e[2] * pk[2]];
-    let b = [
-        pj[0] * pl[0] * pjl[0],
-        pj[1] * pl[1] * pjl[1],
-        pj[2] * pl[2] * pjl[2],
+    // The products p_a (P_xy)_a without the cross products: (P_xy)_a = m_x,a+1 m_y,a+2 -
+    // m_x,a+2 m_y,a+1 (indices mod 3), and p_a m_a+1, p_a m_a+2 are entries of the point's
+    // products (`pm` holds -s p_b m_c for every b != c): A = (p0 m1, p1 m2, p2 m0) is
+    // -(u4, u0, u3), B = (p0 m2, p1 m0, p2 m1) is (u1, u5, u2). 12 multiplications fewer than
+    // forming P_jk, P_jl, P_kl; the signs are carried (n = -A, f = -e) rather than applied.
+    let n_of = |u: &PointProducts| [u[4], u[0], u[3]];
+    let b_of = |u: &PointProducts| [u[1], u[5], u[2]];
+    let (nj, bj, nl, bl) = (n_of(uj), b_of(uj), n_of(ul), b_of(ul));
+    // f = -e with e_a = p_j,a (P_jk)_a, b_a = p_j,a p_l,a (P_jl)_a, d_a = p_l,a (P_kl)_a.
+    let f = [
+        nj[0] * mk[2] + bj[0] * mk[1],
+        nj[1] * mk[0] + bj[1] * mk[2],
+        nj[2] * mk[1] + bj[2] * mk[0],
     ];
-    let d = Vector3::new(pl[0] * pkl[0], pl[1] * pkl[1], pl[2] * pkl[2]);
+    let b = [
+        bj[0] * nl[0] - nj[0] * bl[0],
+        bj[1] * nl[1] - nj[1] * bl[1],
+        bj[2] * nl[2] - nj[2] * bl[2],
+    ];
+    let d = Vector3::new(
+        mk[1] * bl[0] + mk[2] * nl[0],
+        mk[2] * bl[1] + mk[0] * nl[1],
+        mk[0] * bl[2] + mk[1] * nl[2],
+    );
+    let fk = [f[0] * pk[0], f[1] * pk[1], f[2] * pk[2]];
     let c = [pk[0] * d[0], pk[1] * d[1], pk[2] * d[2]];
     let mut row = [0.0; MONOMIALS];
     // Slot by slot with the factors spread to the slots first: six independent lanes that
-    // the compiler packs two by two.
+    // the compiler packs two by two. x_(a,b) coefficient = e_a p_k,a u_l - b_a u_k + c_a u_j.
     let spread = |v: [f64; 3]| [v[0], v[1], v[0], v[1], v[2], v[2]]; // v[SLOT_A[i]]
-    let (ek6, b6, c6) = (spread(ek), spread(b), spread(c));
+    let (fk6, b6, c6) = (spread(fk), spread(b), spread(c));
     for i in 0..6 {
-        row[i] = ek6[i] * ul[i] - b6[i] * uk[i] + c6[i] * uj[i];
+        row[i] = c6[i] * uj[i] - (fk6[i] * ul[i] + b6[i] * uk[i]);
     }
     // The h_u h_v h_w coefficient of the module doc summed over the six permutations (a, b, c)
     // with their signs s: two determinants, det[p_j, p_k, D o m_j] - det[E o m_l, p_k, p_l]
     // (D_c = p_l,c (P_kl)_c, o the entrywise product), 34 flops instead of 36 in six terms.
-    let em = Vector3::new(e[0] * ml[0], e[1] * ml[1], e[2] * ml[2]);
-    row[6] = pj.dot(&pk.cross(&d.component_mul(mj))) - em.dot(&pk.cross(pl));
+    let fm = Vector3::new(f[0] * ml[0], f[1] * ml[1], f[2] * ml[2]);
+    row[6] = pj.dot(&pk.cross(&d.component_mul(mj))) + fm.dot(&pk.cross(pl));
     row
 }
 

@@ -56,17 +56,75 @@ fn choose3(n: usize) -> usize {
     }
 }
 
+/// The bounded set's parameters for one n (`offsets`, `starts`, `per_point` of
+/// [`TripleSchedule`]), which depend on n alone.
+#[derive(Debug, Clone, Copy)]
+struct Offsets {
+    offsets: [(u16, u16); OFFSET_FRACTIONS.len()],
+    starts: [u16; OFFSET_FRACTIONS.len()],
+    per_point: usize,
+}
+
+/// [`Offsets`] of n points (n >= 3): the offset pairs (a, b) = the fractions of the turn
+/// rounded, their distinct starts and the triples per point.
+const fn offsets_of(n: usize) -> Offsets {
+    let mut offsets = [(0u16, 0u16); OFFSET_FRACTIONS.len()];
+    let mut i = 0;
+    while i < OFFSET_FRACTIONS.len() {
+        let (fa, fb) = OFFSET_FRACTIONS[i];
+        let a = clamp((fa * n as f64).round() as usize, 1, n - 2);
+        let b = clamp((fb * n as f64).round() as usize, a + 1, n - 1);
+        offsets[i] = (a as u16, b as u16);
+        i += 1;
+    }
+    let per_point = clamp(
+        BOUNDED_ROWS.div_ceil(n),
+        MIN_PER_POINT,
+        OFFSET_FRACTIONS.len(),
+    );
+    Offsets {
+        offsets,
+        starts: distinct_starts(n, &offsets, per_point),
+        per_point,
+    }
+}
+
+const fn clamp(x: usize, lo: usize, hi: usize) -> usize {
+    if x < lo {
+        lo
+    } else if x > hi {
+        hi
+    } else {
+        x
+    }
+}
+
+/// [`offsets_of`] for every n <= MAX_POINTS, at compile time: rounding the fractions and
+/// finding the repeated pairs took ~1k instructions per estimate at N = 12, a sixth of the
+/// cubic system's own cost. (Entries for n < 3 are unused: those n take every triple.)
+const OFFSET_TABLE: [Offsets; MAX_POINTS + 1] = {
+    let mut table = [Offsets {
+        offsets: [(0, 0); OFFSET_FRACTIONS.len()],
+        starts: [0; OFFSET_FRACTIONS.len()],
+        per_point: 0,
+    }; MAX_POINTS + 1];
+    let mut n = 3;
+    while n <= MAX_POINTS {
+        table[n] = offsets_of(n);
+        n += 1;
+    }
+    table
+};
+
 /// The triples of positions into the non-reference points, computed once per estimate (the
 /// angular order is sorted once and reused by every pass over the triples).
 pub(crate) struct TripleSchedule {
     /// Positions in angular order (u16: n <= MAX_POINTS = 256; the array is written per call).
     order: [u16; MAX_POINTS],
-    offsets: [(usize, usize); OFFSET_FRACTIONS.len()],
-    /// How many starting points each offset pair takes (`distinct_starts`): n, n / 3 for
-    /// the pair (n/3, 2n/3), 0 for a pair that repeats an earlier one's triples.
-    starts: [usize; OFFSET_FRACTIONS.len()],
-    /// How many of `offsets` are used (triples per point).
-    per_point: usize,
+    /// The offset pairs, their starting points and the triples per point (`Offsets`); the
+    /// starts are n, n / 3 for the pair (n/3, 2n/3), 0 for a pair that repeats an earlier
+    /// one's triples (`distinct_starts`).
+    offsets: &'static Offsets,
     n: usize,
     all: bool,
 }
@@ -76,27 +134,14 @@ impl TripleSchedule {
     pub(crate) fn new(n: usize, point: impl Fn(usize) -> Vector2<f64>, set: TripleSet) -> Self {
         let n = n.min(MAX_POINTS);
         let all = set == TripleSet::All || choose3(n) <= OFFSET_FRACTIONS.len() * n;
-        let mut offsets = [(0, 0); OFFSET_FRACTIONS.len()];
-        let mut starts = [0; OFFSET_FRACTIONS.len()];
-        let per_point = BOUNDED_ROWS
-            .div_ceil(n.max(1))
-            .clamp(MIN_PER_POINT, OFFSET_FRACTIONS.len());
         let order = if all {
             [0u16; MAX_POINTS]
         } else {
-            for (o, (fa, fb)) in offsets.iter_mut().zip(OFFSET_FRACTIONS) {
-                let a = ((fa * n as f64).round() as usize).clamp(1, n - 2);
-                let b = ((fb * n as f64).round() as usize).clamp(a + 1, n - 1);
-                *o = (a, b);
-            }
-            starts = distinct_starts(n, &offsets, per_point);
             angular_order(n, point)
         };
         Self {
             order,
-            offsets,
-            starts,
-            per_point,
+            offsets: &OFFSET_TABLE[n],
             n,
             all,
         }
@@ -116,10 +161,15 @@ impl TripleSchedule {
             return;
         }
         let order = &self.order[..n];
-        for (&(a, b), &starts) in self.offsets.iter().zip(&self.starts).take(self.per_point) {
+        let Offsets {
+            offsets,
+            starts,
+            per_point,
+        } = self.offsets;
+        for (&(a, b), &starts) in offsets.iter().zip(starts).take(*per_point) {
             // (j, j + a, j + b) mod n, with the wrap-around taken by hand (no division).
-            let (mut k, mut l) = (a, b);
-            for &oj in &order[..starts] {
+            let (mut k, mut l) = (a as usize, b as usize);
+            for &oj in &order[..starts as usize] {
                 f(oj as usize, order[k] as usize, order[l] as usize);
                 k += 1;
                 if k == n {
@@ -141,26 +191,39 @@ impl TripleSchedule {
 /// three times (n / 3 starts). The fractions are not rotations of each other, but rounding
 /// makes them so at small n: at n = 9 (N = 12) 15 of the 54 triples were repeats, which
 /// only weighted a few rows double and cost 28% of the cubic system's time.
-fn distinct_starts(
+const fn distinct_starts(
     n: usize,
-    offsets: &[(usize, usize); OFFSET_FRACTIONS.len()],
+    offsets: &[(u16, u16); OFFSET_FRACTIONS.len()],
     per_point: usize,
-) -> [usize; OFFSET_FRACTIONS.len()] {
-    let gaps = |(a, b): (usize, usize)| [a, b - a, n - b];
+) -> [u16; OFFSET_FRACTIONS.len()] {
+    const fn gaps(n: usize, (a, b): (u16, u16)) -> [usize; 3] {
+        [a as usize, (b - a) as usize, n - b as usize]
+    }
     let mut starts = [0; OFFSET_FRACTIONS.len()];
-    for i in 0..per_point {
-        let g = gaps(offsets[i]);
-        let repeated = offsets[..i].iter().any(|&o| {
-            let h = gaps(o);
-            (0..3).any(|r| (0..3).all(|s| h[(r + s) % 3] == g[s]))
-        });
+    let mut i = 0;
+    while i < per_point {
+        let g = gaps(n, offsets[i]);
+        let mut repeated = false;
+        let mut o = 0;
+        while o < i {
+            let h = gaps(n, offsets[o]);
+            let mut r = 0;
+            while r < 3 {
+                if h[r] == g[0] && h[(r + 1) % 3] == g[1] && h[(r + 2) % 3] == g[2] {
+                    repeated = true;
+                }
+                r += 1;
+            }
+            o += 1;
+        }
         starts[i] = if repeated {
             0
         } else if g[0] == g[1] && g[1] == g[2] {
-            n / 3
+            (n / 3) as u16
         } else {
-            n
+            n as u16
         };
+        i += 1;
     }
     starts
 }
