@@ -291,31 +291,63 @@ fn first_duplicate_quadratic(
 }
 
 /// The lexicographically first pair (i < j) of coinciding points of one image, in
-/// O(N log N): indices sorted by x on the stack, then only neighbours within DUP_TOL in x
+/// O(N log N): the points sorted by x on the stack, then only neighbours within DUP_TOL in x
 /// are compared (the all-pairs loop costs ~10 us at N = 256, more than some estimators).
-/// Points must be finite.
+/// Points must be finite. The answer, the smallest close pair, does not depend on how
+/// points of equal x are ordered.
 fn first_duplicate(points: &[Vector2<f64>]) -> Option<(usize, usize)> {
     let n = points.len().min(MAX_POINTS);
-    let mut order = [0u16; MAX_POINTS];
-    for (i, o) in order[..n].iter_mut().enumerate() {
-        *o = i as u16;
+    // Fixed-capacity storage is written on every call, so its size is picked near N.
+    if n <= 64 {
+        first_duplicate_sorted::<64>(&points[..n])
+    } else {
+        first_duplicate_sorted::<MAX_POINTS>(&points[..n])
     }
+}
+
+/// [`first_duplicate`] of at most CAP <= 256 points.
+fn first_duplicate_sorted<const CAP: usize>(points: &[Vector2<f64>]) -> Option<(usize, usize)> {
+    let n = points.len().min(CAP).min(256);
+    // Sorted as single integers: the key of x in the order of total_cmp with its lowest 8
+    // bits replaced by the index (n <= 256). Sorting these in place instead of indices by
+    // their float x cut each sort from ~21k to ~5k instructions at N = 100. The truncation
+    // orders points only to within 256 ulp of x, so the scan's window is widened by
+    // `slack` >= 512 ulp of the largest |x|: no pair closer than DUP_TOL in x is missed,
+    // and the answer (the smallest close pair) does not depend on the order.
+    let mut order = [0u64; CAP];
+    let mut largest = 0.0f64;
+    for (i, (o, p)) in order.iter_mut().zip(points).enumerate() {
+        *o = (total_order_key(p.x) & !0xff) | i as u64;
+        largest = largest.max(p.x.abs());
+    }
+    let slack = largest * f64::EPSILON * 512.0;
     let order = &mut order[..n];
     // In place (pattern-defeating quicksort): no allocation.
-    order.sort_unstable_by(|&a, &b| points[a as usize].x.total_cmp(&points[b as usize].x));
+    order.sort_unstable();
+    let index = |key: u64| (key & 0xff) as usize;
     let mut best: Option<(usize, usize)> = None;
-    for (k, &a) in order.iter().enumerate() {
-        let pa = points[a as usize];
-        for &b in &order[k + 1..] {
-            let pb = points[b as usize];
-            if pb.x - pa.x >= DUP_TOL {
+    for (k, &ka) in order.iter().enumerate() {
+        let a = index(ka);
+        let pa = points[a];
+        for &kb in &order[k + 1..] {
+            let b = index(kb);
+            let pb = points[b];
+            if pb.x - pa.x >= DUP_TOL + slack {
                 break;
             }
             if (pa - pb).norm_squared() < DUP_TOL * DUP_TOL {
-                let pair = (a.min(b) as usize, a.max(b) as usize);
+                let pair = (a.min(b), a.max(b));
                 best = Some(best.map_or(pair, |p| p.min(pair)));
             }
         }
     }
     best
+}
+
+/// An unsigned integer whose order is that of `f64::total_cmp` on `v`.
+#[inline]
+pub(crate) fn total_order_key(v: f64) -> u64 {
+    let bits = v.to_bits() as i64;
+    // total_cmp's own key (a signed integer), then the sign bit flipped to order unsigned.
+    ((bits ^ ((((bits >> 63) as u64) >> 1) as i64)) as u64) ^ (1 << 63)
 }

@@ -109,7 +109,9 @@ impl<const C: usize> NullSpace<C> {
     #[inline(never)]
     pub fn push(&mut self, row: [f64; C]) {
         self.rows += 1;
-        let i = self.buffered;
+        // buffered < BLOCK always (it is reset on reaching it); the modulo (a mask) tells the
+        // compiler so, which drops a bounds check per column.
+        let i = self.buffered % BLOCK;
         for (col, &v) in self.block.iter_mut().zip(&row) {
             col[i] = v;
         }
@@ -225,17 +227,17 @@ impl<const C: usize> NullSpace<C> {
 }
 
 /// The first of the `buffered` rows of the block with a non-finite entry (unused slots are
-/// zero). Checked per block rather than per row: one pass of v * 0 (NaN for an infinity or a
-/// NaN, 0 otherwise) over the contiguous columns vectorises, where a test of every entry of
-/// every pushed row was about a third of the cost of a push.
+/// zero). Checked per block rather than per row: the sum of the columns (non-finite when an
+/// entry is, or when finite entries overflow, which the exact scan then clears) vectorises,
+/// where a test of every entry of every pushed row was about a third of the cost of a push.
 fn first_non_finite<const C: usize>(block: &[[f64; BLOCK]; C], buffered: usize) -> Option<usize> {
     let mut lanes = [0.0f64; BLOCK];
     for col in block {
         for (s, v) in lanes.iter_mut().zip(col) {
-            *s += v * 0.0;
+            *s += v;
         }
     }
-    if lanes.iter().all(|s| *s == 0.0) {
+    if lanes.iter().all(|s| s.is_finite()) {
         return None;
     }
     (0..buffered).find(|&i| block.iter().any(|col| !col[i].is_finite()))

@@ -14,6 +14,7 @@ use nalgebra::Vector2;
 use crate::error::{GeometryError, Result, MAX_POINTS};
 
 use super::frame::triangle_shape;
+use crate::homography::total_order_key;
 
 /// The triangle is rejected as collinear below this shape factor (see `triangle_shape`).
 const COLLINEAR_TOL: f64 = 1e-6;
@@ -82,20 +83,80 @@ pub fn choose_reference_points(desired: &[Vector2<f64>]) -> Result<[usize; 3]> {
     Ok(best)
 }
 
+/// Up to this capacity every point is sorted with the library sort and its float comparator
+/// (filtering 16 points first saved nothing).
+const SMALL_SORT: usize = 16;
+
+/// A test that is false only for points strictly inside the quadrilateral of the leftmost,
+/// lowest, rightmost and highest points (first of each in input order), which are inside the
+/// convex hull and never its vertices. A degenerate quadrilateral keeps every point.
+fn outside_extremes(points: &[Vector2<f64>]) -> impl Fn(&Vector2<f64>) -> bool {
+    let first = points.first().copied().unwrap_or_else(Vector2::zeros);
+    let (mut left, mut low, mut right, mut high) = (first, first, first, first);
+    for p in points {
+        if p.x < left.x {
+            left = *p;
+        }
+        if p.x > right.x {
+            right = *p;
+        }
+        if p.y < low.y {
+            low = *p;
+        }
+        if p.y > high.y {
+            high = *p;
+        }
+    }
+    // Counter-clockwise: left, low, right, high; inside means left of every edge.
+    move |p: &Vector2<f64>| {
+        !(cross(&left, &low, p) > 0.0
+            && cross(&low, &right, p) > 0.0
+            && cross(&right, &high, p) > 0.0
+            && cross(&high, &left, p) > 0.0)
+    }
+}
+
 /// The largest triangle of `desired` (finite, 3 <= N <= CAP points, HULL = 2 CAP + 1), None
 /// when the hull has fewer than three vertices.
 fn largest_triangle<const CAP: usize, const HULL: usize>(
     desired: &[Vector2<f64>],
 ) -> Option<[usize; 3]> {
-    let n = desired.len().min(CAP);
+    let desired = &desired[..desired.len().min(CAP)];
     let mut sorted = [NO_VERTEX; CAP];
-    for (i, (s, p)) in sorted.iter_mut().zip(desired).enumerate() {
-        *s = Vertex {
-            p: *p,
-            index: i as u16, // i < MAX_POINTS = 256
-        };
-    }
-    sorted[..n].sort_unstable_by(|a, b| a.p.x.total_cmp(&b.p.x).then(a.p.y.total_cmp(&b.p.y)));
+    let n = if CAP <= SMALL_SORT {
+        for (i, (s, p)) in sorted.iter_mut().zip(desired).enumerate() {
+            *s = Vertex {
+                p: *p,
+                index: i as u16, // i < MAX_POINTS = 256
+            };
+        }
+        let n = desired.len();
+        sorted[..n].sort_unstable_by(|a, b| a.p.x.total_cmp(&b.p.x).then(a.p.y.total_cmp(&b.p.y)));
+        n
+    } else {
+        // Akl-Toussaint: the points strictly inside the quadrilateral of the extreme points
+        // in x and y are inside the hull, so only the others are sorted and chained (about a
+        // third of them for 100 points of the servo's targets). Then the same order (of
+        // distinct points) from integer keys compared in place: with the float comparator
+        // through the vertices, sorting all points cost ~14k instructions at N = 100.
+        let mut keys = [(0u64, 0u64, 0u16); CAP];
+        let mut kept = 0;
+        let outside = outside_extremes(desired);
+        for (i, p) in desired.iter().enumerate() {
+            if outside(p) {
+                keys[kept] = (total_order_key(p.x), total_order_key(p.y), i as u16);
+                kept += 1;
+            }
+        }
+        keys[..kept].sort_unstable();
+        for (s, &(_, _, i)) in sorted.iter_mut().zip(&keys[..kept]) {
+            *s = Vertex {
+                p: desired[i as usize],
+                index: i,
+            };
+        }
+        kept
+    };
     // Monotone chain: lower hull then upper hull, collinear points dropped. The chain holds
     // positions into `sorted` (u16: 2 bytes per slot to zero instead of 24).
     let mut chain = [0u16; HULL];
