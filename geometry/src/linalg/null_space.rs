@@ -20,8 +20,15 @@ use super::normal_equations::positive_definite;
 use crate::error::{GeometryError, Result};
 
 /// Rows buffered before a Householder fold.
-pub const BLOCK: usize = 16;
-const _: () = assert!(BLOCK / 4 * 4 == BLOCK, "dot_block works in chunks of 4");
+/// 24: HL at N = 12 (39 rows, 24 + 15) takes two folds instead of three with 16, which pays
+/// more than the longer zeroing of the block (`hl_count`: 1.4-1.8% fewer instructions per
+/// HL + decomposition at N = 8, 12, 28, 100); 32 saved 1-2% more at N = 28 and 100 but cost
+/// 4-6% at N = 8 and 12.
+pub const BLOCK: usize = 24;
+const _: () = assert!(
+    BLOCK == 24,
+    "`NullSpace::factor` folds partial blocks of 4..=BLOCK rows"
+);
 
 /// Inverse-iteration limits: the null vector stops moving (change below STEP_TOL) within
 /// 2 steps on exact data and ~25 at s1/s2 = 0.5. Slower convergence (s1 close to s2, the
@@ -109,9 +116,9 @@ impl<const C: usize> NullSpace<C> {
     #[inline(never)]
     pub fn push(&mut self, row: [f64; C]) {
         self.rows += 1;
-        // buffered < BLOCK always (it is reset on reaching it); the modulo (a mask) tells the
-        // compiler so, which drops a bounds check per column.
-        let i = self.buffered % BLOCK;
+        // buffered < BLOCK always (it is reset on reaching it); the clamp tells the compiler
+        // so, which drops a bounds check per column.
+        let i = self.buffered.min(BLOCK - 1);
         for (col, &v) in self.block.iter_mut().zip(&row) {
             col[i] = v;
         }
@@ -216,11 +223,16 @@ impl<const C: usize> NullSpace<C> {
         }
         let mut r = self.r;
         let mut block = self.block;
-        // A partial last block costs what a full one does; up to half a block, half the work.
-        if self.buffered > BLOCK / 2 {
-            fold::<C, BLOCK>(&mut r, &mut block);
-        } else if self.buffered > 0 {
-            fold::<C, { BLOCK / 2 }>(&mut r, &mut block);
+        // The last, partial block is folded over its rows rounded up to a multiple of four
+        // (the unused slots are zero): the cost of a fold is proportional to its length.
+        match self.buffered.div_ceil(4) {
+            0 => {}
+            1 => fold::<C, 4>(&mut r, &mut block),
+            2 => fold::<C, 8>(&mut r, &mut block),
+            3 => fold::<C, 12>(&mut r, &mut block),
+            4 => fold::<C, 16>(&mut r, &mut block),
+            5 => fold::<C, 20>(&mut r, &mut block),
+            _ => fold::<C, BLOCK>(&mut r, &mut block),
         }
         Ok(r)
     }
@@ -247,8 +259,8 @@ fn first_non_finite<const C: usize>(block: &[[f64; BLOCK]; C], buffered: usize) 
 /// column by column. Column k of the stack is (R_kk, 0, .., 0, B_0k, .., B_(L-1)k) (R is
 /// already triangular), so each reflection touches row k of R and the block only. Unused block
 /// rows are zero (the block is all zero after every fold), so the loops run over a fixed
-/// length L, which the compiler vectorises: a full block, or half of one for a last block
-/// that fits in it.
+/// length L, which the compiler vectorises: a full block, or the rows of a last partial block
+/// rounded up to a multiple of four.
 fn fold<const C: usize, const L: usize>(r: &mut [[f64; C]; C], block: &mut [[f64; BLOCK]; C]) {
     debug_assert!(L <= BLOCK && L.is_multiple_of(4));
     for k in 0..C {

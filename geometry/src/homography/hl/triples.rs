@@ -14,6 +14,7 @@
 use nalgebra::Vector2;
 
 use crate::error::MAX_POINTS;
+use crate::homography::total_order_key;
 
 /// The fractions of the turn (a/n, b/n) of the bounded set: six triples per point, spread
 /// over the circle and none symmetric under rotation (so no triple is generated twice
@@ -247,17 +248,38 @@ fn pseudo_angle(dx: f64, dy: f64) -> f64 {
 
 /// Positions 0..n sorted by the angle of the point about the centroid (heap-free).
 fn angular_order(n: usize, point: impl Fn(usize) -> Vector2<f64>) -> [u16; MAX_POINTS] {
+    let n = n.min(MAX_POINTS);
     let centroid = (0..n).fold(Vector2::zeros(), |acc, j| acc + point(j)) / n as f64;
-    let mut angle = [0.0f64; MAX_POINTS];
-    for (j, a) in angle.iter_mut().enumerate().take(n) {
+    let angle = |j: usize| {
         let d = point(j) - centroid;
-        *a = pseudo_angle(d.x, d.y);
+        pseudo_angle(d.x, d.y)
+    };
+    // Fast path: single integers, the angle's key in the order of total_cmp with its lowest 8
+    // bits replaced by the position (n <= 256), sorted in place (~half the instructions of
+    // sorting positions by their float angles, 14k at N = 100). When those truncated keys
+    // are all distinct the angles are too, their order is unique and this is it; otherwise
+    // (equal or nearly equal angles) the positions are sorted as before, so that ties come
+    // out in the order they always did.
+    let mut keys = [0u64; MAX_POINTS];
+    for (j, k) in keys.iter_mut().enumerate().take(n) {
+        *k = (total_order_key(angle(j)) & !0xff) | j as u64;
     }
+    keys[..n].sort_unstable();
     let mut order = [0u16; MAX_POINTS];
+    if keys[..n].windows(2).all(|w| (w[0] ^ w[1]) >> 8 != 0) {
+        for (o, k) in order.iter_mut().zip(&keys[..n]) {
+            *o = (k & 0xff) as u16;
+        }
+        return order;
+    }
+    let mut angles = [0.0f64; MAX_POINTS];
+    for (j, a) in angles.iter_mut().enumerate().take(n) {
+        *a = angle(j);
+    }
     for (i, o) in order.iter_mut().enumerate().take(n) {
         *o = i as u16;
     }
-    order[..n].sort_unstable_by(|&i, &j| angle[i as usize].total_cmp(&angle[j as usize]));
+    order[..n].sort_unstable_by(|&i, &j| angles[i as usize].total_cmp(&angles[j as usize]));
     order
 }
 
@@ -335,6 +357,42 @@ mod tests {
             let by_atan = turn(a) < turn(b);
             let by_pseudo = pseudo_angle(a.0, a.1) < pseudo_angle(b.0, b.1);
             assert_eq!(by_atan, by_pseudo, "{a:?} {b:?}");
+        }
+    }
+
+    /// The positions sorted by their float angles (the order the schedule always used).
+    fn reference_order(pts: &[Vector2<f64>]) -> Vec<u16> {
+        let n = pts.len();
+        let centroid = pts.iter().fold(Vector2::zeros(), |a, p| a + p) / n as f64;
+        let angles: Vec<f64> = pts
+            .iter()
+            .map(|p| pseudo_angle(p.x - centroid.x, p.y - centroid.y))
+            .collect();
+        let mut order: Vec<u16> = (0..n as u16).collect();
+        order.sort_unstable_by(|&i, &j| angles[i as usize].total_cmp(&angles[j as usize]));
+        order
+    }
+
+    #[test]
+    fn angular_order_is_the_float_sort_with_and_without_ties() {
+        // Spirals (distinct angles) and grids centred on their centroid (points on one ray
+        // from it have exactly equal pseudo-angles: the tie path).
+        for n in [5usize, 9, 13, 30, 97, 256] {
+            let pts = circle(n);
+            assert_eq!(
+                &angular_order(n, |j| pts[j])[..n],
+                &reference_order(&pts)[..]
+            );
+        }
+        for side in [3usize, 4, 5, 9, 16] {
+            let pts: Vec<Vector2<f64>> = (0..side * side)
+                .map(|i| Vector2::new((i % side) as f64 * 0.25, (i / side) as f64 * 0.25))
+                .collect();
+            let n = pts.len();
+            assert_eq!(
+                &angular_order(n, |j| pts[j])[..n],
+                &reference_order(&pts)[..]
+            );
         }
     }
 
