@@ -83,6 +83,10 @@ pub fn choose_reference_points(desired: &[Vector2<f64>]) -> Result<[usize; 3]> {
     Ok(best)
 }
 
+/// Up to this capacity every point is sorted with the library sort and its float comparator
+/// (filtering 16 points first saved nothing).
+const SMALL_SORT: usize = 16;
+
 /// A test that is false only for points strictly inside the quadrilateral of the leftmost,
 /// lowest, rightmost and highest points (first of each in input order), which are inside the
 /// convex hull and never its vertices. A degenerate quadrilateral keeps every point.
@@ -118,29 +122,41 @@ fn largest_triangle<const CAP: usize, const HULL: usize>(
     desired: &[Vector2<f64>],
 ) -> Option<[usize; 3]> {
     let desired = &desired[..desired.len().min(CAP)];
-    // Akl-Toussaint: the points strictly inside the quadrilateral of the extreme points in x
-    // and y are inside the hull, so only the others are sorted and chained (about half of
-    // them for 100 points of the servo's targets). They are sorted by integer keys compared
-    // in place, in the order of total_cmp on (x, y) (for distinct points, the order of
-    // `sort_unstable_by` with it): sorting all points with the float comparator through the
-    // vertices cost ~14k instructions at N = 100 (and the filter pays from N = 8 on).
     let mut sorted = [NO_VERTEX; CAP];
-    let mut keys = [(0u64, 0u64, 0u16); CAP];
-    let mut n = 0;
-    let outside = outside_extremes(desired);
-    for (i, p) in desired.iter().enumerate() {
-        if outside(p) {
-            keys[n] = (total_order_key(p.x), total_order_key(p.y), i as u16); // i < 256
-            n += 1;
+    let n = if CAP <= SMALL_SORT {
+        for (i, (s, p)) in sorted.iter_mut().zip(desired).enumerate() {
+            *s = Vertex {
+                p: *p,
+                index: i as u16, // i < MAX_POINTS = 256
+            };
         }
-    }
-    keys[..n].sort_unstable();
-    for (s, &(_, _, i)) in sorted.iter_mut().zip(&keys[..n]) {
-        *s = Vertex {
-            p: desired[i as usize],
-            index: i,
-        };
-    }
+        let n = desired.len();
+        sorted[..n].sort_unstable_by(|a, b| a.p.x.total_cmp(&b.p.x).then(a.p.y.total_cmp(&b.p.y)));
+        n
+    } else {
+        // Akl-Toussaint: the points strictly inside the quadrilateral of the extreme points
+        // in x and y are inside the hull, so only the others are sorted and chained (about a
+        // third of them for 100 points of the servo's targets). Then the same order (of
+        // distinct points) from integer keys compared in place: with the float comparator
+        // through the vertices, sorting all points cost ~14k instructions at N = 100.
+        let mut keys = [(0u64, 0u64, 0u16); CAP];
+        let mut kept = 0;
+        let outside = outside_extremes(desired);
+        for (i, p) in desired.iter().enumerate() {
+            if outside(p) {
+                keys[kept] = (total_order_key(p.x), total_order_key(p.y), i as u16);
+                kept += 1;
+            }
+        }
+        keys[..kept].sort_unstable();
+        for (s, &(_, _, i)) in sorted.iter_mut().zip(&keys[..kept]) {
+            *s = Vertex {
+                p: desired[i as usize],
+                index: i,
+            };
+        }
+        kept
+    };
     // Monotone chain: lower hull then upper hull, collinear points dropped. The chain holds
     // positions into `sorted` (u16: 2 bytes per slot to zero instead of 24).
     let mut chain = [0u16; HULL];
