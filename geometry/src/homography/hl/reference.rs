@@ -84,7 +84,8 @@ pub fn choose_reference_points(desired: &[Vector2<f64>]) -> Result<[usize; 3]> {
 }
 
 /// Up to this capacity every point is sorted with the library sort and its float comparator
-/// (filtering 16 points first saved nothing).
+/// (the filter and integer keys below measured within +-0.7% of this at N = 8 and 12,
+/// depending on how the rest of the crate happened to be inlined).
 const SMALL_SORT: usize = 16;
 
 /// A test that is false only for points strictly inside the quadrilateral of the leftmost,
