@@ -274,17 +274,19 @@ fn first_duplicate_quadratic(
     let close = |a: &Vector2<f64>, b: &Vector2<f64>| (a - b).norm_squared() < DUP_TOL * DUP_TOL;
     for i in 0..n {
         let (d, c) = (desired[i], current[i]);
-        // Without early exit the pair tests have no branch and vectorise (the first partner is
-        // searched only in the rare row that has one): 11% fewer instructions at N = 12.
-        let mut hit = false;
+        // Without early exit the pair tests have no branch and vectorise (the partner is
+        // searched only in the rare row that may have one): 11% fewer instructions at N = 12.
+        // The test is on x alone (|dx| < DUP_TOL is necessary for a distance below it), half
+        // the arithmetic; rows it lets through (equal x, as on a grid) are checked exactly.
+        let mut maybe = false;
         for (dj, cj) in desired[i + 1..n].iter().zip(&current[i + 1..n]) {
-            let (ex, ey, fx, fy) = (d.x - dj.x, d.y - dj.y, c.x - cj.x, c.y - cj.y);
-            hit |=
-                (ex * ex + ey * ey < DUP_TOL * DUP_TOL) | (fx * fx + fy * fy < DUP_TOL * DUP_TOL);
+            maybe |= ((d.x - dj.x).abs() < DUP_TOL) | ((c.x - cj.x).abs() < DUP_TOL);
         }
-        if hit {
-            let j = (i + 1..n).find(|&j| close(&d, &desired[j]) || close(&c, &current[j]))?;
-            return Some((i, j));
+        if maybe {
+            if let Some(j) = (i + 1..n).find(|&j| close(&d, &desired[j]) || close(&c, &current[j]))
+            {
+                return Some((i, j));
+            }
         }
     }
     None
