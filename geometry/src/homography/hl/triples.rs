@@ -14,6 +14,7 @@
 use nalgebra::Vector2;
 
 use crate::error::MAX_POINTS;
+use crate::homography::total_order_key;
 
 /// The fractions of the turn (a/n, b/n) of the bounded set: six triples per point, spread
 /// over the circle and none symmetric under rotation (so no triple is generated twice
@@ -56,17 +57,75 @@ fn choose3(n: usize) -> usize {
     }
 }
 
+/// The bounded set's parameters for one n (`offsets`, `starts`, `per_point` of
+/// [`TripleSchedule`]), which depend on n alone.
+#[derive(Debug, Clone, Copy)]
+struct Offsets {
+    offsets: [(u16, u16); OFFSET_FRACTIONS.len()],
+    starts: [u16; OFFSET_FRACTIONS.len()],
+    per_point: usize,
+}
+
+/// [`Offsets`] of n points (n >= 3): the offset pairs (a, b) = the fractions of the turn
+/// rounded, their distinct starts and the triples per point.
+const fn offsets_of(n: usize) -> Offsets {
+    let mut offsets = [(0u16, 0u16); OFFSET_FRACTIONS.len()];
+    let mut i = 0;
+    while i < OFFSET_FRACTIONS.len() {
+        let (fa, fb) = OFFSET_FRACTIONS[i];
+        let a = clamp((fa * n as f64).round() as usize, 1, n - 2);
+        let b = clamp((fb * n as f64).round() as usize, a + 1, n - 1);
+        offsets[i] = (a as u16, b as u16);
+        i += 1;
+    }
+    let per_point = clamp(
+        BOUNDED_ROWS.div_ceil(n),
+        MIN_PER_POINT,
+        OFFSET_FRACTIONS.len(),
+    );
+    Offsets {
+        offsets,
+        starts: distinct_starts(n, &offsets, per_point),
+        per_point,
+    }
+}
+
+const fn clamp(x: usize, lo: usize, hi: usize) -> usize {
+    if x < lo {
+        lo
+    } else if x > hi {
+        hi
+    } else {
+        x
+    }
+}
+
+/// [`offsets_of`] for every n <= MAX_POINTS, at compile time: rounding the fractions and
+/// finding the repeated pairs took ~1k instructions per estimate at N = 12, a sixth of the
+/// cubic system's own cost. (Entries for n < 3 are unused: those n take every triple.)
+const OFFSET_TABLE: [Offsets; MAX_POINTS + 1] = {
+    let mut table = [Offsets {
+        offsets: [(0, 0); OFFSET_FRACTIONS.len()],
+        starts: [0; OFFSET_FRACTIONS.len()],
+        per_point: 0,
+    }; MAX_POINTS + 1];
+    let mut n = 3;
+    while n <= MAX_POINTS {
+        table[n] = offsets_of(n);
+        n += 1;
+    }
+    table
+};
+
 /// The triples of positions into the non-reference points, computed once per estimate (the
 /// angular order is sorted once and reused by every pass over the triples).
 pub(crate) struct TripleSchedule {
     /// Positions in angular order (u16: n <= MAX_POINTS = 256; the array is written per call).
     order: [u16; MAX_POINTS],
-    offsets: [(usize, usize); OFFSET_FRACTIONS.len()],
-    /// How many starting points each offset pair takes (`distinct_starts`): n, n / 3 for
-    /// the pair (n/3, 2n/3), 0 for a pair that repeats an earlier one's triples.
-    starts: [usize; OFFSET_FRACTIONS.len()],
-    /// How many of `offsets` are used (triples per point).
-    per_point: usize,
+    /// The offset pairs, their starting points and the triples per point (`Offsets`); the
+    /// starts are n, n / 3 for the pair (n/3, 2n/3), 0 for a pair that repeats an earlier
+    /// one's triples (`distinct_starts`).
+    offsets: &'static Offsets,
     n: usize,
     all: bool,
 }
@@ -76,27 +135,14 @@ impl TripleSchedule {
     pub(crate) fn new(n: usize, point: impl Fn(usize) -> Vector2<f64>, set: TripleSet) -> Self {
         let n = n.min(MAX_POINTS);
         let all = set == TripleSet::All || choose3(n) <= OFFSET_FRACTIONS.len() * n;
-        let mut offsets = [(0, 0); OFFSET_FRACTIONS.len()];
-        let mut starts = [0; OFFSET_FRACTIONS.len()];
-        let per_point = BOUNDED_ROWS
-            .div_ceil(n.max(1))
-            .clamp(MIN_PER_POINT, OFFSET_FRACTIONS.len());
         let order = if all {
             [0u16; MAX_POINTS]
         } else {
-            for (o, (fa, fb)) in offsets.iter_mut().zip(OFFSET_FRACTIONS) {
-                let a = ((fa * n as f64).round() as usize).clamp(1, n - 2);
-                let b = ((fb * n as f64).round() as usize).clamp(a + 1, n - 1);
-                *o = (a, b);
-            }
-            starts = distinct_starts(n, &offsets, per_point);
             angular_order(n, point)
         };
         Self {
             order,
-            offsets,
-            starts,
-            per_point,
+            offsets: &OFFSET_TABLE[n],
             n,
             all,
         }
@@ -116,10 +162,15 @@ impl TripleSchedule {
             return;
         }
         let order = &self.order[..n];
-        for (&(a, b), &starts) in self.offsets.iter().zip(&self.starts).take(self.per_point) {
+        let Offsets {
+            offsets,
+            starts,
+            per_point,
+        } = self.offsets;
+        for (&(a, b), &starts) in offsets.iter().zip(starts).take(*per_point) {
             // (j, j + a, j + b) mod n, with the wrap-around taken by hand (no division).
-            let (mut k, mut l) = (a, b);
-            for &oj in &order[..starts] {
+            let (mut k, mut l) = (a as usize, b as usize);
+            for &oj in &order[..starts as usize] {
                 f(oj as usize, order[k] as usize, order[l] as usize);
                 k += 1;
                 if k == n {
@@ -141,26 +192,39 @@ impl TripleSchedule {
 /// three times (n / 3 starts). The fractions are not rotations of each other, but rounding
 /// makes them so at small n: at n = 9 (N = 12) 15 of the 54 triples were repeats, which
 /// only weighted a few rows double and cost 28% of the cubic system's time.
-fn distinct_starts(
+const fn distinct_starts(
     n: usize,
-    offsets: &[(usize, usize); OFFSET_FRACTIONS.len()],
+    offsets: &[(u16, u16); OFFSET_FRACTIONS.len()],
     per_point: usize,
-) -> [usize; OFFSET_FRACTIONS.len()] {
-    let gaps = |(a, b): (usize, usize)| [a, b - a, n - b];
+) -> [u16; OFFSET_FRACTIONS.len()] {
+    const fn gaps(n: usize, (a, b): (u16, u16)) -> [usize; 3] {
+        [a as usize, (b - a) as usize, n - b as usize]
+    }
     let mut starts = [0; OFFSET_FRACTIONS.len()];
-    for i in 0..per_point {
-        let g = gaps(offsets[i]);
-        let repeated = offsets[..i].iter().any(|&o| {
-            let h = gaps(o);
-            (0..3).any(|r| (0..3).all(|s| h[(r + s) % 3] == g[s]))
-        });
+    let mut i = 0;
+    while i < per_point {
+        let g = gaps(n, offsets[i]);
+        let mut repeated = false;
+        let mut o = 0;
+        while o < i {
+            let h = gaps(n, offsets[o]);
+            let mut r = 0;
+            while r < 3 {
+                if h[r] == g[0] && h[(r + 1) % 3] == g[1] && h[(r + 2) % 3] == g[2] {
+                    repeated = true;
+                }
+                r += 1;
+            }
+            o += 1;
+        }
         starts[i] = if repeated {
             0
         } else if g[0] == g[1] && g[1] == g[2] {
-            n / 3
+            (n / 3) as u16
         } else {
-            n
+            n as u16
         };
+        i += 1;
     }
     starts
 }
@@ -184,17 +248,38 @@ fn pseudo_angle(dx: f64, dy: f64) -> f64 {
 
 /// Positions 0..n sorted by the angle of the point about the centroid (heap-free).
 fn angular_order(n: usize, point: impl Fn(usize) -> Vector2<f64>) -> [u16; MAX_POINTS] {
+    let n = n.min(MAX_POINTS);
     let centroid = (0..n).fold(Vector2::zeros(), |acc, j| acc + point(j)) / n as f64;
-    let mut angle = [0.0f64; MAX_POINTS];
-    for (j, a) in angle.iter_mut().enumerate().take(n) {
+    let angle = |j: usize| {
         let d = point(j) - centroid;
-        *a = pseudo_angle(d.x, d.y);
+        pseudo_angle(d.x, d.y)
+    };
+    // Fast path: single integers, the angle's key in the order of total_cmp with its lowest 8
+    // bits replaced by the position (n <= 256), sorted in place (~half the instructions of
+    // sorting positions by their float angles, 14k at N = 100). When those truncated keys
+    // are all distinct the angles are too, their order is unique and this is it; otherwise
+    // (equal or nearly equal angles) the positions are sorted as before, so that ties come
+    // out in the order they always did.
+    let mut keys = [0u64; MAX_POINTS];
+    for (j, k) in keys.iter_mut().enumerate().take(n) {
+        *k = (total_order_key(angle(j)) & !0xff) | j as u64;
     }
+    keys[..n].sort_unstable();
     let mut order = [0u16; MAX_POINTS];
+    if keys[..n].windows(2).all(|w| (w[0] ^ w[1]) >> 8 != 0) {
+        for (o, k) in order.iter_mut().zip(&keys[..n]) {
+            *o = (k & 0xff) as u16;
+        }
+        return order;
+    }
+    let mut angles = [0.0f64; MAX_POINTS];
+    for (j, a) in angles.iter_mut().enumerate().take(n) {
+        *a = angle(j);
+    }
     for (i, o) in order.iter_mut().enumerate().take(n) {
         *o = i as u16;
     }
-    order[..n].sort_unstable_by(|&i, &j| angle[i as usize].total_cmp(&angle[j as usize]));
+    order[..n].sort_unstable_by(|&i, &j| angles[i as usize].total_cmp(&angles[j as usize]));
     order
 }
 
@@ -272,6 +357,42 @@ mod tests {
             let by_atan = turn(a) < turn(b);
             let by_pseudo = pseudo_angle(a.0, a.1) < pseudo_angle(b.0, b.1);
             assert_eq!(by_atan, by_pseudo, "{a:?} {b:?}");
+        }
+    }
+
+    /// The positions sorted by their float angles (the order the schedule always used).
+    fn reference_order(pts: &[Vector2<f64>]) -> Vec<u16> {
+        let n = pts.len();
+        let centroid = pts.iter().fold(Vector2::zeros(), |a, p| a + p) / n as f64;
+        let angles: Vec<f64> = pts
+            .iter()
+            .map(|p| pseudo_angle(p.x - centroid.x, p.y - centroid.y))
+            .collect();
+        let mut order: Vec<u16> = (0..n as u16).collect();
+        order.sort_unstable_by(|&i, &j| angles[i as usize].total_cmp(&angles[j as usize]));
+        order
+    }
+
+    #[test]
+    fn angular_order_is_the_float_sort_with_and_without_ties() {
+        // Spirals (distinct angles) and grids centred on their centroid (points on one ray
+        // from it have exactly equal pseudo-angles: the tie path).
+        for n in [5usize, 9, 13, 30, 97, 256] {
+            let pts = circle(n);
+            assert_eq!(
+                &angular_order(n, |j| pts[j])[..n],
+                &reference_order(&pts)[..]
+            );
+        }
+        for side in [3usize, 4, 5, 9, 16] {
+            let pts: Vec<Vector2<f64>> = (0..side * side)
+                .map(|i| Vector2::new((i % side) as f64 * 0.25, (i / side) as f64 * 0.25))
+                .collect();
+            let n = pts.len();
+            assert_eq!(
+                &angular_order(n, |j| pts[j])[..n],
+                &reference_order(&pts)[..]
+            );
         }
     }
 
