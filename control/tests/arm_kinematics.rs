@@ -76,14 +76,18 @@ proptest! {
         let jc = arm.camera_jacobian(&q, &e_m_c);
         prop_assume!(jc.determinant().abs() > 1e-3);
         let qdot = arm.joint_velocity(&q, &e_m_c, &v).unwrap();
-        let dt = 1e-6;
+        // Near a singularity q-dot is large and the step's second-order term grows with
+        // |q-dot dt|^2: keep the joint step at 1e-6 rad and judge the camera motion against
+        // its own first-order size, so a wrong inverse (an O(1) relative error) still fails.
+        let dt = 1e-6 / qdot.amax().max(1.0);
         let mut q2 = q;
         for i in 0..6 { q2[i] += qdot[i] * dt; }
         let c1 = arm.forward(&q).compose(&e_m_c);
         let c2 = arm.forward(&q2).compose(&e_m_c);
         let expected = c1.compose(&exp_map_direct(&v, dt));
-        prop_assert!((c2.translation - expected.translation).norm() < 1e-9);
-        prop_assert!(so3::distance(&c2.rotation, &expected.rotation) < 1e-9);
+        let motion = v.norm() * dt;
+        prop_assert!((c2.translation - expected.translation).norm() < 1e-3 * motion + 1e-14);
+        prop_assert!(so3::distance(&c2.rotation, &expected.rotation) < 1e-3 * motion + 1e-14);
     }
 }
 

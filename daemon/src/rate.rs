@@ -204,7 +204,12 @@ mod tests {
         );
         assert!(b.start_ns >= a.deadline_ns + 2 * period + period / 2);
         assert_eq!(b.skipped_deadlines, (b.start_ns - b.deadline_ns) / period);
-        assert!(b.skipped_deadlines >= 1, "{b:?}");
+        // Deadlines a + p and a + 2p both passed before `b` started; at most one of them is
+        // b's, so at least one was skipped, by `a` (when it started late itself) or by `b`.
+        assert!(
+            a.skipped_deadlines + b.skipped_deadlines >= 1,
+            "{a:?} {b:?}"
+        );
         let c = l.wait();
         assert_eq!(
             c.deadline_ns,
