@@ -261,24 +261,27 @@ fn first_non_finite<const C: usize>(block: &[[f64; BLOCK]; C], buffered: usize) 
 /// rows are zero (the block is all zero after every fold), so the loops run over a fixed
 /// length L, which the compiler vectorises: a full block, or the rows of a last partial block
 /// rounded up to a multiple of four.
+///
+/// The products B_k . B_j (j >= k) that reflection k needs are formed in the pass of
+/// reflection k - 1 that updates B_j (`update_dot`), instead of in a pass of their own over
+/// the updated columns: the same products in the same order (bit-identical R), a third fewer
+/// loads of the block (`hl_count`, N = 12: -1.0k instructions per HL).
 fn fold<const C: usize, const L: usize>(r: &mut [[f64; C]; C], block: &mut [[f64; BLOCK]; C]) {
     debug_assert!(L <= BLOCK && L.is_multiple_of(4));
+    // dots[j] = B_k . B_j for j >= k (dots[k] = |B_k|^2), for the current k.
+    let mut dots = [0.0f64; C];
+    fresh_dots::<C, L>(block, 0, &mut dots);
     for k in 0..C {
         let (head, tail) = block.split_at_mut(k + 1);
         let bk = &mut head[k];
-        let tail_sq = dot_block::<L>(bk, bk);
+        let tail_sq = dots[k];
         if tail_sq == 0.0 {
+            fresh_dots::<C, L>(block, k + 1, &mut dots);
             continue;
         }
         let rkk = r[k][k];
-        // The products B_k . B_j do not depend on the reflection, so they are formed before
-        // the square root and the divisions, which they would otherwise wait for.
-        let mut raw_dots = [0.0f64; C];
-        for (d, bj) in raw_dots[k + 1..].iter_mut().zip(tail.iter()) {
-            *d = dot_block::<L>(bk, bj);
-        }
         let mut norm = (rkk * rkk + tail_sq).sqrt();
-        if norm.is_finite() && raw_dots.iter().all(|d| d.is_finite()) {
+        if norm.is_finite() && dots[k + 1..].iter().all(|d| d.is_finite()) {
             // The reflection below with v = (1, bk / v0) written out on the unscaled bk:
             // v^T (R_kj, B_j) = R_kj + (B_k . B_j) / v0, and B_j -= (w / v0) B_k.
             let alpha = if rkk >= 0.0 { -norm } else { norm };
@@ -287,16 +290,22 @@ fn fold<const C: usize, const L: usize>(r: &mut [[f64; C]; C], block: &mut [[f64
             let inv_v0 = 1.0 / v0;
             r[k][k] = alpha;
             let rk = &mut r[k];
-            for ((bj, rkj), d) in tail
-                .iter_mut()
-                .zip(rk[k + 1..].iter_mut())
-                .zip(&raw_dots[k + 1..])
-            {
+            let weight = |rkj: &mut f64, d: f64| {
                 let w = tau * (*rkj + d * inv_v0);
                 *rkj -= w;
-                let wv = w * inv_v0;
-                for (b, a) in bj[..L].iter_mut().zip(bk[..L].iter()) {
-                    *b -= wv * a;
+                w * inv_v0
+            };
+            if let Some((next, rest)) = tail.split_first_mut() {
+                // B_(k+1) first, then each later B_j with its product with the new B_(k+1).
+                let wv = weight(&mut rk[k + 1], dots[k + 1]);
+                dots[k + 1] = update_dot::<L>(next, bk, wv, None);
+                for ((bj, rkj), d) in rest
+                    .iter_mut()
+                    .zip(rk[k + 2..].iter_mut())
+                    .zip(dots[k + 2..].iter_mut())
+                {
+                    let wv = weight(rkj, *d);
+                    *d = update_dot::<L>(bj, bk, wv, Some(next));
                 }
             }
             *bk = [0.0; BLOCK];
@@ -328,11 +337,65 @@ fn fold<const C: usize, const L: usize>(r: &mut [[f64; C]; C], block: &mut [[f64
             }
         }
         *bk = [0.0; BLOCK];
+        fresh_dots::<C, L>(block, k + 1, &mut dots);
     }
 }
 
+/// dots[j] = B_k . B_j for j >= k, each in a pass of its own (k < C).
+fn fresh_dots<const C: usize, const L: usize>(
+    block: &[[f64; BLOCK]; C],
+    k: usize,
+    dots: &mut [f64; C],
+) {
+    if let Some(bk) = block.get(k) {
+        for (d, bj) in dots[k..].iter_mut().zip(&block[k..]) {
+            *d = dot_block::<L>(bk, bj);
+        }
+    }
+}
+
+/// B_j -= wv B_k over the first L entries, returning the product of the updated B_j with
+/// `with` (with itself for None), summed as in [`dot_block`] (bit-identical to it, and with
+/// the same `black_box`).
+#[inline(always)]
+fn update_dot<const L: usize>(
+    bj: &mut [f64; BLOCK],
+    bk: &[f64; BLOCK],
+    wv: f64,
+    with: Option<&[f64; BLOCK]>,
+) -> f64 {
+    let mut s = [0.0f64; 4];
+    match with {
+        None => {
+            for (cb, ca) in bj[..L].chunks_exact_mut(4).zip(bk[..L].chunks_exact(4)) {
+                for l in 0..4 {
+                    cb[l] -= wv * ca[l];
+                    s[l] += cb[l] * cb[l];
+                }
+            }
+        }
+        Some(next) => {
+            for ((cb, ca), cn) in bj[..L]
+                .chunks_exact_mut(4)
+                .zip(bk[..L].chunks_exact(4))
+                .zip(next[..L].chunks_exact(4))
+            {
+                for l in 0..4 {
+                    cb[l] -= wv * ca[l];
+                    s[l] += cn[l] * cb[l];
+                }
+            }
+        }
+    }
+    let s = std::hint::black_box(s);
+    (s[0] + s[1]) + (s[2] + s[3])
+}
+
 /// Dot product over the first L entries of two block columns with four partial sums (strict
-/// floating point would otherwise serialise the reduction).
+/// floating point would otherwise serialise the reduction). The sums pass through
+/// `black_box` before they are added: seeing the final (s0 + s1) + (s2 + s3), the compiler
+/// otherwise kept the lanes as the vector pairs (s0, s2), (s1, s3) and shuffled every loaded
+/// chunk to match (`hl_count`, N = 12: 1.5k instructions per HL); the values are the same.
 #[inline]
 fn dot_block<const L: usize>(a: &[f64; BLOCK], b: &[f64; BLOCK]) -> f64 {
     let mut s = [0.0f64; 4];
@@ -341,6 +404,7 @@ fn dot_block<const L: usize>(a: &[f64; BLOCK], b: &[f64; BLOCK]) -> f64 {
             s[l] += ca[l] * cb[l];
         }
     }
+    let s = std::hint::black_box(s);
     (s[0] + s[1]) + (s[2] + s[3])
 }
 
