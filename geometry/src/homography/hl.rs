@@ -347,7 +347,7 @@ fn flat_rows<const CAP: usize>(pts: &FramedPoints<CAP>, sink: &mut dyn RowSink<3
 /// The rows of C_h (eq. 30) over the scheduled triples.
 fn cubic_rows<const CAP: usize>(
     pts: &FramedPoints<CAP>,
-    schedule: &TripleSchedule,
+    schedule: &TripleSchedule<CAP>,
     sink: &mut NullSpace<MONOMIALS>,
 ) {
     let mut products = [[0.0; 6]; CAP];
@@ -452,7 +452,7 @@ fn estimate_framed<const CAP: usize>(
     let homography_flat = frame.homography(&h_flat);
 
     // HL: eq. 30 over the chosen triples, then eq. 32.
-    let schedule = TripleSchedule::new(n, |j| pts.des_raw(j), set);
+    let schedule = TripleSchedule::<CAP>::new(n, |j| pts.des_raw(j), set);
     // Always the QR: the gap sigma_6 / sigma_1 of this system is 1e-4..1e-2 on generic scenes
     // (`viservo bench geometry`), where the normal equations would lose up to 1e-8.
     let mut cubic = NullSpace::<MONOMIALS>::new();
@@ -559,7 +559,7 @@ fn estimate_framed<const CAP: usize>(
 /// in the tangent plane of the unit sphere at h.
 fn concurrency_cost<const CAP: usize>(
     pts: &FramedPoints<CAP>,
-    schedule: &TripleSchedule,
+    schedule: &TripleSchedule<CAP>,
     h: &Vector3<f64>,
     basis: Option<&[Vector3<f64>; 2]>,
 ) -> (f64, Matrix2<f64>, Vector2<f64>) {
@@ -600,7 +600,7 @@ const REFINE_STEPS: usize = 2;
 /// not lower the cost is refused.
 fn refine<const CAP: usize>(
     pts: &FramedPoints<CAP>,
-    schedule: &TripleSchedule,
+    schedule: &TripleSchedule<CAP>,
     h0: &Vector3<f64>,
 ) -> Vector3<f64> {
     let mut h = h0.normalize();

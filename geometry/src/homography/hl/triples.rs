@@ -118,10 +118,13 @@ const OFFSET_TABLE: [Offsets; MAX_POINTS + 1] = {
 };
 
 /// The triples of positions into the non-reference points, computed once per estimate (the
-/// angular order is sorted once and reused by every pass over the triples).
-pub(crate) struct TripleSchedule {
+/// angular order is sorted once and reused by every pass over the triples). CAP >= n is the
+/// capacity of the caller's point arrays: the order (and the keys sorted to find it) are
+/// arrays of CAP, not MAX_POINTS, entries, since zeroing and moving 256-entry arrays cost
+/// ~1.1k instructions per estimate at N = 12.
+pub(crate) struct TripleSchedule<const CAP: usize> {
     /// Positions in angular order (u16: n <= MAX_POINTS = 256; the array is written per call).
-    order: [u16; MAX_POINTS],
+    order: [u16; CAP],
     /// The offset pairs, their starting points and the triples per point (`Offsets`); the
     /// starts are n, n / 3 for the pair (n/3, 2n/3), 0 for a pair that repeats an earlier
     /// one's triples (`distinct_starts`).
@@ -130,13 +133,13 @@ pub(crate) struct TripleSchedule {
     all: bool,
 }
 
-impl TripleSchedule {
+impl<const CAP: usize> TripleSchedule<CAP> {
     /// The schedule of `n` points, point j of the desired image being `point(j)`.
     pub(crate) fn new(n: usize, point: impl Fn(usize) -> Vector2<f64>, set: TripleSet) -> Self {
-        let n = n.min(MAX_POINTS);
+        let n = n.min(CAP).min(MAX_POINTS);
         let all = set == TripleSet::All || choose3(n) <= OFFSET_FRACTIONS.len() * n;
         let order = if all {
-            [0u16; MAX_POINTS]
+            [0u16; CAP]
         } else {
             angular_order(n, point)
         };
@@ -247,8 +250,8 @@ fn pseudo_angle(dx: f64, dy: f64) -> f64 {
 }
 
 /// Positions 0..n sorted by the angle of the point about the centroid (heap-free).
-fn angular_order(n: usize, point: impl Fn(usize) -> Vector2<f64>) -> [u16; MAX_POINTS] {
-    let n = n.min(MAX_POINTS);
+fn angular_order<const CAP: usize>(n: usize, point: impl Fn(usize) -> Vector2<f64>) -> [u16; CAP] {
+    let n = n.min(CAP).min(MAX_POINTS);
     let centroid = (0..n).fold(Vector2::zeros(), |acc, j| acc + point(j)) / n as f64;
     let angle = |j: usize| {
         let d = point(j) - centroid;
@@ -260,19 +263,19 @@ fn angular_order(n: usize, point: impl Fn(usize) -> Vector2<f64>) -> [u16; MAX_P
     // are all distinct the angles are too, their order is unique and this is it; otherwise
     // (equal or nearly equal angles) the positions are sorted as before, so that ties come
     // out in the order they always did.
-    let mut keys = [0u64; MAX_POINTS];
+    let mut keys = [0u64; CAP];
     for (j, k) in keys.iter_mut().enumerate().take(n) {
         *k = (total_order_key(angle(j)) & !0xff) | j as u64;
     }
     keys[..n].sort_unstable();
-    let mut order = [0u16; MAX_POINTS];
+    let mut order = [0u16; CAP];
     if keys[..n].windows(2).all(|w| (w[0] ^ w[1]) >> 8 != 0) {
         for (o, k) in order.iter_mut().zip(&keys[..n]) {
             *o = (k & 0xff) as u16;
         }
         return order;
     }
-    let mut angles = [0.0f64; MAX_POINTS];
+    let mut angles = [0.0f64; CAP];
     for (j, a) in angles.iter_mut().enumerate().take(n) {
         *a = angle(j);
     }
@@ -302,13 +305,15 @@ mod tests {
             let pts = circle(n);
             let mut count = 0;
             let mut seen = vec![0usize; n];
-            TripleSchedule::new(n, |j| pts[j], TripleSet::Bounded).for_each(|j, k, l| {
-                assert!(j < n && k < n && l < n && j != k && k != l && j != l);
-                seen[j] += 1;
-                seen[k] += 1;
-                seen[l] += 1;
-                count += 1;
-            });
+            TripleSchedule::<MAX_POINTS>::new(n, |j| pts[j], TripleSet::Bounded).for_each(
+                |j, k, l| {
+                    assert!(j < n && k < n && l < n && j != k && k != l && j != l);
+                    seen[j] += 1;
+                    seen[k] += 1;
+                    seen[l] += 1;
+                    count += 1;
+                },
+            );
             assert!(count <= 6 * n, "n = {n}: {count} triples");
             if n > 45 {
                 assert_eq!(count, 4 * n, "n = {n}: four per point");
@@ -324,12 +329,14 @@ mod tests {
             let pts = circle(n);
             let mut seen = std::collections::HashSet::new();
             let mut count = 0;
-            TripleSchedule::new(n, |j| pts[j], TripleSet::Bounded).for_each(|j, k, l| {
-                let mut t = [j, k, l];
-                t.sort_unstable();
-                assert!(seen.insert(t), "n = {n}: {t:?} twice");
-                count += 1;
-            });
+            TripleSchedule::<MAX_POINTS>::new(n, |j| pts[j], TripleSet::Bounded).for_each(
+                |j, k, l| {
+                    let mut t = [j, k, l];
+                    t.sort_unstable();
+                    assert!(seen.insert(t), "n = {n}: {t:?} twice");
+                    count += 1;
+                },
+            );
             assert!(count >= 4 * n - 2 * n / 3, "n = {n}: only {count} triples");
         }
     }
@@ -380,7 +387,7 @@ mod tests {
         for n in [5usize, 9, 13, 30, 97, 256] {
             let pts = circle(n);
             assert_eq!(
-                &angular_order(n, |j| pts[j])[..n],
+                &angular_order::<MAX_POINTS>(n, |j| pts[j])[..n],
                 &reference_order(&pts)[..]
             );
         }
@@ -390,7 +397,7 @@ mod tests {
                 .collect();
             let n = pts.len();
             assert_eq!(
-                &angular_order(n, |j| pts[j])[..n],
+                &angular_order::<MAX_POINTS>(n, |j| pts[j])[..n],
                 &reference_order(&pts)[..]
             );
         }
@@ -400,7 +407,8 @@ mod tests {
     fn all_set_is_every_triple() {
         let pts = circle(12);
         let mut count = 0;
-        TripleSchedule::new(pts.len(), |j| pts[j], TripleSet::All).for_each(|_, _, _| count += 1);
+        TripleSchedule::<MAX_POINTS>::new(pts.len(), |j| pts[j], TripleSet::All)
+            .for_each(|_, _, _| count += 1);
         assert_eq!(count, 220);
     }
 }
