@@ -222,20 +222,30 @@ impl<const C: usize> NullSpace<C> {
             });
         }
         let mut r = self.r;
-        let mut block = self.block;
         // The last, partial block is folded over its rows rounded up to a multiple of four
         // (the unused slots are zero): the cost of a fold is proportional to its length.
         match self.buffered.div_ceil(4) {
             0 => {}
-            1 => fold::<C, 4>(&mut r, &mut block),
-            2 => fold::<C, 8>(&mut r, &mut block),
-            3 => fold::<C, 12>(&mut r, &mut block),
-            4 => fold::<C, 16>(&mut r, &mut block),
-            5 => fold::<C, 20>(&mut r, &mut block),
-            _ => fold::<C, BLOCK>(&mut r, &mut block),
+            1 => fold_prefix::<C, 4>(&mut r, &self.block),
+            2 => fold_prefix::<C, 8>(&mut r, &self.block),
+            3 => fold_prefix::<C, 12>(&mut r, &self.block),
+            4 => fold_prefix::<C, 16>(&mut r, &self.block),
+            5 => fold_prefix::<C, 20>(&mut r, &self.block),
+            _ => fold_prefix::<C, BLOCK>(&mut r, &self.block),
         }
         Ok(r)
     }
+}
+
+/// Folds the first L rows of `block` into R, on a copy of those rows alone (`factor` leaves
+/// the buffer as it is): copying the whole block (1.3 KB at C = 7) cost more than the fold of
+/// a short last block (`hl_count`, N = 12).
+fn fold_prefix<const C: usize, const L: usize>(r: &mut [[f64; C]; C], block: &[[f64; BLOCK]; C]) {
+    let mut part = [[0.0f64; L]; C];
+    for (p, b) in part.iter_mut().zip(block) {
+        p.copy_from_slice(&b[..L]);
+    }
+    fold::<C, L>(r, &mut part);
 }
 
 /// The first of the `buffered` rows of the block with a non-finite entry (unused slots are
@@ -255,7 +265,7 @@ fn first_non_finite<const C: usize>(block: &[[f64; BLOCK]; C], buffered: usize) 
     (0..buffered).find(|&i| block.iter().any(|col| !col[i].is_finite()))
 }
 
-/// Folds the buffered rows (the first L of the block) into R: Householder QR of [R; B]
+/// Folds the buffered rows (the L rows of `block`, a full block or a prefix of one) into R: Householder QR of [R; B]
 /// column by column. Column k of the stack is (R_kk, 0, .., 0, B_0k, .., B_(L-1)k) (R is
 /// already triangular), so each reflection touches row k of R and the block only. Unused block
 /// rows are zero (the block is all zero after every fold), so the loops run over a fixed
@@ -266,7 +276,7 @@ fn first_non_finite<const C: usize>(block: &[[f64; BLOCK]; C], buffered: usize) 
 /// reflection k - 1 that updates B_j (`update_dot`), instead of in a pass of their own over
 /// the updated columns: the same products in the same order (bit-identical R), a third fewer
 /// loads of the block (`hl_count`, N = 12: -1.0k instructions per HL).
-fn fold<const C: usize, const L: usize>(r: &mut [[f64; C]; C], block: &mut [[f64; BLOCK]; C]) {
+fn fold<const C: usize, const L: usize>(r: &mut [[f64; C]; C], block: &mut [[f64; L]; C]) {
     debug_assert!(L <= BLOCK && L.is_multiple_of(4));
     // dots[j] = B_k . B_j for j >= k (dots[k] = |B_k|^2), for the current k.
     let mut dots = [0.0f64; C];
@@ -308,7 +318,7 @@ fn fold<const C: usize, const L: usize>(r: &mut [[f64; C]; C], block: &mut [[f64
                     *d = update_dot::<L>(bj, bk, wv, Some(next));
                 }
             }
-            *bk = [0.0; BLOCK];
+            *bk = [0.0; L];
             continue;
         }
         if !norm.is_finite() {
@@ -336,14 +346,14 @@ fn fold<const C: usize, const L: usize>(r: &mut [[f64; C]; C], block: &mut [[f64
                 *b -= w * a;
             }
         }
-        *bk = [0.0; BLOCK];
+        *bk = [0.0; L];
         fresh_dots::<C, L>(block, k + 1, &mut dots);
     }
 }
 
 /// dots[j] = B_k . B_j for j >= k, each in a pass of its own (k < C).
 fn fresh_dots<const C: usize, const L: usize>(
-    block: &[[f64; BLOCK]; C],
+    block: &[[f64; L]; C],
     k: usize,
     dots: &mut [f64; C],
 ) {
@@ -359,10 +369,10 @@ fn fresh_dots<const C: usize, const L: usize>(
 /// the same `black_box`).
 #[inline(always)]
 fn update_dot<const L: usize>(
-    bj: &mut [f64; BLOCK],
-    bk: &[f64; BLOCK],
+    bj: &mut [f64; L],
+    bk: &[f64; L],
     wv: f64,
-    with: Option<&[f64; BLOCK]>,
+    with: Option<&[f64; L]>,
 ) -> f64 {
     let mut s = [0.0f64; 4];
     match with {
@@ -397,7 +407,7 @@ fn update_dot<const L: usize>(
 /// otherwise kept the lanes as the vector pairs (s0, s2), (s1, s3) and shuffled every loaded
 /// chunk to match (`hl_count`, N = 12: 1.5k instructions per HL); the values are the same.
 #[inline]
-fn dot_block<const L: usize>(a: &[f64; BLOCK], b: &[f64; BLOCK]) -> f64 {
+fn dot_block<const L: usize>(a: &[f64; L], b: &[f64; L]) -> f64 {
     let mut s = [0.0f64; 4];
     for (ca, cb) in a[..L].chunks_exact(4).zip(b[..L].chunks_exact(4)) {
         for l in 0..4 {
