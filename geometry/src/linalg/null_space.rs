@@ -265,9 +265,10 @@ fn first_non_finite<const C: usize>(block: &[[f64; BLOCK]; C], buffered: usize) 
     (0..buffered).find(|&i| block.iter().any(|col| !col[i].is_finite()))
 }
 
-/// Folds the buffered rows (the L rows of `block`, a full block or a prefix of one) into R: Householder QR of [R; B]
-/// column by column. Column k of the stack is (R_kk, 0, .., 0, B_0k, .., B_(L-1)k) (R is
-/// already triangular), so each reflection touches row k of R and the block only. Unused block
+/// Folds the buffered rows (the L rows of `block`: a full block, or a copy of the prefix of
+/// one) into R: Householder QR of [R; B] column by column. Column k of the stack is
+/// (R_kk, 0, .., 0, B_0k, .., B_(L-1)k) (R is already triangular), so each reflection
+/// touches row k of R and the block only. Unused block
 /// rows are zero (the block is all zero after every fold), so the loops run over a fixed
 /// length L, which the compiler vectorises: a full block, or the rows of a last partial block
 /// rounded up to a multiple of four.
