@@ -268,10 +268,9 @@ fn first_non_finite<const C: usize>(block: &[[f64; BLOCK]; C], buffered: usize) 
 /// Folds the buffered rows (the L rows of `block`: a full block, or a copy of the prefix of
 /// one) into R: Householder QR of [R; B] column by column. Column k of the stack is
 /// (R_kk, 0, .., 0, B_0k, .., B_(L-1)k) (R is already triangular), so each reflection
-/// touches row k of R and the block only. Unused block
-/// rows are zero (the block is all zero after every fold), so the loops run over a fixed
-/// length L, which the compiler vectorises: a full block, or the rows of a last partial block
-/// rounded up to a multiple of four.
+/// touches row k of R and the block only. Unused block rows are zero (the block is all zero
+/// after every fold), so the loops run over a fixed length L, which the compiler vectorises:
+/// a full block, or the rows of a last partial block rounded up to a multiple of four.
 ///
 /// The products B_k . B_j (j >= k) that reflection k needs are formed in the pass of
 /// reflection k - 1 that updates B_j (`update_dot`), instead of in a pass of their own over
@@ -324,8 +323,8 @@ fn fold<const C: usize, const L: usize>(r: &mut [[f64; C]; C], block: &mut [[f64
         }
         if !norm.is_finite() {
             // Squares overflowed (entries above ~1e154): scale, then the same.
-            let s = bk[..L].iter().fold(rkk.abs(), |a, v| a.max(v.abs()));
-            let scaled: f64 = bk[..L].iter().map(|v| (v / s).powi(2)).sum();
+            let s = bk.iter().fold(rkk.abs(), |a, v| a.max(v.abs()));
+            let scaled: f64 = bk.iter().map(|v| (v / s).powi(2)).sum();
             norm = s * ((rkk / s).powi(2) + scaled).sqrt();
         }
         // Reflection I - tau v v^T with v = (1, bk / v0), mapping the column to (alpha, 0..);
@@ -335,7 +334,7 @@ fn fold<const C: usize, const L: usize>(r: &mut [[f64; C]; C], block: &mut [[f64
         let v0 = rkk - alpha;
         let tau = -v0 / alpha;
         let inv_v0 = 1.0 / v0;
-        for x in bk[..L].iter_mut() {
+        for x in bk.iter_mut() {
             *x *= inv_v0;
         }
         r[k][k] = alpha;
@@ -343,7 +342,7 @@ fn fold<const C: usize, const L: usize>(r: &mut [[f64; C]; C], block: &mut [[f64
         for (bj, rkj) in tail.iter_mut().zip(rk[k + 1..].iter_mut()) {
             let w = tau * (*rkj + dot_block::<L>(bk, bj));
             *rkj -= w;
-            for (b, a) in bj[..L].iter_mut().zip(bk[..L].iter()) {
+            for (b, a) in bj.iter_mut().zip(bk.iter()) {
                 *b -= w * a;
             }
         }
@@ -366,8 +365,8 @@ fn fresh_dots<const C: usize, const L: usize>(
 }
 
 /// B_j -= wv B_k over the first L entries, returning the product of the updated B_j with
-/// `with` (with itself for None), summed as in [`dot_block`] (bit-identical to it, and with
-/// the same `black_box`).
+/// `with` (with itself for None), summed as in [`dot_block`] (bit-identical to it, by
+/// [`sum_lanes`]).
 #[inline(always)]
 fn update_dot<const L: usize>(
     bj: &mut [f64; L],
@@ -378,7 +377,7 @@ fn update_dot<const L: usize>(
     let mut s = [0.0f64; 4];
     match with {
         None => {
-            for (cb, ca) in bj[..L].chunks_exact_mut(4).zip(bk[..L].chunks_exact(4)) {
+            for (cb, ca) in bj.chunks_exact_mut(4).zip(bk.chunks_exact(4)) {
                 for l in 0..4 {
                     cb[l] -= wv * ca[l];
                     s[l] += cb[l] * cb[l];
@@ -386,10 +385,10 @@ fn update_dot<const L: usize>(
             }
         }
         Some(next) => {
-            for ((cb, ca), cn) in bj[..L]
+            for ((cb, ca), cn) in bj
                 .chunks_exact_mut(4)
-                .zip(bk[..L].chunks_exact(4))
-                .zip(next[..L].chunks_exact(4))
+                .zip(bk.chunks_exact(4))
+                .zip(next.chunks_exact(4))
             {
                 for l in 0..4 {
                     cb[l] -= wv * ca[l];
@@ -398,23 +397,28 @@ fn update_dot<const L: usize>(
             }
         }
     }
-    let s = std::hint::black_box(s);
-    (s[0] + s[1]) + (s[2] + s[3])
+    sum_lanes(s)
 }
 
 /// Dot product over the first L entries of two block columns with four partial sums (strict
-/// floating point would otherwise serialise the reduction). The sums pass through
-/// `black_box` before they are added: seeing the final (s0 + s1) + (s2 + s3), the compiler
-/// otherwise kept the lanes as the vector pairs (s0, s2), (s1, s3) and shuffled every loaded
-/// chunk to match (`hl_count`, N = 12: 1.5k instructions per HL); the values are the same.
+/// floating point would otherwise serialise the reduction).
 #[inline]
 fn dot_block<const L: usize>(a: &[f64; L], b: &[f64; L]) -> f64 {
     let mut s = [0.0f64; 4];
-    for (ca, cb) in a[..L].chunks_exact(4).zip(b[..L].chunks_exact(4)) {
+    for (ca, cb) in a.chunks_exact(4).zip(b.chunks_exact(4)) {
         for l in 0..4 {
             s[l] += ca[l] * cb[l];
         }
     }
+    sum_lanes(s)
+}
+
+/// (s0 + s1) + (s2 + s3), the one reduction order of every dot product of the fold. The sums
+/// pass through `black_box` first: seeing this final order, the compiler otherwise kept the
+/// lanes as the vector pairs (s0, s2), (s1, s3) and shuffled every loaded chunk to match
+/// (`hl_count`, N = 12: 1.5k instructions per HL); the values are the same.
+#[inline(always)]
+fn sum_lanes(s: [f64; 4]) -> f64 {
     let s = std::hint::black_box(s);
     (s[0] + s[1]) + (s[2] + s[3])
 }

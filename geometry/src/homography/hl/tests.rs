@@ -144,9 +144,8 @@ proptest! {
     /// parallax (up to 37 px on some points) to below the noise: no test at that noise can
     /// see it, and taking them for zero parallax is then the right answer.
     #[test]
-    fn zero_parallax_with_known_noise_is_exact_at_eight_and_nine_points(seed in 0u64..1_000_000, kind in prop::sample::select(&[0usize, 2, 3, 4][..]), n in 8usize..=9) {
+    fn zero_parallax_with_known_noise_is_exact_at_eight_and_nine_points(seed in 0u64..1_000_000, kind in prop::sample::select(&[Kind::Generic, Kind::PureRotation, Kind::Identity, Kind::Planar][..]), n in 8usize..=9) {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let kind = KINDS[kind];
         let (r, t, planar) = displacement(&mut rng, kind);
         let (des, cur) = scene(&mut rng, n, planar, &r, &t);
         let sigma = 1.0 / 800.0;
