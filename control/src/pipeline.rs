@@ -8,7 +8,7 @@
 //! pure rotation (item 3).
 
 use nalgebra::{Matrix3, Vector2, Vector3, Vector6};
-use viservo_geometry::decompose::{decompose, depth_ratio, PartialPose};
+use viservo_geometry::decompose::{decompose_estimate, depth_ratio, PartialPose};
 use viservo_geometry::homography::{
     estimate, validate_correspondences, HomographyOptions, Method, MIN_POINTS_NON_PLANAR,
 };
@@ -248,7 +248,7 @@ impl Pipeline25d {
         if self.cfg.method == Method::Auto {
             self.locked_method = Some(est.method);
         }
-        let dec = decompose(&est.h, goal, current, Some(&self.normal))?;
+        let dec = decompose_estimate(&est, goal, current, Some(&self.normal))?;
         let chosen = dec.chosen_pose().ok_or(ControlError::Singular {
             reason: "no decomposition candidate could be chosen",
         })?;

@@ -33,6 +33,7 @@
 use nalgebra::{Matrix3, Vector2, Vector3};
 
 use crate::error::{GeometryError, Result, MAX_POINTS};
+use crate::homography::HomographyEstimate;
 use crate::linalg::svd3;
 
 /// Below this gap d1 - d3 between the extreme singular values of the normalised H, the
@@ -43,6 +44,15 @@ pub const PURE_ROTATION_GAP: f64 = 1e-10;
 /// Without a normal prior, visible candidates whose normals and t/d* agree to this are one
 /// answer (near a double singular value the two solutions merge continuously).
 const SAME_SOLUTION_TOL: f64 = 1e-6;
+
+/// The epipolar fit chooses a candidate when its Sampson cost over all points is below this
+/// fraction of every other visible candidate's (on a planar target the two costs differ by
+/// the noise alone; with parallax the twin's is the parallax itself).
+pub const EPIPOLAR_DECIDES: f64 = 0.25;
+
+/// A normal prior decides by itself when the nearest candidate's normal is within this
+/// fraction of the angle to the next one's.
+pub const PRIOR_DECIDES: f64 = 0.5;
 
 /// One candidate of the decomposition: X_cur = R X_des + t, n*.X_des = d* (desired frame).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -285,6 +295,54 @@ pub fn decompose(
     Ok(out)
 }
 
+/// [`decompose`] of a [`HomographyEstimate`], and when the estimator found parallax (it reports
+/// an epipole: HL or VP on a non-planar target) the candidates in front told apart by the
+/// points off the plane: the one whose E = [t]x R explains all the points clearly better
+/// ([`EPIPOLAR_DECIDES`]) is chosen, the normal prior deciding otherwise.
+///
+/// Why: the two candidates of a plane's homography explain the plane's points equally well,
+/// but only the true one has the epipolar geometry of the others (Malis eq. 16-19). A normal
+/// prior alone picks the twin when the estimated plane is noisy (three reference points,
+/// small parallax): under pure translation (`viservo compare-estimators --seed 4`, true normal
+/// as the prior), the refined HL's rotation error at N = 8 / 10 went from 15.2 / 14.8 deg median
+/// and 127 / 118 deg max to 12.6 / 12.9 and 55 / 28 with this test, and no HL figure of seeds
+/// 1-6 got worse by more than 2% (one: a mean absolute deviation, 5.12 -> 5.24 deg). Neither
+/// rule alone was safe: with the epipolar fit before the prior, generic and planar samples at
+/// N = 8-12 reached 64-68 deg (a falsely detected parallax on a planar target, or at N = 8
+/// four points off the plane, let the twin fit best); so a prior that clearly prefers one
+/// candidate ([`PRIOR_DECIDES`]) is kept, and only an indecisive or absent prior is overruled.
+/// The points serve both tests: the in-front test of [`decompose`] and the epipolar fit,
+/// which needs points off the plane.
+///
+/// Errors: those of [`decompose`].
+pub fn decompose_estimate(
+    estimate: &HomographyEstimate,
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+    normal_prior: Option<&Vector3<f64>>,
+) -> Result<Decomposition> {
+    let mut dec = decompose(&estimate.h, desired, current, normal_prior)?;
+    let prior_decides = normal_prior.is_some_and(|p| prior_is_decisive(&dec, p));
+    if estimate.epipole.is_some() && !dec.pure_rotation && !prior_decides {
+        if let Some(i) = choose_by_epipolar_fit(&dec, desired, current) {
+            dec.chosen = Some(i);
+        }
+    }
+    Ok(dec)
+}
+
+/// The prior tells the visible candidates apart: the angle from it to the nearest candidate's
+/// normal is below [`PRIOR_DECIDES`] times the angle to every other's.
+fn prior_is_decisive(out: &Decomposition, prior: &Vector3<f64>) -> bool {
+    let p = prior.normalize();
+    let mut angles = [f64::INFINITY; 4];
+    for i in (0..out.count).filter(|&i| out.in_front[i]) {
+        angles[i] = out.candidates[i].normal.dot(&p).clamp(-1.0, 1.0).acos();
+    }
+    angles.sort_unstable_by(f64::total_cmp);
+    !angles[1].is_finite() || angles[0] < PRIOR_DECIDES * angles[1]
+}
+
 fn check_points(desired: &[Vector2<f64>], current: &[Vector2<f64>]) -> Result<()> {
     if desired.len() != current.len() {
         return Err(GeometryError::LengthMismatch {
@@ -340,4 +398,43 @@ fn choose(out: &Decomposition, prior: Option<&Vector3<f64>>) -> Option<usize> {
             all_same.then_some(first)
         }
     }
+}
+
+/// The visible candidate whose E = [t]x R has the smallest Sampson cost over all points
+/// (Hartley-Zisserman eq. 11.9), when that cost is below [`EPIPOLAR_DECIDES`] times every
+/// other visible candidate's; None otherwise (one candidate in front, or no parallax to tell
+/// them apart).
+fn choose_by_epipolar_fit(
+    out: &Decomposition,
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+) -> Option<usize> {
+    let cost = |i: usize| {
+        let c = &out.candidates[i];
+        let e = crate::so3::skew(&c.t_over_d) * c.rotation;
+        let mut sum = 0.0;
+        for (d, m) in desired.iter().zip(current) {
+            let (md, mc) = (Vector3::new(d.x, d.y, 1.0), Vector3::new(m.x, m.y, 1.0));
+            let (a, b) = (e * md, e.tr_mul(&mc));
+            let g = a.x * a.x + a.y * a.y + b.x * b.x + b.y * b.y;
+            if g > 0.0 {
+                sum += mc.dot(&a).powi(2) / g;
+            }
+        }
+        sum
+    };
+    let mut visible = (0..out.count).filter(|&i| out.in_front[i]);
+    let mut best = (visible.next()?, 0.0);
+    best.1 = cost(best.0);
+    let mut runner_up = f64::INFINITY;
+    for i in visible {
+        let ci = cost(i);
+        if ci < best.1 {
+            runner_up = best.1;
+            best = (i, ci);
+        } else {
+            runner_up = runner_up.min(ci);
+        }
+    }
+    (runner_up.is_finite() && best.1 < EPIPOLAR_DECIDES * runner_up).then_some(best.0)
 }

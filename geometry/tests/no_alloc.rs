@@ -11,7 +11,7 @@ use core_support::*;
 use nalgebra::{SMatrix, SVector, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use viservo_geometry::decompose::decompose;
+use viservo_geometry::decompose::{decompose, decompose_estimate};
 use viservo_geometry::homography::{self, HomographyOptions, Method};
 use viservo_geometry::linalg::NullSpace;
 use viservo_geometry::GeometryError;
@@ -107,6 +107,16 @@ fn estimators_and_decomposition_allocate_nothing() {
             allocations(|| decompose(&est.h, &planar.desired, &planar.current, None));
         assert!(dec.is_ok());
         assert_eq!(count, 0, "decompose (no prior) N = {n} allocated");
+        // With parallax: the epipolar fit of every candidate over all points.
+        let opts = HomographyOptions {
+            method: Method::Hl,
+            ..Default::default()
+        };
+        let est = homography::estimate(&cube_d, &cube_c, &opts).unwrap();
+        assert!(est.epipole.is_some(), "cube N = {n}: parallax");
+        let (count, dec) = allocations(|| decompose_estimate(&est, &cube_d, &cube_c, None));
+        assert!(dec.is_ok());
+        assert_eq!(count, 0, "decompose_estimate N = {n} allocated");
         // Error paths too.
         let (count, r) = allocations(|| {
             homography::estimate(

@@ -6,7 +6,9 @@
 //! by the Sampson error over all points, `hl::estimate`), HL-linear (the paper's linear HL),
 //! HL over all triples (as printed, linear, O(N^3)) and the planar DLT (all points for the planar target, the
 //! 4 coplanar points alone otherwise). Homographies are decomposed and the candidate closest
-//! to the true normal kept (the paper's second plane or known normal). Errors (Sec. 5): the
+//! to the true normal kept (the paper's second plane or known normal), unless that prior is
+//! indecisive and the estimate's parallax tells the candidates apart
+//! (`decompose::decompose_estimate`). Errors (Sec. 5): the
 //! rotation angle of R R-hat^T and the angle between t and t-hat, in degrees.
 //! Prints the medians, writes compare_estimators.csv (median, mean absolute deviation, max,
 //! failures) and one SVG per displacement into --out.
@@ -23,7 +25,7 @@ use nalgebra::{Matrix3, Vector2, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::Normal;
-use viservo_geometry::decompose::decompose;
+use viservo_geometry::decompose::decompose_estimate;
 use viservo_geometry::homography::{dlt, el, hl, vp, HomographyEstimate};
 use viservo_geometry::{so3, Result as GeoResult};
 
@@ -233,7 +235,7 @@ fn motion(
         Estimator::Dlt => dlt::estimate(&des[..4], &cur[..4]),
     };
     let est = est.ok()?;
-    let dec = decompose(&est.h, des, cur, Some(normal)).ok()?;
+    let dec = decompose_estimate(&est, des, cur, Some(normal)).ok()?;
     let pose = dec.chosen_pose()?;
     Some((pose.rotation, pose.t_over_d))
 }

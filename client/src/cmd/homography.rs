@@ -13,7 +13,7 @@ use std::io::Read;
 
 use nalgebra::{Matrix3, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
-use viservo_geometry::decompose::decompose;
+use viservo_geometry::decompose::decompose_estimate;
 use viservo_geometry::homography::{self, HomographyOptions, Method};
 use viservo_geometry::CameraIntrinsics;
 
@@ -116,7 +116,8 @@ fn compute(args: &Args, text: &str) -> Result<Output, String> {
         ..HomographyOptions::default()
     };
     let est = homography::estimate(&desired, &current, &options).map_err(|e| e.to_string())?;
-    let dec = decompose(&est.h, &desired, &current, prior.as_ref()).map_err(|e| e.to_string())?;
+    let dec =
+        decompose_estimate(&est, &desired, &current, prior.as_ref()).map_err(|e| e.to_string())?;
     // Report the physically valid candidates; `chosen` indexes that list.
     let mut solutions = Vec::new();
     let mut chosen = None;

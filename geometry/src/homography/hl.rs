@@ -87,17 +87,17 @@
 //!
 //! The claim (HL at least as accurate as EL and VP, median rotation error, `viservo
 //! compare-estimators --seed 1..6`): planar, null and pure rotations 23 of 23 N with every
-//! target; generic 23 of 23; pure translation 21 / 21 / 15 / 19 / 23 / 20 of 23 (it was
-//! 20 / 19 / 5 / 13 / 19 / 17), translation-direction median 21-23 of 23. Where it still loses:
-//! N = 8-10 (five to seven points off the plane: at N = 8, 15.7 deg against EL's 9.05 with
-//! seed 1; even from the true motion the minimum of the Sampson cost lies 5.6 deg away), and
-//! N = 13-18 with the target of seed 3 (4.5 vs 3.9 deg at N = 14), where the Sampson minimum
-//! is farther from the truth than EL's linear answer (its cost is lower than the true
-//! motion's: no start helps). The paper's own claim for this case is about the tails (Malis
-//! Sec. 5.2.2: "the median error is similar for all algorithms, the average deviation and the
-//! maximal error are divided by factor 2 using the HL and VP algorithms"): the rotation's
-//! tails of the refined HL are not below EL's under pure translation (mean absolute deviation
-//! at 0-14 of 23 N), though its translation direction's are (20-23 of 23).
+//! target; generic 23 of 23; pure translation 21 / 21 / 16 / 19 / 23 / 20 of 23 (it was
+//! 20 / 19 / 5 / 13 / 19 / 17), the candidate chosen by `decompose::decompose_estimate`;
+//! translation-direction median 21-23 of 23. Where it still loses: N = 8-10 (five to seven points
+//! off the plane: at N = 8, 15.7 deg against EL's 9.05 with seed 1; even from the true motion the
+//! minimum of the Sampson cost lies 5.6 deg away), and N = 13-18 with the target of seed 3 (4.5 vs
+//! 3.9 deg at N = 14), where the Sampson minimum is farther from the truth than EL's linear answer
+//! (its cost is lower than the true motion's: no start helps). The paper's own claim for this case
+//! is about the tails (Malis Sec. 5.2.2: "the median error is similar for all algorithms, the
+//! average deviation and the maximal error are divided by factor 2 using the HL and VP
+//! algorithms"): the rotation's tails of the refined HL are not below EL's under pure translation
+//! (mean absolute deviation at 0-14 of 23 N), though its translation direction's are (20-23 of 23).
 //! Tried and not kept: HL on K = 2..4 disjoint reference triangles, each decomposed, the
 //! rotations averaged (pure translation N = 28: 3.02 deg; it hurt the generic case and the
 //! rotations); the refinement from the lowest-cost start alone (generic N = 8: 6.1 deg

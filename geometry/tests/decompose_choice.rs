@@ -1,0 +1,122 @@
+//! The choice among the decomposition candidates of an estimate with parallax
+//! (`decompose::decompose_estimate`): on noise-free non-planar scenes the epipolar fit of all
+//! points picks the true (R, t/d*) where no prior, or an indecisive one, is given, and a
+//! decisive prior keeps precedence.
+
+mod estimators_support;
+
+use estimators_support::{random_rotation, scene, Scene, Shape};
+use nalgebra::Vector3;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use viservo_geometry::decompose::{decompose, decompose_estimate, Decomposition, PartialPose};
+use viservo_geometry::homography::{hl, vp, HomographyEstimate};
+use viservo_geometry::so3;
+
+fn generic_scene(rng: &mut ChaCha8Rng, n: usize) -> Scene {
+    let r = random_rotation(rng, 0.8);
+    let t = Vector3::new(
+        rng.gen_range(-1.0..1.0),
+        rng.gen_range(-1.0..1.0),
+        rng.gen_range(-1.0..1.0),
+    )
+    .normalize()
+        * rng.gen_range(0.05..0.3);
+    scene(rng, n, Shape::Volume, r, t)
+}
+
+/// Unit normal and distance of the plane of the reference points 0, 1, 2.
+fn reference_plane(s: &Scene) -> (Vector3<f64>, f64) {
+    let [a, b, c] = [0, 1, 2].map(|i| s.points[i]);
+    let n = (b - a).cross(&(c - a)).normalize();
+    let n = if n.dot(&a) < 0.0 { -n } else { n };
+    (n, n.dot(&a))
+}
+
+fn is_true(pose: &PartialPose, s: &Scene) -> bool {
+    let (_, d) = reference_plane(s);
+    so3::distance(&pose.rotation, &s.rotation).to_degrees() < 1e-6
+        && (pose.t_over_d - s.translation / d).norm() < 1e-8
+}
+
+/// The visible candidate other than the true one, if two are in front.
+fn twin(dec: &Decomposition, s: &Scene) -> Option<PartialPose> {
+    let visible = (0..dec.count).filter(|&i| dec.in_front[i]);
+    let mut others = visible
+        .map(|i| dec.candidates[i])
+        .filter(|c| !is_true(c, s));
+    others.next()
+}
+
+type Estimator = fn(
+    &[nalgebra::Vector2<f64>],
+    &[nalgebra::Vector2<f64>],
+    Option<[usize; 3]>,
+) -> viservo_geometry::Result<HomographyEstimate>;
+
+#[test]
+fn epipolar_fit_picks_the_true_candidate_where_the_prior_cannot() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let estimators: [(&str, Estimator); 2] = [("hl", hl::estimate), ("vp", vp::estimate)];
+    let mut ambiguous = 0;
+    for trial in 0..60 {
+        let n = [8, 12, 28, 100][trial % 4];
+        let s = generic_scene(&mut rng, n);
+        for (name, f) in estimators {
+            let est = f(&s.desired, &s.current, Some([0, 1, 2])).unwrap();
+            assert!(est.epipole.is_some(), "{name}: parallax found");
+            let plain = decompose(&est.h, &s.desired, &s.current, None).unwrap();
+            let Some(twin) = twin(&plain, &s) else {
+                continue; // one candidate in front: nothing to choose
+            };
+            ambiguous += 1;
+            assert_eq!(plain.chosen, None, "{name}: two candidates, no prior");
+            // No prior, then a prior halfway between the two normals (indecisive), then the
+            // twin's own normal (decisive: it is kept, the caller's knowledge wins).
+            let (normal, _) = reference_plane(&s);
+            let halfway = (normal + twin.normal).normalize();
+            for (what, prior) in [("no prior", None), ("halfway prior", Some(&halfway))] {
+                let dec = decompose_estimate(&est, &s.desired, &s.current, prior).unwrap();
+                let pose = dec.chosen_pose().expect("a chosen candidate");
+                assert!(
+                    is_true(pose, &s),
+                    "{name} trial {trial} N {n} {what}: twin chosen"
+                );
+            }
+            let dec = decompose_estimate(&est, &s.desired, &s.current, Some(&twin.normal)).unwrap();
+            let pose = dec.chosen_pose().unwrap();
+            assert!(
+                !is_true(pose, &s),
+                "{name} trial {trial}: a decisive prior decides"
+            );
+        }
+    }
+    assert!(
+        ambiguous >= 40,
+        "only {ambiguous} scenes had two candidates in front"
+    );
+}
+
+#[test]
+fn planar_targets_keep_the_prior_rule() {
+    // No parallax: HL reports no epipole and the choice is decompose's, prior or none.
+    let mut rng = ChaCha8Rng::seed_from_u64(12);
+    for trial in 0..40 {
+        let n = [8, 12, 28, 100][trial % 4];
+        let (r, t) = (
+            random_rotation(&mut rng, 0.8),
+            Vector3::new(0.1, -0.05, 0.08),
+        );
+        let s = scene(&mut rng, n, Shape::Planar, r, t);
+        let est = hl::estimate(&s.desired, &s.current, Some([0, 1, 2])).unwrap();
+        assert!(est.epipole.is_none());
+        let (normal, _) = reference_plane(&s);
+        for prior in [None, Some(&normal)] {
+            let a = decompose(&est.h, &s.desired, &s.current, prior).unwrap();
+            let b = decompose_estimate(&est, &s.desired, &s.current, prior).unwrap();
+            assert_eq!(a, b, "trial {trial}");
+        }
+        let dec = decompose_estimate(&est, &s.desired, &s.current, Some(&normal)).unwrap();
+        assert!(is_true(dec.chosen_pose().unwrap(), &s), "trial {trial}");
+    }
+}
