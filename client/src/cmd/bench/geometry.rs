@@ -1,9 +1,12 @@
 //! `viservo bench geometry [--json]`: per-call median and p99 of each homography estimator and
 //! of the decomposition, for N = 8, 12, 28, 100 points.
 //!
-//! Scenes (seeded, noise-free, in normalised coordinates): the non-planar target is N points in
+//! Scenes (seeded, in normalised coordinates, noise-free unless `--noise`): the non-planar target is N points in
 //! a 20 cm cube 0.8 m in front of the desired camera, seen after a generic displacement
 //! (rotation up to ~30 deg, translation 5-30 cm); DLT is timed on a planar target of N points.
+//! `--noise P` adds Gaussian noise of P pixels (f = 800 px) to both images: what a servo loop
+//! on real features sees, and where HL's Sampson refinement (`hl/refine.rs`) runs; on
+//! noise-free images it stops at its first check, so the default times the linear path.
 //! Each call is timed alone with `Instant` after a warm-up, over a few scenes in turn (so one
 //! lucky branch pattern does not dominate), into an HDR histogram at 1 ns resolution.
 //! Timing is measured and printed here, never asserted anywhere.
@@ -17,6 +20,7 @@ use hdrhistogram::Histogram;
 use nalgebra::{Matrix3, Vector2, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
 use viservo_geometry::decompose::decompose;
 use viservo_geometry::homography::{self, hl, HomographyEstimate, HomographyOptions, Method};
 use viservo_geometry::{so3, GeometryError};
@@ -36,7 +40,13 @@ pub struct Args {
     /// Time only this point count (one of 8, 12, 28, 100), e.g. for a profiler.
     #[arg(long)]
     pub n: Option<usize>,
+    /// Standard deviation of the image noise, pixels (at a focal length of 800 px).
+    #[arg(long, default_value_t = 0.0)]
+    pub noise: f64,
 }
+
+/// Focal length (pixels) at which `--noise` is converted to normalised coordinates.
+const FOCAL_PX: f64 = 800.0;
 
 const POINT_COUNTS: [usize; 4] = [8, 12, 28, 100];
 const SCENES: usize = 8;
@@ -83,7 +93,17 @@ fn project(x: &[Vector3<f64>], r: &Matrix3<f64>, t: &Vector3<f64>) -> Option<Sce
     Some(Scene { desired, current })
 }
 
-fn scene(rng: &mut ChaCha8Rng, n: usize, planar: bool) -> Scene {
+fn scene(rng: &mut ChaCha8Rng, n: usize, planar: bool, noise: &Normal<f64>) -> Scene {
+    let mut s = noise_free_scene(rng, n, planar);
+    if noise.std_dev() > 0.0 {
+        for p in s.desired.iter_mut().chain(s.current.iter_mut()) {
+            *p += Vector2::new(noise.sample(rng), noise.sample(rng));
+        }
+    }
+    s
+}
+
+fn noise_free_scene(rng: &mut ChaCha8Rng, n: usize, planar: bool) -> Scene {
     loop {
         let r = so3::exp(&(random_unit(rng) * rng.gen_range(0.1..0.5)));
         let t = random_unit(rng) * rng.gen_range(0.05..0.3);
@@ -161,6 +181,11 @@ fn estimate(s: &Scene, method: Method) -> Result<HomographyEstimate, GeometryErr
 
 pub fn run(args: Args) -> anyhow::Result<i32> {
     anyhow::ensure!(args.samples > 0, "--samples must be positive");
+    anyhow::ensure!(
+        args.noise.is_finite() && args.noise >= 0.0,
+        "--noise must be a finite non-negative number of pixels"
+    );
+    let noise = Normal::new(0.0, args.noise / FOCAL_PX).context("noise distribution")?;
     let mut rng = ChaCha8Rng::seed_from_u64(2026);
     let mut rows = Vec::new();
     let mut skipped = Vec::new();
@@ -174,8 +199,12 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         .iter()
         .filter(|&&n| args.n.is_none_or(|m| m == n))
     {
-        let cube: Vec<Scene> = (0..SCENES).map(|_| scene(&mut rng, n, false)).collect();
-        let plane: Vec<Scene> = (0..SCENES).map(|_| scene(&mut rng, n, true)).collect();
+        let cube: Vec<Scene> = (0..SCENES)
+            .map(|_| scene(&mut rng, n, false, &noise))
+            .collect();
+        let plane: Vec<Scene> = (0..SCENES)
+            .map(|_| scene(&mut rng, n, true, &noise))
+            .collect();
         let wanted = |name: &str| args.only.as_deref().is_none_or(|o| o == name);
         let mut push = |name: &'static str, r: Option<(f64, f64)>| match r {
             Some((median_us, p99_us)) => rows.push(Row {
@@ -252,8 +281,8 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         }
     } else {
         out += &format!(
-            "per-call time ({} samples each, after warm-up; {SCENES} scenes per N)\n",
-            args.samples
+            "per-call time ({} samples each, after warm-up; {SCENES} scenes per N; {} px noise)\n",
+            args.samples, args.noise
         );
         out += &format!(
             "{:<20} {:>4} {:>12} {:>12}\n",

@@ -77,15 +77,18 @@ pub(super) fn refine(
     current: &[Vector2<f64>],
     refs: [usize; 3],
 ) -> Option<Refined> {
-    let points = Points::new(desired, current);
     // The linear answer's own epipolar geometry F = [e]x H (Malis eq. 16-17): on noise-free
     // images it fits to rounding and there is nothing to refine (this also skips the
-    // decomposition and the Jacobian passes, a quarter of HL's cost at N = 12).
+    // decomposition and the Jacobian passes, a quarter of HL's cost at N = 12, and the copy
+    // of the points).
     let f_linear = skew(epipole) * h;
-    let linear_cost = sampson_cost(&points, &f_linear);
-    if !(linear_cost > points.floor()) {
+    let stride = refine_stride(desired.len());
+    let linear_cost = sampson_of_slices(desired, current, stride, &f_linear);
+    let used = desired.len().div_ceil(stride);
+    if !(linear_cost > RESIDUAL_FLOOR * RESIDUAL_FLOOR * used as f64) {
         return None;
     }
+    let points = Points::new(desired, current);
     let ref_des = refs.map(|i| desired[i]);
     let ref_cur = refs.map(|i| current[i]);
     let dec = decompose(h, &ref_des, &ref_cur, None).ok()?;
@@ -146,11 +149,7 @@ pub(super) fn refine(
     let cost = if points.stride == 1 {
         best.normal.cost
     } else {
-        let all = Points {
-            stride: 1,
-            ..points
-        };
-        sampson_cost(&all, &(skew(&t) * r))
+        sampson_of_slices(desired, current, 1, &(skew(&t) * r))
     };
     // The plane is rebuilt from the three reference points: each must be in front of both
     // cameras under the refined motion, or the plane (and H) is noise (near the goal, where
@@ -200,7 +199,7 @@ fn untwist(points: &Points, state: &State) -> (Matrix3<f64>, Vector3<f64>) {
     for r in [state.r, twisted] {
         for t in [t, -t] {
             let in_front = points
-                .iter()
+                .iter_raw()
                 .filter(|(d, c)| {
                     matches!(triangulate(&r, &t, d, c), Some((zd, zc)) if zd > 0.0 && zc > 0.0)
                 })
@@ -218,33 +217,78 @@ fn cost_of(state: &Option<State>) -> f64 {
 }
 
 /// The points the refinement runs on: every point up to [`MAX_REFINE_POINTS`], an evenly
-/// strided subset beyond (the cost is linear in N; at N = 100 all points would double HL's).
-#[derive(Clone, Copy)]
+/// strided subset beyond (the cost is linear in N; at N = 100 all points would double HL's),
+/// copied once as homogeneous vectors m = (x, y, 1): the ~40 passes of Levenberg-Marquardt
+/// then run over two contiguous arrays (a strided zip of the slices cost ~15k of the ~150k
+/// instructions of HL at N = 12 under 1 px noise, `hl_count`).
 struct Points<'a> {
     desired: &'a [Vector2<f64>],
     current: &'a [Vector2<f64>],
     stride: usize,
+    des: [Vector3<f64>; MAX_REFINE_POINTS],
+    cur: [Vector3<f64>; MAX_REFINE_POINTS],
+    len: usize,
 }
 
 /// Beyond this many points the refinement uses a strided subset of about this size.
 const MAX_REFINE_POINTS: usize = 40;
 
+fn homogeneous(p: &Vector2<f64>) -> Vector3<f64> {
+    Vector3::new(p.x, p.y, 1.0)
+}
+
+/// Every `stride`-th point: all up to [`MAX_REFINE_POINTS`], about that many beyond.
+fn refine_stride(n: usize) -> usize {
+    n.div_ceil(MAX_REFINE_POINTS).max(1)
+}
+
+/// [`sampson_cost`] of every `stride`-th point of the slices, without copying them.
+fn sampson_of_slices(
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+    stride: usize,
+    f: &Matrix3<f64>,
+) -> f64 {
+    let mut cost = 0.0;
+    for (d, c) in desired.iter().zip(current).step_by(stride) {
+        cost += Epipolar::new(f, &homogeneous(d), &homogeneous(c)).sampson();
+    }
+    cost
+}
+
 impl<'a> Points<'a> {
     fn new(desired: &'a [Vector2<f64>], current: &'a [Vector2<f64>]) -> Self {
-        Self {
+        let stride = refine_stride(desired.len());
+        let mut points = Self {
             desired,
             current,
-            stride: desired.len().div_ceil(MAX_REFINE_POINTS).max(1),
+            stride,
+            des: [Vector3::zeros(); MAX_REFINE_POINTS],
+            cur: [Vector3::zeros(); MAX_REFINE_POINTS],
+            len: 0,
+        };
+        let strided = desired.iter().zip(current).step_by(stride);
+        for (k, (d, c)) in strided.take(MAX_REFINE_POINTS).enumerate() {
+            points.des[k] = homogeneous(d);
+            points.cur[k] = homogeneous(c);
+            points.len = k + 1;
         }
+        points
     }
 
-    fn iter(&self) -> impl Iterator<Item = (&'a Vector2<f64>, &'a Vector2<f64>)> {
+    /// The refinement's points (m*, m), homogeneous.
+    fn iter(&self) -> impl Iterator<Item = (&Vector3<f64>, &Vector3<f64>)> {
+        self.des[..self.len].iter().zip(&self.cur[..self.len])
+    }
+
+    /// The same points as given (for the triangulation of [`untwist`]).
+    fn iter_raw(&self) -> impl Iterator<Item = (&'a Vector2<f64>, &'a Vector2<f64>)> {
         self.desired.iter().zip(self.current).step_by(self.stride)
     }
 
     /// How many points the refinement uses.
     fn len(&self) -> usize {
-        self.desired.len().div_ceil(self.stride)
+        self.len
     }
 
     /// The cost below which there is nothing to refine ([`RESIDUAL_FLOOR`] per point).
@@ -383,10 +427,7 @@ fn adjugate(a: &Matrix3<f64>) -> Matrix3<f64> {
 fn sampson_cost(points: &Points, f: &Matrix3<f64>) -> f64 {
     let mut cost = 0.0;
     for (d, c) in points.iter() {
-        let p = Epipolar::new(f, d, c);
-        if p.g > 0.0 {
-            cost += p.s * p.s / p.g;
-        }
+        cost += Epipolar::new(f, d, c).sampson();
     }
     cost
 }
@@ -403,9 +444,8 @@ struct Epipolar {
 }
 
 impl Epipolar {
-    fn new(f: &Matrix3<f64>, d: &Vector2<f64>, c: &Vector2<f64>) -> Self {
-        let m_des = Vector3::new(d.x, d.y, 1.0);
-        let m_cur = Vector3::new(c.x, c.y, 1.0);
+    fn new(f: &Matrix3<f64>, m_des: &Vector3<f64>, m_cur: &Vector3<f64>) -> Self {
+        let (m_des, m_cur) = (*m_des, *m_cur);
         let a = f * m_des;
         let b = f.tr_mul(&m_cur);
         Self {
@@ -415,6 +455,15 @@ impl Epipolar {
             b,
             s: m_cur.dot(&a),
             g: a.x * a.x + a.y * a.y + b.x * b.x + b.y * b.y,
+        }
+    }
+
+    /// The Sampson error s^2 / g, zero when both epipolar lines are undefined.
+    fn sampson(&self) -> f64 {
+        if self.g > 0.0 {
+            self.s * self.s / self.g
+        } else {
+            0.0
         }
     }
 }
