@@ -56,11 +56,11 @@
 //!    projection); the lowest cost wins, the three reference points are triangulated with it
 //!    and H_e = R + t n*^T / d* (eq. 36) is rebuilt, the epipole being the refined t. Steps
 //!    are taken only when they lower the cost, none below a floor (noise-free data stay
-//!    exact), and the result is kept only when its cost per degree of freedom is below that
-//!    of the linear answer's own F = [e]x H: E assumes the intrinsics, HL does not, and on
-//!    images read with wrong intrinsics the linear H stays the exact collineation
-//!    (`control/tests/planner_mezouar.rs`). Above 40 points it runs on an evenly strided
-//!    subset of about 40. [`estimate_linear`] is the paper's algorithm without this step.
+//!    exact), and the result is kept unless its cost per degree of freedom is significantly
+//!    above that of the linear answer's own F = [e]x H (F-test at 95%): E assumes the
+//!    intrinsics, HL does not, and on images read with wrong intrinsics the linear H stays the
+//!    exact collineation (`control/tests/planner_mezouar.rs`). Above 40 points it runs on an
+//!    evenly strided subset of about 40. [`estimate_linear`] is the paper's algorithm without this step.
 //!
 //! Why step 5, measured (`viservo compare-estimators`, pure translation (6, 6, 6) cm, 1 px):
 //! the linear HL lost to EL (rotation 5.14 vs 2.30 deg median at N = 28, 7.62 vs 4.56 at
@@ -74,8 +74,9 @@
 //! (2.66 deg median even with 60 iterations); every candidate as a start fixes that. Without
 //! the variable projection, 10 iterations left it in the rotation / translation valley
 //! (3.9 deg at N = 28; EL as the start got 1.35, the true motion 1.36: the cost was right).
-//! The test against F = [e]x H costs a little at small N (without it: 3.63 deg at N = 12,
-//! generic N = 8 4.23 deg, 21 of 23 N).
+//! The test against F = [e]x H was first a plain ratio of the costs per degree of freedom,
+//! which at N = 8-9 (F keeps one or two residual degrees of freedom) threw away good
+//! refinements; the F-test took generic N = 8 from 6.10 to 4.14 deg (seed 1, `hl/refine.rs`).
 //!
 //! Starts from F = [e]x H: from the candidates of H alone, some samples ended in a second
 //! basin ~15 deg away whose cost was above the true motion's (seed 1, pure translation,
@@ -90,7 +91,7 @@
 //! target; generic 23 of 23; pure translation 21 / 21 / 16 / 19 / 23 / 20 of 23 (it was
 //! 20 / 19 / 5 / 13 / 19 / 17), the candidate chosen by `decompose::decompose_estimate`;
 //! translation-direction median 21-23 of 23. Where it still loses: N = 8-10 (five to seven points
-//! off the plane: at N = 8, 15.7 deg against EL's 9.05 with seed 1; even from the true motion the
+//! off the plane: at N = 8, 13.0 deg against EL's 9.05 with seed 1; even from the true motion the
 //! minimum of the Sampson cost lies 5.6 deg away), and N = 13-18 with the target of seed 3 (4.5 vs
 //! 3.9 deg at N = 14), where the Sampson minimum is farther from the truth than EL's linear answer
 //! (its cost is lower than the true motion's: no start helps). The paper's own claim for this case

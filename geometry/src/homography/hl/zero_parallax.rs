@@ -37,7 +37,7 @@ const Z_95: f64 = 1.6449;
 /// 95% quantile of the F(nu1, nu2) distribution, by Paulson's normal approximation of the
 /// cube root of F (Abramowitz-Stegun 26.6.16; within a few percent for nu2 >= 3, an
 /// underestimate for nu2 = 1, 2, where the exact values 236.8 and 19.4 are used).
-fn f_quantile_95(nu1: f64, nu2: f64) -> f64 {
+pub(super) fn f_quantile_95(nu1: f64, nu2: f64) -> f64 {
     if nu2 < 1.5 {
         return 236.8;
     }
