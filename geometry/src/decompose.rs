@@ -306,7 +306,8 @@ pub fn decompose(
 /// small parallax): under pure translation (`viservo compare-estimators --seed 4`, true normal
 /// as the prior), the refined HL's rotation error at N = 8 / 10 went from 15.2 / 14.8 deg median
 /// and 127 / 118 deg max to 12.6 / 12.9 and 55 / 28 with this test, and no HL figure of seeds
-/// 1-6 got worse by more than 2% (one: a mean absolute deviation, 5.12 -> 5.24 deg). Neither
+/// 1-6 got worse by more than 2% (one: a mean absolute deviation, 5.12 -> 5.24 deg; measured
+/// before the F-test of `hl/refine.rs`, which changed the refined answers at small N). Neither
 /// rule alone was safe: with the epipolar fit before the prior, generic and planar samples at
 /// N = 8-12 reached 64-68 deg (a falsely detected parallax on a planar target, or at N = 8
 /// four points off the plane, let the twin fit best); so a prior that clearly prefers one
