@@ -37,6 +37,9 @@ pub struct PipelineConfig {
     pub method: Method,
     /// What is known of the target's planarity (passed to the estimator).
     pub planar: Option<bool>,
+    /// Standard deviation of the image noise in normalised units (pixels / fx), when known
+    /// (passed to the estimator: `HomographyOptions::image_noise`).
+    pub image_noise: Option<f64>,
     /// Optional velocity saturation (applied to the returned `screw`).
     pub saturation: Option<Saturation>,
     /// Initial guess of n* (desired frame) used to pick the first decomposition. `None` means
@@ -242,6 +245,7 @@ impl Pipeline25d {
             method: self.locked_method.unwrap_or(self.cfg.method),
             reference_points: Some(self.cfg.reference_points),
             planar: self.cfg.planar,
+            image_noise: self.cfg.image_noise,
             ..HomographyOptions::default()
         };
         let est = estimate(goal, current, &options)?;

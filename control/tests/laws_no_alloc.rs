@@ -92,6 +92,7 @@ fn pipeline_allocations(method: Method, planar: bool) -> usize {
         gain: 0.5,
         method,
         planar: Some(planar),
+        image_noise: None,
         saturation: Some(Saturation::new(0.2, 0.5).unwrap()),
         normal_prior: None,
     };

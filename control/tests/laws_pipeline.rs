@@ -24,6 +24,7 @@ fn config(method: Method, planar: bool) -> PipelineConfig {
         gain: 0.5,
         method,
         planar: Some(planar),
+        image_noise: None,
         saturation: None,
         normal_prior: None,
     }

@@ -52,6 +52,7 @@ fn print_step_cost() {
             gain: 0.5,
             method,
             planar: Some(planar),
+            image_noise: None,
             saturation: None,
             normal_prior: None,
         };

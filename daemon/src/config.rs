@@ -119,6 +119,8 @@ pub struct ControlSection {
     pub estimator: Estimator,
     pub convergence_px: f64,
     pub planar_target: Option<bool>,
+    /// Standard deviation of the feature noise, pixels, when known (HL's tests use it).
+    pub image_noise_px: Option<f64>,
     /// Seconds along a planned trajectory when the goal gives none.
     pub planner_duration_s: f64,
 }
@@ -255,6 +257,7 @@ impl Default for ControlSection {
             estimator: Estimator::Auto,
             convergence_px: 0.5,
             planar_target: None,
+            image_noise_px: None,
             planner_duration_s: 10.0,
         }
     }
@@ -419,6 +422,12 @@ impl Config {
         if !positive(k.convergence_px) {
             return bad("control.convergence_px", "must be finite and > 0");
         }
+        if k.image_noise_px.is_some_and(|px| !positive(px)) {
+            return bad(
+                "control.image_noise_px",
+                "must be finite and > 0 px when given",
+            );
+        }
         if !positive(self.control.planner_duration_s) {
             return bad("control.planner_duration_s", "must be finite and > 0 s");
         }
@@ -511,6 +520,7 @@ mod tests {
     fn printed_configuration_parses_back_identically() {
         let mut cfg = Config::default();
         cfg.control.planar_target = Some(true);
+        cfg.control.image_noise_px = Some(0.5);
         cfg.schedule.mode = Mode::Frame;
         cfg.schedule.wake = Wake::Event;
         let text = cfg.to_string();
@@ -528,6 +538,11 @@ mod tests {
             ("[realtime]\npriority = 0\n", "realtime.priority"),
             ("[realtime]\npriority = 100\n", "realtime.priority"),
             ("[camera]\nfx = -1\n", "camera.fx"),
+            ("[control]\nimage_noise_px = 0\n", "control.image_noise_px"),
+            (
+                "[control]\nimage_noise_px = -0.5\n",
+                "control.image_noise_px",
+            ),
             ("[safety]\nmax_linear = nan\n", "safety.max_linear"),
             ("[service]\nprefix = \"a b\"\n", "service.prefix"),
             (

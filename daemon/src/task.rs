@@ -130,6 +130,8 @@ pub struct TaskDefaults {
     pub depth_estimate: f64,
     pub method: Method,
     pub planar: Option<bool>,
+    /// The image noise in normalised units (`control.image_noise_px` / fx), when configured.
+    pub image_noise: Option<f64>,
     pub convergence_px: f64,
     pub max_linear: f64,
     pub max_angular: f64,
@@ -161,6 +163,7 @@ impl TaskDefaults {
                 Estimator::El => Method::El,
             },
             planar: cfg.control.planar_target,
+            image_noise: cfg.control.image_noise_px.map(|px| px / c.fx),
             convergence_px: cfg.control.convergence_px,
             max_linear: cfg.safety.max_linear,
             max_angular: cfg.safety.max_angular,
@@ -630,6 +633,7 @@ fn pipeline_config(
         gain,
         method,
         planar: defaults.planar,
+        image_noise: defaults.image_noise,
         saturation: None,
         normal_prior: Some(Vector3::z()),
     })

@@ -164,3 +164,31 @@ fn image_noise_must_be_positive_and_finite() {
     }
     assert!(hl::estimate_with_noise(&s.desired, &s.current, None, Some(SIGMA)).is_ok());
 }
+
+/// With the image noise told, the choice between the rotation and the homography model once
+/// zero parallax is declared uses that noise, not the DLT residual's estimate of it, which at
+/// N = 8-12 has 8-16 degrees of freedom: a noisy pure rotation gets the rotation model (an
+/// exactly orthogonal H) in at least 99% of the samples where zero parallax is declared
+/// (with the estimate: 338 of 373 at N = 8).
+#[test]
+fn noisy_pure_rotation_told_the_noise_gets_the_rotation_model() {
+    let mut rng = ChaCha8Rng::seed_from_u64(19);
+    for n in [8, 10, 12] {
+        let (mut declared, mut orthogonal) = (0, 0);
+        for _ in 0..400 {
+            let rotation = random_rotation(&mut rng, 0.2);
+            let s = scene(&mut rng, n, Shape::Volume, rotation, Vector3::zeros());
+            let (des, cur) = (noisy(&mut rng, &s.desired), noisy(&mut rng, &s.current));
+            let told = hl::estimate_with_noise(&des, &cur, Some([0, 1, 2]), Some(SIGMA)).unwrap();
+            if told.epipole.is_none() {
+                declared += 1;
+                orthogonal += usize::from(orthogonality_error(&told.h) < 1e-9);
+            }
+        }
+        assert!(declared >= 300, "N = {n}: zero parallax in {declared}/400");
+        assert!(
+            orthogonal * 100 >= declared * 99,
+            "N = {n}: rotation model in {orthogonal} of {declared}"
+        );
+    }
+}

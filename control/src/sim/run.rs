@@ -61,6 +61,7 @@ fn pipeline_config(s: &Scenario, control_point: usize) -> PipelineConfig {
         gain: s.gain,
         method: s.estimator,
         planar: Some(target_is_planar(s)),
+        image_noise: None,
         saturation: None, // the loop saturates, so the CSV can show the unsaturated screw
         normal_prior: None,
     }

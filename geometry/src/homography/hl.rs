@@ -163,11 +163,14 @@ pub fn estimate(
 }
 
 /// [`estimate`] with the standard deviation of the image noise (normalised units), when
-/// known. It only matters at N <= 9: the epipolar model then keeps one or two residual degrees
+/// known. It matters twice. At N <= 9 the epipolar model keeps one or two residual degrees
 /// of freedom, too few to estimate the noise, and the data-only F-test of [`estimate`]
-/// takes almost any target for zero parallax at N = 8 (`hl/zero_parallax.rs`). With the noise
+/// takes almost any target for zero parallax at N = 8 (`hl/zero_parallax.rs`); with the noise
 /// known, a chi-square test of the all-points DLT at 95% decides whether one homography
-/// explains the data. Errors: those of [`estimate`], `InvalidNoise` unless noise > 0 and finite.
+/// explains the data. At any N, once zero parallax is declared, the choice between a pure
+/// rotation and one plane's homography uses the stated noise instead of its estimate from the
+/// DLT residual (`zero_parallax::rotation_or_homography`).
+/// Errors: those of [`estimate`], `InvalidNoise` unless noise > 0 and finite.
 pub fn estimate_with_noise(
     desired: &[Vector2<f64>],
     current: &[Vector2<f64>],
@@ -547,7 +550,7 @@ fn estimate_framed<const CAP: usize>(
                 None => dlt::estimate(desired, current)?,
             };
             Ok(HomographyEstimate {
-                h: zero_parallax::rotation_or_homography(desired, current, &flat.h)?,
+                h: zero_parallax::rotation_or_homography(desired, current, &flat.h, noise)?,
                 method: Method::Hl,
                 reference_points: Some(refs),
                 epipole: None,

@@ -192,7 +192,8 @@ pub struct HomographyOptions {
     pub planar_tolerance: f64,
     /// Standard deviation of the image noise in normalised units (1 px / f), when known.
     /// HL (and `Auto`) use it at N <= 9, where the data alone cannot tell zero parallax from a
-    /// real one (`hl::estimate_with_noise`); `None` keeps the data-only F-test.
+    /// real one, and to choose between a pure rotation and a plane once zero parallax is
+    /// declared (`hl::estimate_with_noise`); `None` keeps the data-only tests.
     pub image_noise: Option<f64>,
     /// Whether the normalised coordinates were read with the true intrinsics. HL refines its
     /// motion by the Sampson error of E = [t]x R (`hl::estimate`), which assumes them; `false`

@@ -22,9 +22,14 @@
 //! is chosen by Torr's GRIC (Torr 1998, "Geometric motion segmentation and model selection"):
 //! both models are manifolds of dimension 2 in the 4-D space of correspondences, so only the
 //! parameter penalty differs, lambda2 k with lambda2 = ln(4 N) (4 N: the measurements),
-//! k = 8 (H) or 3 (R); the noise variance sigma^2 comes from the DLT residual, which is
-//! unbiased for both models when the rotation model holds (2 N - 8 degrees of freedom).
-//! Rotation wins when res_R - res_H <= (8 - 3) ln(4 N) sigma^2.
+//! k = 8 (H) or 3 (R); the noise variance sigma^2 of a transfer is 2 s^2 when the caller gives
+//! the image noise s (the current image's s^2 and the desired image's carried by H ~ R),
+//! otherwise it comes from the DLT residual, which is unbiased for both models when the
+//! rotation model holds (2 N - 8 degrees of freedom). Rotation wins when
+//! res_R - res_H <= (8 - 3) ln(4 N) sigma^2. Why the stated noise when there is one: at small
+//! N the estimate has few degrees of freedom (8 at N = 8) and a low draw rejects the rotation
+//! (`viservo compare-estimators`, pure rotation, N = 8-12: 1-3% of the samples fell to the
+//! DLT's homography, whose decomposition is 5-12 deg off).
 
 use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 
@@ -237,6 +242,7 @@ pub(crate) fn rotation_or_homography(
     desired: &[Vector2<f64>],
     current: &[Vector2<f64>],
     h_flat: &Matrix3<f64>,
+    noise: Option<f64>,
 ) -> Result<Matrix3<f64>> {
     let n = desired.len();
     if n <= 4 {
@@ -245,7 +251,10 @@ pub(crate) fn rotation_or_homography(
     let rotation = fit_rotation(desired, current)?;
     let res_h = transfer_sum(h_flat, desired, current);
     let res_r = transfer_sum(&rotation, desired, current);
-    let sigma2 = res_h / (2 * n - 8) as f64;
+    let sigma2 = match noise {
+        Some(s) => 2.0 * s * s,
+        None => res_h / (2 * n - 8) as f64,
+    };
     let penalty = 5.0 * (4.0 * n as f64).ln() * sigma2;
     if res_r.is_finite() && res_r - res_h <= penalty {
         Ok(rotation)
