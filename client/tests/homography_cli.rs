@@ -143,6 +143,7 @@ fn bad_input_exits_2_with_an_error() {
         (json!({"K": K, "points_desired": des, "points_current": cur}).to_string(), vec!["--method", "bogus"]),
         (json!({"K": K, "points_desired": des, "points_current": cur, "normal_prior": [0, 0, 0]}).to_string(), vec![]),
         (json!({"K": K, "points_desired": des, "points_current": cur, "planar": "yes"}).to_string(), vec![]),
+        (json!({"K": K, "points_desired": des, "points_current": cur, "image_noise_px": -1.0}).to_string(), vec!["--method", "hl"]),
     ];
     for (input, args) in cases {
         let (code, out) = run(&args, &input);
@@ -152,5 +153,28 @@ fn bad_input_exits_2_with_an_error() {
             "{out}"
         );
         assert_eq!(out.as_object().unwrap().len(), 1);
+    }
+}
+
+#[test]
+fn without_a_prior_the_epipolar_fit_chooses_and_the_noise_is_accepted() {
+    let r = rotation(Vector3::new(0.1, -0.2, 0.3));
+    let t = Vector3::new(0.05, -0.03, 0.1);
+    let (des, cur) = scene(false, &r, &t);
+    let input = json!({
+        "K": K, "points_desired": des, "points_current": cur,
+        "reference_points": [0, 1, 2], "image_noise_px": 0.5,
+    });
+    for method in ["hl", "vp"] {
+        let (code, out) = run(&["--method", method], &input.to_string());
+        assert_eq!(code, 0, "{method}: {out}");
+        assert_eq!(
+            out["solutions"].as_array().unwrap().len(),
+            2,
+            "{method}: {out}"
+        );
+        let chosen = out["chosen"].as_u64().expect("a chosen solution") as usize;
+        let sol = &out["solutions"][chosen];
+        assert!((matrix(&sol["R"]) - r).norm() < 1e-8, "{method}: {out}");
     }
 }

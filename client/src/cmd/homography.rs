@@ -3,7 +3,10 @@
 //!
 //! Input: `{"K": [[..],[..],[..]], "points_desired": [[u,v],..], "points_current": [[u,v],..],
 //! "reference_points": [i,j,k] (optional), "planar": bool (optional), "normal_prior": [x,y,z]
-//! (optional)}` in pixels; unknown fields are rejected. Output: the method that ran, the
+//! (optional), "image_noise_px": standard deviation of the point noise (optional, > 0)}` in
+//! pixels; unknown fields are rejected. Without a normal prior, or with one that does not
+//! tell the candidates apart, HL and VP on data with parallax choose the candidate whose
+//! epipolar geometry fits all points (`decompose::decompose_estimate`). Output: the method that ran, the
 //! reference points, the pixel homography H (H[2][2] = 1), the Euclidean one K^-1 H K (middle
 //! singular value 1, Malis eq. 35-36), every physically valid decomposition (R, t/d*, n*), the
 //! chosen one, the pure-rotation flag, r = det H_e (eq. 37) and the RMS transfer error in
@@ -37,6 +40,8 @@ struct Input {
     planar: Option<bool>,
     #[serde(default)]
     normal_prior: Option<[f64; 3]>,
+    #[serde(default)]
+    image_noise_px: Option<f64>,
 }
 
 #[derive(Serialize)]
@@ -113,6 +118,8 @@ fn compute(args: &Args, text: &str) -> Result<Output, String> {
         method,
         reference_points: input.reference_points,
         planar: input.planar,
+        // Pixels to normalised units along x (HL checks that it is positive and finite).
+        image_noise: input.image_noise_px.map(|px| px / camera.fx),
         ..HomographyOptions::default()
     };
     let est = homography::estimate(&desired, &current, &options).map_err(|e| e.to_string())?;
