@@ -5,23 +5,12 @@
 #[path = "estimators_support/mod.rs"]
 mod estimators_support;
 
-use estimators_support::{random_rotation, scene, Shape};
+use estimators_support::{noisy, random_rotation, scene, Shape, SIGMA};
 use nalgebra::{Matrix3, Vector2, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
 use viservo_geometry::homography::{dlt, el, hl};
 use viservo_geometry::{so3, GeometryError};
-
-/// 1 px at f = 800 px, in normalised coordinates.
-const SIGMA: f64 = 1.0 / 800.0;
-
-fn noisy(rng: &mut ChaCha8Rng, p: &[Vector2<f64>]) -> Vec<Vector2<f64>> {
-    let normal = Normal::new(0.0, SIGMA).unwrap();
-    p.iter()
-        .map(|v| v + Vector2::new(normal.sample(rng), normal.sample(rng)))
-        .collect()
-}
 
 fn orthogonality_error(h: &Matrix3<f64>) -> f64 {
     (h.transpose() * h - Matrix3::identity()).norm()

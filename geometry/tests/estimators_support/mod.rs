@@ -5,7 +5,19 @@
 use nalgebra::{Matrix3, Vector2, Vector3};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
 use viservo_geometry::so3;
+
+/// 1 px at f = 800 px, in normalised coordinates: the image noise of the noisy tests.
+pub const SIGMA: f64 = 1.0 / 800.0;
+
+/// The points with Gaussian noise of standard deviation [`SIGMA`] on each coordinate.
+pub fn noisy(rng: &mut ChaCha8Rng, p: &[Vector2<f64>]) -> Vec<Vector2<f64>> {
+    let normal = Normal::new(0.0, SIGMA).unwrap();
+    p.iter()
+        .map(|v| v + Vector2::new(normal.sample(rng), normal.sample(rng)))
+        .collect()
+}
 
 pub struct Scene {
     pub desired: Vec<Vector2<f64>>,
