@@ -33,6 +33,7 @@
 use nalgebra::{Matrix3, Vector2, Vector3};
 
 use crate::error::{GeometryError, Result, MAX_POINTS};
+use crate::fundamental::sampson_error;
 use crate::homography::HomographyEstimate;
 use crate::linalg::svd3;
 
@@ -413,16 +414,12 @@ fn choose_by_epipolar_fit(
     let cost = |i: usize| {
         let c = &out.candidates[i];
         let e = crate::so3::skew(&c.t_over_d) * c.rotation;
-        let mut sum = 0.0;
-        for (d, m) in desired.iter().zip(current) {
-            let (md, mc) = (Vector3::new(d.x, d.y, 1.0), Vector3::new(m.x, m.y, 1.0));
-            let (a, b) = (e * md, e.tr_mul(&mc));
-            let g = a.x * a.x + a.y * a.y + b.x * b.x + b.y * b.y;
-            if g > 0.0 {
-                sum += mc.dot(&a).powi(2) / g;
-            }
-        }
-        sum
+        let homogeneous = |p: &Vector2<f64>| Vector3::new(p.x, p.y, 1.0);
+        desired
+            .iter()
+            .zip(current)
+            .map(|(d, m)| sampson_error(&e, &homogeneous(d), &homogeneous(m)))
+            .sum::<f64>()
     };
     let mut visible = (0..out.count).filter(|&i| out.in_front[i]);
     let mut best = (visible.next()?, 0.0);

@@ -87,3 +87,20 @@ pub fn epipoles(f: &Matrix3<f64>) -> Result<(Vector3<f64>, Vector3<f64>)> {
 pub fn epipolar_residual(f: &Matrix3<f64>, x1: &Vector2<f64>, x2: &Vector2<f64>) -> f64 {
     Vector3::new(x2.x, x2.y, 1.0).dot(&(f * Vector3::new(x1.x, x1.y, 1.0)))
 }
+
+/// Sampson error of one correspondence under F (Hartley-Zisserman eq. 11.9), the first-order
+/// squared geometric distance to x2^T F x1 = 0:
+/// (x2^T F x1)^2 / ((F x1)_1^2 + (F x1)_2^2 + (F^T x2)_1^2 + (F^T x2)_2^2), for homogeneous
+/// x1, x2 with last coordinate 1; zero when both epipolar lines are undefined (the point is at
+/// both epipoles).
+pub fn sampson_error(f: &Matrix3<f64>, x1: &Vector3<f64>, x2: &Vector3<f64>) -> f64 {
+    let a = f * x1;
+    let b = f.tr_mul(x2);
+    let s = x2.dot(&a);
+    let g = a.x * a.x + a.y * a.y + b.x * b.x + b.y * b.y;
+    if g > 0.0 {
+        s * s / g
+    } else {
+        0.0
+    }
+}

@@ -29,6 +29,7 @@
 use nalgebra::{Matrix3, SMatrix, SVector, Vector2, Vector3};
 
 use crate::decompose::decompose;
+use crate::fundamental::sampson_error;
 use crate::homography::el::{reference_plane_homography, triangulate};
 use crate::linalg::svd3;
 use crate::so3::{exp, skew};
@@ -256,7 +257,7 @@ fn sampson_of_slices(
 ) -> f64 {
     let mut cost = 0.0;
     for (d, c) in desired.iter().zip(current).step_by(stride) {
-        cost += Epipolar::new(f, &homogeneous(d), &homogeneous(c)).sampson();
+        cost += sampson_error(f, &homogeneous(d), &homogeneous(c));
     }
     cost
 }
@@ -432,7 +433,7 @@ fn adjugate(a: &Matrix3<f64>) -> Matrix3<f64> {
 fn sampson_cost(points: &Points, f: &Matrix3<f64>) -> f64 {
     let mut cost = 0.0;
     for (d, c) in points.iter() {
-        cost += Epipolar::new(f, d, c).sampson();
+        cost += sampson_error(f, d, c);
     }
     cost
 }
@@ -460,15 +461,6 @@ impl Epipolar {
             b,
             s: m_cur.dot(&a),
             g: a.x * a.x + a.y * a.y + b.x * b.x + b.y * b.y,
-        }
-    }
-
-    /// The Sampson error s^2 / g, zero when both epipolar lines are undefined.
-    fn sampson(&self) -> f64 {
-        if self.g > 0.0 {
-            self.s * self.s / self.g
-        } else {
-            0.0
         }
     }
 }
