@@ -27,9 +27,10 @@
 //! otherwise it comes from the DLT residual, which is unbiased for both models when the
 //! rotation model holds (2 N - 8 degrees of freedom). Rotation wins when
 //! res_R - res_H <= (8 - 3) ln(4 N) sigma^2. Why the stated noise when there is one: at small
-//! N the estimate has few degrees of freedom (8 at N = 8) and a low draw rejects the rotation
-//! (`viservo compare-estimators`, pure rotation, N = 8-12: 1-3% of the samples fell to the
-//! DLT's homography, whose decomposition is 5-12 deg off).
+//! N the estimate has few degrees of freedom (8 at N = 8) and a low draw rejects the rotation:
+//! 35 of 373 seeded pure rotations judged zero-parallax at N = 8 fell to the DLT's homography
+//! (`tests/estimators_zero_parallax.rs`; 2 with the stated noise), whose decomposition was
+//! 5-12 deg off in `viservo compare-estimators` (pure rotation, N = 8-12).
 
 use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 
