@@ -5,7 +5,7 @@
 
 mod estimators_support;
 
-use estimators_support::{random_rotation, scene, Scene, Shape};
+use estimators_support::{random_rotation, random_translation, scene, Scene, Shape};
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -15,22 +15,13 @@ use viservo_geometry::so3;
 
 fn generic_scene(rng: &mut ChaCha8Rng, n: usize) -> Scene {
     let r = random_rotation(rng, 0.8);
-    let t = Vector3::new(
-        rng.gen_range(-1.0..1.0),
-        rng.gen_range(-1.0..1.0),
-        rng.gen_range(-1.0..1.0),
-    )
-    .normalize()
-        * rng.gen_range(0.05..0.3);
+    let t = random_translation(rng, 1.0) * rng.gen_range(0.05..0.3);
     scene(rng, n, Shape::Volume, r, t)
 }
 
 /// Unit normal and distance of the plane of the reference points 0, 1, 2.
 fn reference_plane(s: &Scene) -> (Vector3<f64>, f64) {
-    let [a, b, c] = [0, 1, 2].map(|i| s.points[i]);
-    let n = (b - a).cross(&(c - a)).normalize();
-    let n = if n.dot(&a) < 0.0 { -n } else { n };
-    (n, n.dot(&a))
+    s.reference_plane([0, 1, 2])
 }
 
 fn is_true(pose: &PartialPose, s: &Scene) -> bool {

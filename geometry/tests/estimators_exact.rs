@@ -5,9 +5,11 @@
 
 mod estimators_support;
 
-use estimators_support::{homography_distance, random_rotation, scene, Scene, Shape};
+use estimators_support::{
+    homography_distance, random_rotation, random_translation, scene, Scene, Shape,
+};
 use nalgebra::{Matrix3, Vector3};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use viservo_geometry::decompose::decompose;
 use viservo_geometry::homography::{el, hl, vp, HomographyEstimate, Method};
@@ -26,39 +28,17 @@ const ESTIMATORS: [(&str, Estimator); 4] = [
     ("el", el::estimate),
 ];
 
-fn random_translation(rng: &mut ChaCha8Rng, norm: f64) -> Vector3<f64> {
-    Vector3::new(
-        rng.gen_range(-1.0..1.0),
-        rng.gen_range(-1.0..1.0),
-        rng.gen_range(-1.0..1.0),
-    )
-    .normalize()
-        * norm
-}
-
-/// The plane normal n* (desired frame) of the reference triangle, oriented away from the camera.
-fn true_normal(s: &Scene, refs: [usize; 3]) -> Vector3<f64> {
-    let [a, b, c] = refs.map(|i| s.points[i]);
-    let n = (b - a).cross(&(c - a)).normalize();
-    if n.dot(&a) < 0.0 {
-        -n
-    } else {
-        n
-    }
-}
-
 /// Checks an estimate against the scene: H to 1e-9, and the decomposition closest to the
 /// true normal gives R to 1e-6 deg and t/d* to 1e-8.
 fn check(name: &str, est: &HomographyEstimate, s: &Scene, refs: [usize; 3]) {
     let h_true = s.homography(refs);
     let err = homography_distance(&est.h, &h_true);
     assert!(err < 1e-9, "{name}: H error {err:e}");
-    let n = true_normal(s, refs);
+    let (n, d) = s.reference_plane(refs);
     let dec = decompose(&est.h, &s.desired, &s.current, Some(&n)).expect("decomposition");
     let pose = dec.chosen_pose().expect("a chosen candidate");
     let r_err = so3::distance(&pose.rotation, &s.rotation).to_degrees();
     assert!(r_err < 1e-6, "{name}: R error {r_err:e} deg");
-    let d = n.dot(&s.points[refs[0]]);
     let t_err = (pose.t_over_d - s.translation / d).norm();
     assert!(t_err < 1e-8, "{name}: t/d error {t_err:e}");
 }

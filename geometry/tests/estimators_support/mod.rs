@@ -110,17 +110,35 @@ pub fn scene(
 }
 
 impl Scene {
+    /// The unit normal n* (desired frame, oriented away from the camera) and the distance d*
+    /// of the plane through points `refs`.
+    pub fn reference_plane(&self, refs: [usize; 3]) -> (Vector3<f64>, f64) {
+        let [a, b, c] = refs.map(|i| self.points[i]);
+        let n = (b - a).cross(&(c - a)).normalize();
+        let d = n.dot(&a);
+        if d < 0.0 {
+            (-n, -d)
+        } else {
+            (n, d)
+        }
+    }
+
     /// The true Euclidean homography of the plane through points `refs` (Malis eq. 36).
     pub fn homography(&self, refs: [usize; 3]) -> Matrix3<f64> {
-        let [a, b, c] = refs.map(|i| self.points[i]);
-        let mut n = (b - a).cross(&(c - a)).normalize();
-        let mut d = n.dot(&a);
-        if d < 0.0 {
-            n = -n;
-            d = -d;
-        }
+        let (n, d) = self.reference_plane(refs);
         self.rotation + self.translation * n.transpose() / d
     }
+}
+
+/// A translation of norm `norm` in a uniformly drawn direction of the cube.
+pub fn random_translation(rng: &mut ChaCha8Rng, norm: f64) -> Vector3<f64> {
+    Vector3::new(
+        rng.gen_range(-1.0..1.0),
+        rng.gen_range(-1.0..1.0),
+        rng.gen_range(-1.0..1.0),
+    )
+    .normalize()
+        * norm
 }
 
 /// Frobenius distance between two homographies after scaling both to unit norm and fixing
