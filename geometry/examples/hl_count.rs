@@ -9,7 +9,8 @@
 //! `what`: `hl`, `hl+decompose`, `hl-linear`, `hl-linear+decompose` (the paper's linear HL).
 //! With a further argument `time` it prints the fastest per-call wall-clock time over batches
 //! of 800 calls instead; with `noise=P` the images carry Gaussian noise of P pixels (f = 800 px),
-//! where HL's refinement runs (on noise-free images it stops at its first check).
+//! where HL's refinement runs (on noise-free images it stops at its first check); `told` also
+//! gives HL that noise (`HomographyOptions::image_noise`).
 
 use std::hint::black_box;
 
@@ -73,9 +74,13 @@ fn main() {
     let mut rng = ChaCha8Rng::seed_from_u64(2026);
     let scenes: Vec<Scene> = (0..SCENES).map(|_| scene(&mut rng, n, noise)).collect();
     // `hl-linear...`: the paper's linear HL (what `calibrated: false` runs).
+    // `told`: HL is given the noise (as the daemon with `control.image_noise_px`), so the
+    // chi-square test of the all-points DLT decides zero parallax.
+    let told = rest.iter().any(|a| a == "told") && noise > 0.0;
     let options = HomographyOptions {
         method: Method::Hl,
         calibrated: !what.starts_with("hl-linear"),
+        image_noise: told.then_some(noise / 800.0),
         ..Default::default()
     };
     let mut checksum = 0.0;

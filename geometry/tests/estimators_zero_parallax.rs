@@ -92,44 +92,53 @@ fn parallax_noncentrality(s: &estimators_support::Scene) -> f64 {
     sum / (2.0 * SIGMA * SIGMA)
 }
 
-/// At N = 8 the epipolar model of HL keeps one residual degree of freedom, where the data-only
-/// F-test (95% point of F(7, 1): 237) cannot reject zero parallax (it did in 172 of 200
-/// samples of the first scene here); with the noise known a chi-square test of the DLT decides
-/// (hl/zero_parallax.rs). Translations of (6, 6, 6) cm before a target 50 cm deep whose
-/// parallax no homography absorbs (noncentrality at least 50, i.e. a few pixels) must be
-/// taken for what they are in at least 90% of 200 noisy samples.
+/// With the noise known a chi-square test of the all-points DLT decides zero parallax
+/// (hl/zero_parallax.rs), at every N. Translations of (6, 6, 6) cm before a target 50 cm deep
+/// whose parallax no homography absorbs (noncentrality at least 50, i.e. a few pixels) must be
+/// taken for what they are in at least 98% of 200 noisy samples, three targets per N. The
+/// data-only F-tests it replaced cannot: at N = 8 (one residual degree of freedom, 95% point of
+/// F(7, 1) 237) they declared zero parallax in 172 of 200 samples; with the chi-square test at
+/// N <= 9 only they still did in 35 of 200 at N = 10 and 90 of 200 at N = 14 with these
+/// targets (none now).
 #[test]
-fn noisy_pure_translation_at_eight_points_is_not_taken_for_zero_parallax() {
-    let mut rng = ChaCha8Rng::seed_from_u64(17);
+fn noisy_pure_translation_told_the_noise_is_not_taken_for_zero_parallax() {
+    let mut rng = ChaCha8Rng::seed_from_u64(21);
     let t = Vector3::new(0.06, 0.06, 0.06);
-    let mut tested = 0;
-    while tested < 3 {
-        let s = scene(&mut rng, 8, Shape::Volume, Matrix3::identity(), t);
-        let lambda = parallax_noncentrality(&s);
-        if lambda < 50.0 {
-            continue;
+    for n in [8, 10, 12, 14, 20] {
+        let mut tested = 0;
+        while tested < 3 {
+            let s = scene(&mut rng, n, Shape::Volume, Matrix3::identity(), t);
+            let lambda = parallax_noncentrality(&s);
+            if lambda < 50.0 {
+                continue;
+            }
+            let declared = zero_parallax_declared(&mut rng, &s, 200);
+            assert!(
+                declared <= 4,
+                "N = {n}, noncentrality {lambda}: zero parallax declared in {declared}/200 samples"
+            );
+            tested += 1;
         }
-        let declared = zero_parallax_declared(&mut rng, &s, 200);
-        assert!(
-            declared <= 20,
-            "noncentrality {lambda}: zero parallax declared in {declared}/200 samples"
-        );
-        tested += 1;
     }
 }
 
-/// The other side of the same decision: a noisy pure rotation at N = 8 and 9 is still
-/// recognised as zero parallax (and given the rotation model) in at least 85% of the samples.
+/// The other side of the same decision: a noisy pure rotation told the noise is recognised as
+/// zero parallax (and given the rotation model) in at least 99% of 400 samples (4 rotations)
+/// per N. The test declares a parallax only beyond twice its 95% point; at the 95% point itself
+/// at N <= 9, and with the F-tests beyond, 340-381 of 400 were (N = 8-28).
 #[test]
-fn noisy_pure_rotation_at_eight_and_nine_points_is_taken_for_zero_parallax() {
-    let mut rng = ChaCha8Rng::seed_from_u64(18);
-    for n in [8, 8, 9] {
-        let rotation = random_rotation(&mut rng, 0.2);
-        let s = scene(&mut rng, n, Shape::Volume, rotation, Vector3::zeros());
-        let declared = zero_parallax_declared(&mut rng, &s, 200);
+fn noisy_pure_rotation_told_the_noise_is_taken_for_zero_parallax() {
+    let mut rng = ChaCha8Rng::seed_from_u64(22);
+    for n in [8, 9, 10, 12, 16, 20, 28] {
+        let mut declared = 0;
+        for _ in 0..4 {
+            let rotation = random_rotation(&mut rng, 0.2);
+            let s = scene(&mut rng, n, Shape::Volume, rotation, Vector3::zeros());
+            declared += zero_parallax_declared(&mut rng, &s, 100);
+        }
         assert!(
-            declared >= 170,
-            "N = {n}: zero parallax declared in {declared}/200 samples"
+            declared >= 396,
+            "N = {n}: zero parallax declared in {declared}/400 samples"
         );
     }
 }

@@ -36,8 +36,9 @@
 //!    where every plane induces H = R); Torr's GRIC then chooses between that H and the best
 //!    pure rotation (H = R exactly), which under noise is far more accurate than decomposing a
 //!    noisy H ~ R. This is a detect-and-fall-back, not a reformulation; the epipole is then
-//!    reported as undetermined. At N <= 9 the F-test cannot decide (`hl/zero_parallax.rs`);
-//!    when the caller gives the image noise, a chi-square test of the DLT residual does.
+//!    reported as undetermined. When the caller gives the image noise, a chi-square test of
+//!    the all-points DLT's residual against it decides instead of the F-tests below, at every
+//!    N (`zero_parallax::one_homography_fits`); without it, at N <= 9 the F-test cannot decide.
 //!    The F-test sees HL's linear residuals, in which the noise of the three reference points
 //!    inflates the epipolar one: when it keeps one homography, or finds a parallax within 3x
 //!    of its 95% point, the refined motion of step 5 gets a second opinion, a nested F-test
@@ -163,13 +164,15 @@ pub fn estimate(
 }
 
 /// [`estimate`] with the standard deviation of the image noise (normalised units), when
-/// known. It matters twice. At N <= 9 the epipolar model keeps one or two residual degrees
-/// of freedom, too few to estimate the noise, and the data-only F-test of [`estimate`]
-/// takes almost any target for zero parallax at N = 8 (`hl/zero_parallax.rs`); with the noise
-/// known, a chi-square test of the all-points DLT at 95% decides whether one homography
-/// explains the data. At any N, once zero parallax is declared, the choice between a pure
-/// rotation and one plane's homography uses the stated noise instead of its estimate from the
-/// DLT residual (`zero_parallax::rotation_or_homography`).
+/// known. It matters twice. Whether one homography explains the data is then a chi-square
+/// test of the all-points DLT against the stated noise, at every N
+/// (`zero_parallax::one_homography_fits`): the data-only F-tests of [`estimate`] must estimate
+/// the noise from the residuals, which at N <= 9 leave HL's epipolar model one or two degrees
+/// of freedom (almost any target is taken for zero parallax at N = 8) and up to N ~ 20 still
+/// too few (46 of 100 noisy (6, 6, 6) cm translations at N = 10 taken for zero parallax with
+/// one target of `viservo compare-estimators`). And once zero parallax is declared, the
+/// choice between a pure rotation and one plane's homography uses the stated noise instead of
+/// its estimate from the DLT residual (`zero_parallax::rotation_or_homography`).
 /// Errors: those of [`estimate`], `InvalidNoise` unless noise > 0 and finite.
 pub fn estimate_with_noise(
     desired: &[Vector2<f64>],
@@ -488,7 +491,8 @@ fn estimate_framed<const CAP: usize>(
     let hl_choice = match hl {
         Ok((homography, epipole)) => {
             let floor = RESIDUAL_FLOOR * RESIDUAL_FLOOR;
-            let noise_decides = noise.is_some() && zero_parallax::needs_the_noise(n);
+            // The stated noise decides when there is one (`zero_parallax::one_homography_fits`).
+            let noise_decides = noise.is_some();
             let (explained, clear) = match noise {
                 Some(sigma) if noise_decides => {
                     let flat = dlt::estimate(desired, current)?;

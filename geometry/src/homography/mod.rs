@@ -191,9 +191,10 @@ pub struct HomographyOptions {
     /// units (1e-3 is 0.8 px at f = 800 px). Set it at about 3 times the image noise.
     pub planar_tolerance: f64,
     /// Standard deviation of the image noise in normalised units (1 px / f), when known.
-    /// HL (and `Auto`) use it at N <= 9, where the data alone cannot tell zero parallax from a
-    /// real one, and to choose between a pure rotation and a plane once zero parallax is
-    /// declared (`hl::estimate_with_noise`); `None` keeps the data-only tests.
+    /// HL (and `Auto`) then decide zero parallax by a chi-square test against it, which the
+    /// data-only tests cannot match at small N (none works at N <= 9), and choose between a
+    /// pure rotation and a plane with it once zero parallax is declared
+    /// (`hl::estimate_with_noise`); `None` keeps the data-only tests.
     pub image_noise: Option<f64>,
     /// Whether the normalised coordinates were read with the true intrinsics. HL refines its
     /// motion by the Sampson error of E = [t]x R (`hl::estimate`), which assumes them; `false`

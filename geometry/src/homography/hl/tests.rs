@@ -136,7 +136,7 @@ proptest! {
     }
 
     /// With the noise known (1 px at f = 800 px) the chi-square test that decides zero
-    /// parallax at N = 8, 9 is exact on noise-free data: no epipole for pure rotations, the
+    /// parallax (at every N) is exact on noise-free data: no epipole for pure rotations, the
     /// identity and planar targets; an epipole for generic motions of a non-planar target
     /// whose parallax no homography absorbs to within the stated noise. Left out: the
     /// sub-millimetre translations, and the generic draws (0.16% of them at N = 8, 9) whose
@@ -144,7 +144,7 @@ proptest! {
     /// parallax (up to 37 px on some points) to below the noise: no test at that noise can
     /// see it, and taking them for zero parallax is then the right answer.
     #[test]
-    fn zero_parallax_with_known_noise_is_exact_at_eight_and_nine_points(seed in 0u64..1_000_000, kind in prop::sample::select(&[Kind::Generic, Kind::PureRotation, Kind::Identity, Kind::Planar][..]), n in 8usize..=9) {
+    fn zero_parallax_with_known_noise_is_exact(seed in 0u64..1_000_000, kind in prop::sample::select(&[Kind::Generic, Kind::PureRotation, Kind::Identity, Kind::Planar][..]), n in 8usize..=40) {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let (r, t, planar) = displacement(&mut rng, kind);
         let (des, cur) = scene(&mut rng, n, planar, &r, &t);

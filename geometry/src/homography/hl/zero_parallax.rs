@@ -99,27 +99,24 @@ pub(crate) fn clear_parallax(res_flat: f64, res_epi: f64, n: usize) -> bool {
     f > SECOND_OPINION_MARGIN * f_quantile_95(nu1, nu2)
 }
 
-/// Whether the epipolar model keeps too few residual degrees of freedom (n - 4 <= 2, i.e.
-/// N <= 9 with the three reference points) for [`one_homography_explains`] to work. Its
-/// F-test then has no power: the 95% points of F(n + 2, 1) and F(n + 2, 2) are 237 and 19.4,
-/// and at N = 8 it declared zero parallax in 172 of 200 noisy samples of a translation with
-/// ~10 px of parallax. No other threshold on the residual ratio does better: on 400 samples
-/// each at N = 8, a pure rotation and a (6, 6, 6) cm translation give ratios whose
-/// distributions overlap so much that the threshold equalising the two error rates gets both
-/// wrong 42% of the time. Only the noise level separates them; when the caller knows it,
-/// [`one_homography_fits`] decides instead.
-pub(crate) fn needs_the_noise(n: usize) -> bool {
-    n <= 6
-}
-
-/// Chi-square test, at 95%, of one homography `h` (the all-points DLT) for the N points,
-/// with the image noise sigma known (the same in both images): the first-order
-/// (Sampson) geometric residual of point i, r_i^T (I + J_i J_i^T)^-1 r_i / sigma^2 with
-/// r_i = m_i - proj(H m*_i) and J_i the 2x2 Jacobian of proj(H .) at m*_i (the noise of m*_i
-/// transferred by H), sums to chi^2(2 N - 8) under the one-homography model (2 measurements
-/// per point, 8 parameters; Hartley-Zisserman Sec. 4.2.6 and 5.1.3). Unlike the flat model of
-/// HL's frame, the DLT fixes no point, so the noise of the reference points does not inflate
-/// it. Under a real parallax of a few pixels the sum is in the hundreds.
+/// Chi-square test of one homography `h` (the all-points DLT) for the N points, with the
+/// image noise sigma known (the same in both images): whether their first-order geometric
+/// residual ([`homography_residual`]: r_i^T (I + J_i J_i^T)^-1 r_i / sigma^2 with
+/// r_i = m_i - proj(H m*_i) and J_i the 2x2 Jacobian of proj(H .) at m*_i, the noise of m*_i
+/// transferred by H), which sums to chi^2(2 N - 8) under the one-homography model (2
+/// measurements per point, 8 parameters; Hartley-Zisserman Sec. 4.2.6 and 5.1.3), stays below
+/// [`KNOWN_NOISE_MARGIN`] times its 95% point. Unlike the flat model of HL's frame, the DLT
+/// fixes no point, so the noise of the reference points does not inflate it.
+///
+/// With the noise known this test decides zero parallax at every N (`hl.rs`), in place of the
+/// F-tests on the data alone ([`one_homography_explains`], [`epipolar_fits_better`]), which
+/// have to estimate the noise from the residuals. Those have no power at N <= 9, where HL's
+/// epipolar model keeps n - 4 <= 2 residual degrees of freedom (the 95% points of
+/// F(n + 2, 1) and F(n + 2, 2) are 237 and 19.4; at N = 8 the F-test declared zero parallax in
+/// 172 of 200 noisy samples of a translation with ~10 px of parallax), and little at N = 10-20:
+/// with them, `viservo compare-estimators --seed 3` (translation (6, 6, 6) cm, ~20 px of
+/// parallax) took 46 of 100 samples at N = 10 for zero parallax, while the chi-square
+/// statistic of every one of them was at least 3.6 times the 95% point.
 pub(crate) fn one_homography_fits(
     desired: &[Vector2<f64>],
     current: &[Vector2<f64>],
@@ -131,8 +128,19 @@ pub(crate) fn one_homography_fits(
         return true;
     }
     let dof = (2 * n - 8) as f64;
-    homography_residual(desired, current, h) <= chi_square_quantile_95(dof) * sigma * sigma
+    homography_residual(desired, current, h)
+        <= KNOWN_NOISE_MARGIN * chi_square_quantile_95(dof) * sigma * sigma
 }
+
+/// How far beyond its 95% point the chi-square statistic of [`one_homography_fits`] must be
+/// for a parallax: the false-alarm rate under zero parallax is then ~1e-4 at N = 8 and below
+/// 1e-6 from N = 12, and a noise understated by up to 1.4x is tolerated. A parallax fitted to
+/// noise is what costs (the refinement gives t the noise's direction and R absorbs the rest):
+/// `viservo compare-estimators --seed 1..6`, against the 95% point itself at every N, cut the
+/// maximum rotation error of pure rotations at N = 8-9 from 5-34 deg to 0.4-8 deg; 3 instead of
+/// 2 missed more of the small-N translations (pure translation N = 8 median 10.5 -> 12.0 deg at
+/// seed 6) for no gain on the rotations.
+const KNOWN_NOISE_MARGIN: f64 = 2.0;
 
 /// The first-order geometric residual of one homography `h` over the N points (normalised
 /// units^2), as [`one_homography_fits`] defines it: sigma^2 chi^2(2 N - 8) under the
