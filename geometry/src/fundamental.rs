@@ -34,15 +34,15 @@ pub fn eight_point(x1: &[Vector2<f64>], x2: &[Vector2<f64>]) -> Result<Matrix3<f
         }
         ns.push(row);
     }
-    let nv = ns.solve()?;
     // A unique F needs a one-dimensional null space: the second smallest singular value must
-    // stay clear of zero (planar scenes or a zero baseline leave a 3-dimensional one).
-    if nv.second <= 1e-10 * nv.largest {
+    // stay clear of zero (planar scenes or a zero baseline leave a 3-dimensional one). The
+    // test is certified without the spectrum estimates when the gap is clear.
+    let (f, determined) = ns.solve_separated(1e-10)?;
+    if !determined {
         return Err(GeometryError::Degenerate {
             reason: "the correspondences do not determine F (planar scene or zero baseline?)",
         });
     }
-    let f = nv.vector;
     let f_hat = Matrix3::new(f[0], f[1], f[2], f[3], f[4], f[5], f[6], f[7], f[8]);
     let f_hat = enforce_rank2(&f_hat)?;
     let f = t2.transpose() * f_hat * t1;

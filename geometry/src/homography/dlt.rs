@@ -42,13 +42,14 @@ pub fn estimate(desired: &[Vector2<f64>], current: &[Vector2<f64>]) -> Result<Ho
         system.push([-x, -y, -1.0, 0.0, 0.0, 0.0, u * x, u * y, u]);
         system.push([0.0, 0.0, 0.0, -x, -y, -1.0, v * x, v * y, v]);
     }
-    let null = system.solve()?;
-    if !(null.second > RANK_TOL * null.largest) {
+    // The rank test is certified without the spectrum estimates when the gap is clear (the
+    // usual case), which is most of the cost of a full `solve`.
+    let (hv, determined) = system.solve_separated(RANK_TOL)?;
+    if !determined {
         return Err(GeometryError::Degenerate {
             reason: "points do not determine a homography (collinear subsets)",
         });
     }
-    let hv = null.vector;
     let h_n = Matrix3::new(
         hv[0], hv[1], hv[2], hv[3], hv[4], hv[5], hv[6], hv[7], hv[8],
     );

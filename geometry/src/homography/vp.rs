@@ -44,7 +44,8 @@ pub fn estimate(
     let refs = resolve_reference_points(desired, current, reference_points)?;
     let fourth = fourth_point(desired, current, refs)?;
     let frame = ReferenceFrame::with_unit_point(desired, current, refs, fourth)?;
-    let null = match desired.len() {
+    // The rank tests below are certified without the spectrum estimates when the gap is clear.
+    let (f, determined) = match desired.len() {
         n if n <= SMALL_CAPACITY => {
             epipolar_system::<SMALL_CAPACITY>(&frame, desired, current, &refs)
         }
@@ -53,24 +54,23 @@ pub fn estimate(
         }
         _ => epipolar_system::<MAX_POINTS>(&frame, desired, current, &refs),
     }
-    .solve()?;
-    if !(null.second > RANK_TOL * null.largest) {
+    .solve_separated(RANK_TOL)?;
+    if !determined {
         return Err(GeometryError::Degenerate {
             reason: "the epipole is undetermined (planar target or pure rotation)",
         });
     }
-    let f = null.vector;
     let mut ratios = NullSpace::<3>::new();
     ratios.push([0.0, f[0], -f[1]]);
     ratios.push([-f[3], 0.0, f[2]]);
     ratios.push([f[4], -f[5], 0.0]);
-    let hn = ratios.solve()?;
-    if !(hn.second > RANK_TOL * hn.largest) {
+    let (hn, determined) = ratios.solve_separated(RANK_TOL)?;
+    if !determined {
         return Err(GeometryError::Degenerate {
             reason: "the epipole is at a reference point (singular case of VP)",
         });
     }
-    let h = Vector3::new(hn.vector[0], hn.vector[1], hn.vector[2]);
+    let h = Vector3::new(hn[0], hn[1], hn[2]);
     let (hu, hv, hw) = (h.x, h.y, h.z);
     let e_frame = Vector3::new(
         (f[0] * hw + f[1] * hv) / (hw * hw + hv * hv),
