@@ -491,16 +491,15 @@ fn estimate_framed<const CAP: usize>(
     let hl_choice = match hl {
         Ok((homography, epipole)) => {
             let floor = RESIDUAL_FLOOR * RESIDUAL_FLOOR;
-            // The stated noise decides when there is one (`zero_parallax::one_homography_fits`).
-            let noise_decides = noise.is_some();
             let (explained, clear) = match noise {
-                Some(sigma) if noise_decides => {
+                // The stated noise decides when there is one (`zero_parallax::one_homography_fits`).
+                Some(sigma) => {
                     let flat = dlt::estimate(desired, current)?;
                     let fits = zero_parallax::one_homography_fits(desired, current, &flat.h, sigma);
                     flat_dlt = Some(flat);
                     (fits, true)
                 }
-                _ => {
+                None => {
                     let epi = epipolar_residual(&homography, &epipole, &pts);
                     let explained =
                         zero_parallax::one_homography_explains(flat_residual, epi, n, floor);
@@ -520,10 +519,10 @@ fn estimate_framed<const CAP: usize>(
             match refined {
                 Some(r) if !explained && clear => r.plane.or(linear),
                 None if !explained => linear,
-                // One homography was kept, or a parallax found only marginally, on HL's
-                // linear residuals: the refined motion's residual over all points gets a
-                // second opinion (`epipolar_fits_better`).
-                Some(r) if !noise_decides => {
+                // Without the noise, one homography was kept, or a parallax found only
+                // marginally, on HL's linear residuals: the refined motion's residual over all
+                // points gets a second opinion (`epipolar_fits_better`).
+                Some(r) if noise.is_none() => {
                     let flat = dlt::estimate(desired, current)?;
                     let res_h = zero_parallax::homography_residual(desired, current, &flat.h);
                     flat_dlt = Some(flat);
@@ -533,7 +532,6 @@ fn estimate_framed<const CAP: usize>(
                         None
                     }
                 }
-                Some(r) if !explained => r.plane.or(linear),
                 _ => None,
             }
         }

@@ -137,7 +137,7 @@ pub(crate) fn one_homography_fits(
 /// 1e-6 from N = 12, and a noise understated by up to 1.4x is tolerated. A parallax fitted to
 /// noise is what costs (the refinement gives t the noise's direction and R absorbs the rest):
 /// `viservo compare-estimators --seed 1..6`, against the 95% point itself at every N, cut the
-/// maximum rotation error of pure rotations at N = 8-9 from 5-34 deg to 0.4-8 deg; 3 instead of
+/// maximum rotation error of pure rotations at N = 8-9 from 4.6-33 deg to 0.4-8.1 deg; 3 instead of
 /// 2 missed more of the small-N translations (pure translation N = 8 median 10.5 -> 12.0 deg at
 /// seed 6) for no gain on the rotations.
 const KNOWN_NOISE_MARGIN: f64 = 2.0;
