@@ -124,8 +124,8 @@ fn noisy_pure_translation_told_the_noise_is_not_taken_for_zero_parallax() {
 
 /// The other side of the same decision: a noisy pure rotation told the noise is recognised as
 /// zero parallax (and given the rotation model) in at least 99% of 400 samples (4 rotations)
-/// per N. The test declares a parallax only beyond twice its 95% point; at the 95% point itself
-/// at N <= 9, and with the F-tests beyond, 340-381 of 400 were (N = 8-28).
+/// per N. HL declares a parallax only beyond twice the chi-square test's 95% point; with the
+/// 95% point itself at N <= 9 and the F-tests beyond, 340-387 of 400 were (seeded runs, N = 8-28).
 #[test]
 fn noisy_pure_rotation_told_the_noise_is_taken_for_zero_parallax() {
     let mut rng = ChaCha8Rng::seed_from_u64(22);
