@@ -414,11 +414,10 @@ fn choose_by_epipolar_fit(
     let cost = |i: usize| {
         let c = &out.candidates[i];
         let e = crate::so3::skew(&c.t_over_d) * c.rotation;
-        let homogeneous = |p: &Vector2<f64>| Vector3::new(p.x, p.y, 1.0);
         desired
             .iter()
             .zip(current)
-            .map(|(d, m)| sampson_error(&e, &homogeneous(d), &homogeneous(m)))
+            .map(|(d, m)| sampson_error(&e, &d.push(1.0), &m.push(1.0)))
             .sum::<f64>()
     };
     let mut visible = (0..out.count).filter(|&i| out.in_front[i]);
