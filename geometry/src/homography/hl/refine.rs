@@ -125,7 +125,7 @@ pub(super) fn refine(
     let mut best: Option<Search> = None;
     for start in starts.iter().flatten() {
         let search = Search::new(*start).run(&points, TOURNAMENT_ITERATIONS);
-        if best.is_none_or(|b| search.state.normal.cost < b.state.normal.cost) {
+        if best.is_none_or(|b| search.state.cost < b.state.cost) {
             best = Some(search);
         }
     }
@@ -148,12 +148,12 @@ pub(super) fn refine(
     // `HomographyOptions::calibrated` both pass.)
     let n = points.len() as f64;
     let bound = super::zero_parallax::f_quantile_95(n - 5.0, n - 7.0);
-    if !(best.normal.cost / (n - 5.0) <= bound * linear_cost / (n - 7.0)) {
+    if !(best.cost / (n - 5.0) <= bound * linear_cost / (n - 7.0)) {
         return None;
     }
     let (r, t) = untwist(&points, &best);
     let cost = if points.stride == 1 {
-        best.normal.cost
+        best.cost
     } else {
         sampson_of_slices(desired, current, 1, &(skew(&t) * r))
     };
@@ -219,7 +219,7 @@ fn untwist(points: &Points, state: &State) -> (Matrix3<f64>, Vector3<f64>) {
 }
 
 fn cost_of(state: &Option<State>) -> f64 {
-    state.map_or(f64::INFINITY, |s| s.normal.cost)
+    state.map_or(f64::INFINITY, |s| s.cost)
 }
 
 /// The points the refinement runs on: every point up to [`MAX_REFINE_POINTS`], an evenly
@@ -303,25 +303,47 @@ impl<'a> Points<'a> {
     }
 }
 
-/// A point of the Levenberg-Marquardt iteration.
+/// A point of the Levenberg-Marquardt iteration: the motion, its Sampson cost and, once a
+/// step is to be taken from it, the normal equations in the tangent basis of t. They are
+/// formed lazily ([`State::normal_equations`]): the Jacobian pass costs about twice a pass of
+/// the cost alone, and the last point of every search, a tournament loser's included, takes
+/// no step (11.9 of these passes per estimate at N = 12 under 1 px noise, 4.6 of them never
+/// used).
 #[derive(Clone, Copy)]
 struct State {
     r: Matrix3<f64>,
     t: Vector3<f64>,
-    basis: [Vector3<f64>; 2],
-    normal: Normal,
+    cost: f64,
+    normal: Option<([Vector3<f64>; 2], Normal)>,
 }
 
 impl State {
+    /// A start: its cost and normal equations (every start takes a step in the tournament).
     fn new(points: &Points, r: Matrix3<f64>, t: Vector3<f64>) -> Self {
-        let basis = tangent_basis(&t);
-        let normal = sampson_normal_equations(points, &r, &t, &basis);
+        let mut state = Self::trial(r, t, f64::NAN);
+        state.cost = state.normal_equations(points).1.cost;
+        state
+    }
+
+    /// A point whose cost [`sampson_cost`] gave; its normal equations are formed when needed.
+    fn trial(r: Matrix3<f64>, t: Vector3<f64>, cost: f64) -> Self {
         Self {
             r,
             t,
-            basis,
-            normal,
+            cost,
+            normal: None,
         }
+    }
+
+    /// The tangent basis of t and the normal equations there, formed at the first call.
+    fn normal_equations(&mut self, points: &Points) -> ([Vector3<f64>; 2], Normal) {
+        *self.normal.get_or_insert_with(|| {
+            let basis = tangent_basis(&self.t);
+            (
+                basis,
+                sampson_normal_equations(points, &self.r, &self.t, &basis),
+            )
+        })
     }
 }
 
@@ -355,12 +377,12 @@ impl Search {
     fn run(mut self, points: &Points, iterations: usize) -> Self {
         let floor = points.floor();
         for _ in 0..iterations {
-            let state = &self.state;
-            if self.done || !(state.normal.cost > floor) {
+            if self.done || !(self.state.cost > floor) {
                 self.done = true;
                 break;
             }
-            let mut a = state.normal.jtj;
+            let (basis, normal) = self.state.normal_equations(points);
+            let mut a = normal.jtj;
             for i in 0..5 {
                 a[(i, i)] *= 1.0 + self.lambda;
             }
@@ -368,14 +390,15 @@ impl Search {
                 self.done = true;
                 break;
             };
-            let delta = -chol.solve(&state.normal.jtr);
+            let delta = -chol.solve(&normal.jtr);
+            let state = &self.state;
             let r = exp(&Vector3::new(delta[0], delta[1], delta[2])) * state.r;
-            let t = (state.t + state.basis[0] * delta[3] + state.basis[1] * delta[4]).normalize();
+            let t = (state.t + basis[0] * delta[3] + basis[1] * delta[4]).normalize();
             let t = best_translation(points, &r, &t);
             let cost = sampson_cost(points, &(skew(&t) * r));
-            if cost < state.normal.cost {
-                self.done = state.normal.cost - cost <= CONVERGED * state.normal.cost;
-                self.state = State::new(points, r, t);
+            if cost < state.cost {
+                self.done = state.cost - cost <= CONVERGED * state.cost;
+                self.state = State::trial(r, t, cost);
                 self.lambda = (self.lambda * 0.1).max(DAMPING);
             } else {
                 self.lambda *= 100.0;
@@ -429,11 +452,16 @@ fn adjugate(a: &Matrix3<f64>) -> Matrix3<f64> {
 }
 
 /// The Sampson error of a fundamental (or essential) matrix F summed over the points
-/// (Hartley-Zisserman eq. 11.9).
+/// (Hartley-Zisserman eq. 11.9), rounded as [`sampson_normal_equations`] rounds it: a trial
+/// point's cost is compared with costs that pass gave.
 fn sampson_cost(points: &Points, f: &Matrix3<f64>) -> f64 {
     let mut cost = 0.0;
     for (d, c) in points.iter() {
-        cost += sampson_error(f, d, c);
+        let Epipolar { s, g, .. } = Epipolar::new(f, d, c);
+        if g > 0.0 {
+            let res = s * (1.0 / g.sqrt());
+            cost += res * res;
+        }
     }
     cost
 }
