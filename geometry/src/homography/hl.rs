@@ -109,6 +109,7 @@ mod cubic;
 pub(crate) mod frame;
 mod reference;
 mod refine;
+mod sampson;
 mod triples;
 mod zero_parallax;
 

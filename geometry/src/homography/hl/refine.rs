@@ -26,7 +26,7 @@
 //!    the refined t. With a reference point behind a camera there is no plane, only the
 //!    refined cost, which `hl.rs` still uses to decide about zero parallax.
 
-use nalgebra::{Matrix3, SMatrix, SVector, Vector2, Vector3};
+use nalgebra::{Matrix3, Vector2, Vector3};
 
 use crate::decompose::decompose;
 use crate::fundamental::sampson_error;
@@ -34,10 +34,10 @@ use crate::homography::el::{reference_plane_homography, triangulate};
 use crate::linalg::svd3;
 use crate::so3::{exp, skew};
 
+use super::sampson::{
+    best_translation, refine_stride, sampson_cost, sampson_normal_equations, Normal, Points,
+};
 use super::tangent_basis;
-
-type Matrix5 = SMatrix<f64, 5, 5>;
-type Vector5 = SVector<f64, 5>;
 
 /// Levenberg-Marquardt iterations at most per start (each two passes over the points). With
 /// the variable projection 5 give the medians of 10 on `viservo compare-estimators` (pure
@@ -117,7 +117,7 @@ pub(super) fn refine(
     }
     let starts = &mut starts[..count];
     starts.sort_unstable_by(|a, b| cost_of(a).total_cmp(&cost_of(b)));
-    if !(cost_of(&starts[0]) > points.floor()) {
+    if !(cost_of(&starts[0]) > cost_floor(&points)) {
         return None; // noise-free to rounding (unreachable after the check on F above)
     }
     // A tournament: a few iterations from every start, then the lowest goes on alone (running
@@ -218,34 +218,17 @@ fn untwist(points: &Points, state: &State) -> (Matrix3<f64>, Vector3<f64>) {
     (best.1, best.2)
 }
 
+/// The cost below which there is nothing to refine ([`RESIDUAL_FLOOR`] per point).
+fn cost_floor(points: &Points) -> f64 {
+    RESIDUAL_FLOOR * RESIDUAL_FLOOR * points.len() as f64
+}
+
 fn cost_of(state: &Option<State>) -> f64 {
     state.map_or(f64::INFINITY, |s| s.cost)
 }
 
-/// The points the refinement runs on: every point up to [`MAX_REFINE_POINTS`], an evenly
-/// strided subset beyond (the cost is linear in N; at N = 100 all points would double HL's),
-/// copied once as homogeneous vectors m = (x, y, 1): the ~40 passes of Levenberg-Marquardt
-/// then run over two contiguous arrays (a strided zip of the slices cost ~15k of the ~150k
-/// instructions of HL at N = 12 under 1 px noise, `hl_count`).
-struct Points<'a> {
-    desired: &'a [Vector2<f64>],
-    current: &'a [Vector2<f64>],
-    stride: usize,
-    des: [Vector3<f64>; MAX_REFINE_POINTS],
-    cur: [Vector3<f64>; MAX_REFINE_POINTS],
-    len: usize,
-}
-
-/// Beyond this many points the refinement uses a strided subset of about this size.
-const MAX_REFINE_POINTS: usize = 40;
-
 fn homogeneous(p: &Vector2<f64>) -> Vector3<f64> {
     Vector3::new(p.x, p.y, 1.0)
-}
-
-/// Every `stride`-th point: all up to [`MAX_REFINE_POINTS`], about that many beyond.
-fn refine_stride(n: usize) -> usize {
-    n.div_ceil(MAX_REFINE_POINTS).max(1)
 }
 
 /// [`sampson_cost`] of every `stride`-th point of the slices, without copying them.
@@ -260,47 +243,6 @@ fn sampson_of_slices(
         cost += sampson_error(f, &homogeneous(d), &homogeneous(c));
     }
     cost
-}
-
-impl<'a> Points<'a> {
-    fn new(desired: &'a [Vector2<f64>], current: &'a [Vector2<f64>]) -> Self {
-        let stride = refine_stride(desired.len());
-        let mut points = Self {
-            desired,
-            current,
-            stride,
-            des: [Vector3::zeros(); MAX_REFINE_POINTS],
-            cur: [Vector3::zeros(); MAX_REFINE_POINTS],
-            len: 0,
-        };
-        let strided = desired.iter().zip(current).step_by(stride);
-        for (k, (d, c)) in strided.take(MAX_REFINE_POINTS).enumerate() {
-            points.des[k] = homogeneous(d);
-            points.cur[k] = homogeneous(c);
-            points.len = k + 1;
-        }
-        points
-    }
-
-    /// The refinement's points (m*, m), homogeneous.
-    fn iter(&self) -> impl Iterator<Item = (&Vector3<f64>, &Vector3<f64>)> {
-        self.des[..self.len].iter().zip(&self.cur[..self.len])
-    }
-
-    /// The same points as given (for the triangulation of [`untwist`]).
-    fn iter_raw(&self) -> impl Iterator<Item = (&'a Vector2<f64>, &'a Vector2<f64>)> {
-        self.desired.iter().zip(self.current).step_by(self.stride)
-    }
-
-    /// How many points the refinement uses.
-    fn len(&self) -> usize {
-        self.len
-    }
-
-    /// The cost below which there is nothing to refine ([`RESIDUAL_FLOOR`] per point).
-    fn floor(&self) -> f64 {
-        RESIDUAL_FLOOR * RESIDUAL_FLOOR * self.len() as f64
-    }
 }
 
 /// A point of the Levenberg-Marquardt iteration: the motion, its Sampson cost and, once a
@@ -347,14 +289,6 @@ impl State {
     }
 }
 
-/// Sum of the Sampson errors and the Gauss-Newton normal equations (J^T J, J^T r).
-#[derive(Clone, Copy)]
-struct Normal {
-    cost: f64,
-    jtj: Matrix5,
-    jtr: Vector5,
-}
-
 /// Step 2: Levenberg-Marquardt on the Sampson cost (|t| = 1), resumable (the tournament of
 /// `refine`). After each step t is re-solved for the new R ([`best_translation`]); a trial
 /// point is judged by its cost alone, and its Jacobian formed only when it is taken.
@@ -375,7 +309,7 @@ impl Search {
     }
 
     fn run(mut self, points: &Points, iterations: usize) -> Self {
-        let floor = points.floor();
+        let floor = cost_floor(points);
         for _ in 0..iterations {
             if self.done || !(self.state.cost > floor) {
                 self.done = true;
@@ -405,204 +339,5 @@ impl Search {
             }
         }
         self
-    }
-}
-
-/// For a fixed R, the t (unit) minimising the Sampson cost with its denominators frozen at
-/// (R, t0): sum w_i (t . c_i)^2, c_i = R m*_i x m_i (m^T [t]x R m* = t . (R m* x m)), w_i = 1/g_i,
-/// i.e. the eigenvector of the smallest eigenvalue of M = sum w_i c_i c_i^T, by two steps of
-/// inverse iteration from t0 with the adjugate of M (stable when M is singular, as on
-/// noise-free data). Why: the translation direction is the fast variable of the valley of the
-/// Sampson cost (the rotation / translation ambiguity of small fields of view); putting t at
-/// its optimum for each R is variable projection (Golub-Pereyra), and lets Levenberg-Marquardt
-/// follow the valley in a few steps instead of dozens.
-fn best_translation(points: &Points, r: &Matrix3<f64>, t0: &Vector3<f64>) -> Vector3<f64> {
-    let e = skew(t0) * r;
-    let mut m = Matrix3::zeros();
-    for (d, c) in points.iter() {
-        let p = Epipolar::new(&e, d, c);
-        if !(p.g > 0.0) {
-            continue;
-        }
-        let ci = (r * p.m_des).cross(&p.m_cur);
-        m += ci * ci.transpose() / p.g;
-    }
-    let adj = adjugate(&m);
-    let x = adj * (adj * t0);
-    let norm = x.norm();
-    if !(norm > 0.0 && norm.is_finite()) {
-        return *t0;
-    }
-    let x = x / norm;
-    if x.dot(t0) < 0.0 {
-        -x
-    } else {
-        x
-    }
-}
-
-/// adj(A) = det(A) A^-1 of a symmetric 3x3 matrix, by cofactors.
-fn adjugate(a: &Matrix3<f64>) -> Matrix3<f64> {
-    let c = |i: usize, j: usize| {
-        let (i1, i2) = ((i + 1) % 3, (i + 2) % 3);
-        let (j1, j2) = ((j + 1) % 3, (j + 2) % 3);
-        a[(i1, j1)] * a[(i2, j2)] - a[(i1, j2)] * a[(i2, j1)]
-    };
-    Matrix3::from_fn(|i, j| c(j, i))
-}
-
-/// The Sampson error of a fundamental (or essential) matrix F summed over the points
-/// (Hartley-Zisserman eq. 11.9), rounded as [`sampson_normal_equations`] rounds it: a trial
-/// point's cost is compared with costs that pass gave.
-fn sampson_cost(points: &Points, f: &Matrix3<f64>) -> f64 {
-    let mut cost = 0.0;
-    for (d, c) in points.iter() {
-        let Epipolar { s, g, .. } = Epipolar::new(f, d, c);
-        if g > 0.0 {
-            let res = s * (1.0 / g.sqrt());
-            cost += res * res;
-        }
-    }
-    cost
-}
-
-/// The terms of the Sampson error of one correspondence under F: a = F m*, b = F^T m, the
-/// algebraic residual s = m^T F m* and the denominator g (Hartley-Zisserman eq. 11.9).
-struct Epipolar {
-    m_des: Vector3<f64>,
-    m_cur: Vector3<f64>,
-    a: Vector3<f64>,
-    b: Vector3<f64>,
-    s: f64,
-    g: f64,
-}
-
-impl Epipolar {
-    fn new(f: &Matrix3<f64>, m_des: &Vector3<f64>, m_cur: &Vector3<f64>) -> Self {
-        let (m_des, m_cur) = (*m_des, *m_cur);
-        let a = f * m_des;
-        let b = f.tr_mul(&m_cur);
-        Self {
-            m_des,
-            m_cur,
-            a,
-            b,
-            s: m_cur.dot(&a),
-            g: a.x * a.x + a.y * a.y + b.x * b.x + b.y * b.y,
-        }
-    }
-}
-
-/// The Sampson error of E = [t]x R summed over all points (Hartley-Zisserman eq. 11.9:
-/// (m^T E m*)^2 / ((E m*)_1^2 + (E m*)_2^2 + (E^T m)_1^2 + (E^T m)_2^2)), with the Jacobian
-/// of each residual r = m^T E m* / sqrt(g) in the 5 parameters: dE = [t]x [w]x R for
-/// R <- exp([w]x) R and dE = [b]x R for t <- t + b (b in the tangent plane of the sphere).
-fn sampson_normal_equations(
-    points: &Points,
-    r: &Matrix3<f64>,
-    t: &Vector3<f64>,
-    basis: &[Vector3<f64>; 2],
-) -> Normal {
-    let e = skew(t) * r;
-    let mut out = Normal {
-        cost: 0.0,
-        jtj: Matrix5::zeros(),
-        jtr: Vector5::zeros(),
-    };
-    for (d, c) in points.iter() {
-        let Epipolar {
-            m_des,
-            m_cur,
-            a,
-            b,
-            s,
-            g,
-        } = Epipolar::new(&e, d, c);
-        if !(g > 0.0) {
-            // Both epipolar lines undefined (the point is at an epipole): no constraint.
-            continue;
-        }
-        let inv = 1.0 / g.sqrt();
-        let res = s * inv;
-        out.cost += res * res;
-        // d res / dE = G = (p m*^T - m q^T) / sqrt(g), p = m - (s/g) P a, q = (s/g) P b,
-        // P = diag(1, 1, 0); d res = G : dE. With u = R m* and w = R q, by the triple
-        // product: for dE = [t]x [e_j]x R (R <- exp([w]x) R), G : dE = e_j . (u x (p x t)
-        // - w x (m x t)) / sqrt(g); for dE = [b]x R (t <- t + b), G : dE = b . (u x p - w x m)
-        // / sqrt(g). (Half the flops of forming G and five 3x3 products.)
-        let k = s / g;
-        let p = Vector3::new(m_cur.x - k * a.x, m_cur.y - k * a.y, m_cur.z);
-        let q = Vector3::new(k * b.x, k * b.y, 0.0);
-        let (u, w) = (r * m_des, r * q);
-        let rot = (u.cross(&p.cross(t)) - w.cross(&m_cur.cross(t))) * inv;
-        let trans = (u.cross(&p) - w.cross(&m_cur)) * inv;
-        let jac = Vector5::new(
-            rot.x,
-            rot.y,
-            rot.z,
-            basis[0].dot(&trans),
-            basis[1].dot(&trans),
-        );
-        // J^T J is symmetric: the upper triangle, mirrored once after the loop.
-        for i in 0..5 {
-            for j in i..5 {
-                out.jtj[(i, j)] += jac[i] * jac[j];
-            }
-        }
-        out.jtr += jac * res;
-    }
-    for i in 0..5 {
-        for j in 0..i {
-            out.jtj[(i, j)] = out.jtj[(j, i)];
-        }
-    }
-    out
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// The analytic Jacobian of each Sampson residual matches central differences.
-    #[test]
-    fn sampson_jacobian_matches_finite_differences() {
-        let r = exp(&Vector3::new(0.1, -0.2, 0.3));
-        let t = Vector3::new(0.3, 0.5, 1.0).normalize();
-        let des = [
-            Vector2::new(0.1, 0.2),
-            Vector2::new(-0.15, 0.05),
-            Vector2::new(0.3, -0.1),
-        ];
-        let cur = [
-            Vector2::new(0.12, 0.25),
-            Vector2::new(-0.1, 0.02),
-            Vector2::new(0.33, -0.13),
-        ];
-        let basis = tangent_basis(&t);
-        for k in 0..3 {
-            let points = Points::new(&des[k..k + 1], &cur[k..k + 1]);
-            let at = sampson_normal_equations(&points, &r, &t, &basis);
-            // One point: jtr = J r and cost = r^2 with r > 0 on these data.
-            let res = at.cost.sqrt();
-            let analytic = at.jtr / res;
-            let residual = |d: &Vector5| {
-                let r2 = exp(&Vector3::new(d[0], d[1], d[2])) * r;
-                let t2 = t + basis[0] * d[3] + basis[1] * d[4];
-                sampson_normal_equations(&points, &r2, &t2, &basis)
-                    .cost
-                    .sqrt()
-            };
-            let h = 1e-6;
-            for j in 0..5 {
-                let mut d = Vector5::zeros();
-                d[j] = h;
-                let fd = (residual(&d) - residual(&-d)) / (2.0 * h);
-                assert!(
-                    (fd - analytic[j]).abs() < 1e-7,
-                    "point {k}, parameter {j}: {fd} vs {}",
-                    analytic[j]
-                );
-            }
-        }
     }
 }
