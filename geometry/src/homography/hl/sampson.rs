@@ -101,7 +101,8 @@ impl<'a> Points<'a> {
 
 /// The entries of a 3x3 matrix by rows, read once before a pass.
 fn entries(m: &Matrix3<f64>) -> [[f64; 3]; 3] {
-    [0, 1, 2].map(|i| [m[(i, 0)], m[(i, 1)], m[(i, 2)]])
+    let row = |i: usize| [m[(i, 0)], m[(i, 1)], m[(i, 2)]];
+    [row(0), row(1), row(2)]
 }
 
 /// The terms of the Sampson error of the correspondence m* = (dx, dy, 1), m = (cx, cy, 1)
@@ -109,8 +110,18 @@ fn entries(m: &Matrix3<f64>) -> [[f64; 3]; 3] {
 /// denominator g = a0^2 + a1^2 + b0^2 + b1^2 (Hartley-Zisserman eq. 11.9).
 #[inline(always)]
 fn terms(f: &[[f64; 3]; 3], dx: f64, dy: f64, cx: f64, cy: f64) -> ([f64; 3], [f64; 2], f64, f64) {
-    let a = [0, 1, 2].map(|i| f[i][0] * dx + f[i][1] * dy + f[i][2]);
-    let b = [0, 1].map(|j| f[0][j] * cx + f[1][j] * cy + f[2][j]);
+    // Written out: with `[0, 1, 2].map(..)` here and in `best_translation` the lane loops
+    // were not fully unrolled (123.3k instead of 113.2k instructions per refined HL +
+    // decomposition at N = 12 under 1 px noise, `hl_count`).
+    let a = [
+        f[0][0] * dx + f[0][1] * dy + f[0][2],
+        f[1][0] * dx + f[1][1] * dy + f[1][2],
+        f[2][0] * dx + f[2][1] * dy + f[2][2],
+    ];
+    let b = [
+        f[0][0] * cx + f[1][0] * cy + f[2][0],
+        f[0][1] * cx + f[1][1] * cy + f[2][1],
+    ];
     let s = cx * a[0] + cy * a[1] + a[2];
     let g = a[0] * a[0] + a[1] * a[1] + b[0] * b[0] + b[1] * b[1];
     (a, b, s, g)
@@ -172,7 +183,11 @@ pub(super) fn best_translation(
             let (dx, dy, cx, cy) = (b.dx[l], b.dy[l], b.cx[l], b.cy[l]);
             let (_, _, _, g) = terms(&e, dx, dy, cx, cy);
             let w = if g > 0.0 { 1.0 / g } else { 0.0 } * b.weight[l];
-            let u = [0, 1, 2].map(|i| rot[i][0] * dx + rot[i][1] * dy + rot[i][2]);
+            let u = [
+                rot[0][0] * dx + rot[0][1] * dy + rot[0][2],
+                rot[1][0] * dx + rot[1][1] * dy + rot[1][2],
+                rot[2][0] * dx + rot[2][1] * dy + rot[2][2],
+            ];
             // c = u x (cx, cy, 1)
             let c = [u[1] - u[2] * cy, u[2] * cx - u[0], u[0] * cy - u[1] * cx];
             let wc = [w * c[0], w * c[1], w * c[2]];
