@@ -29,6 +29,13 @@ fn quick_comparison_writes_csv_and_plots() {
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(stdout.contains("Claims"), "{stdout}");
+    // The bounded triple set against all triples, one line per case (the --quick sizes 8, 12,
+    // 20, 28 are all <= 28).
+    assert_eq!(
+        stdout.matches("HL <= HL-all (N <= 28) ").count(),
+        5,
+        "{stdout}"
+    );
     let csv = std::fs::read_to_string(dir.join("compare_estimators.csv")).expect("csv");
     let mut lines = csv.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();

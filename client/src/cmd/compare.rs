@@ -317,6 +317,9 @@ fn table(results: &[CaseResult], samples: usize, noise: f64) -> String {
 /// Malis's claims (Sec. 5): HL (the refined default) at least as accurate as EL and VP for the
 /// planar target, the pure rotations and the pure translation; and the linear HL on the
 /// bounded triples against all triples (the same algorithm on fewer rows).
+/// Up to this N HL on the bounded triple set must be at least as accurate as on all triples.
+const ALL_TRIPLES_BOUND_N: usize = 28;
+
 fn claims(results: &[CaseResult]) -> String {
     let idx = |e: Estimator| ESTIMATORS.iter().position(|&x| x == e).unwrap_or(0);
     let (hl, linear, all, elx, vpx, dltx) = (
@@ -330,7 +333,15 @@ fn claims(results: &[CaseResult]) -> String {
     let mut s = String::from("\nClaims (median errors, per N):\n");
     for r in results {
         let (mut rot_ok, mut trans_ok, mut trans_n, mut ratio_sum) = (0, 0, 0, 0.0);
-        for row in &r.cells {
+        // The bound on the bounded triple set: HL no worse than HL on all triples, N <= 28.
+        let (mut vs_all_ok, mut vs_all_n) = (0, 0);
+        for (row, &size) in r.cells.iter().zip(&r.sizes) {
+            if size <= ALL_TRIPLES_BOUND_N {
+                vs_all_n += 1;
+                if row[hl].rotation.median <= row[all].rotation.median {
+                    vs_all_ok += 1;
+                }
+            }
             let best = row[elx].rotation.median.min(row[vpx].rotation.median);
             if row[hl].rotation.median <= best || best.is_nan() {
                 rot_ok += 1;
@@ -355,7 +366,7 @@ fn claims(results: &[CaseResult]) -> String {
         }
         let _ = writeln!(
             s,
-            "; mean HL-linear / HL-all rotation median {:.3}",
+            "; HL <= HL-all (N <= {ALL_TRIPLES_BOUND_N}) {vs_all_ok}/{vs_all_n}; mean HL-linear / HL-all rotation median {:.3}",
             ratio_sum / n as f64
         );
     }
