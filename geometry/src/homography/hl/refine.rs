@@ -39,9 +39,11 @@ use super::sampson::{
 };
 use super::tangent_basis;
 
-/// Levenberg-Marquardt iterations at most per start (each two passes over the points). With
-/// the variable projection 5 give the medians of 10 on `viservo compare-estimators` (pure
-/// translation N = 28: 1.39 vs 1.37 deg); without it 10 were not enough (3.9 deg).
+/// Levenberg-Marquardt iterations at most per start (each two passes over the points, the
+/// variable projection and the trial's cost, and a third, the normal equations, when a step
+/// is taken from the new point). With the variable projection 5 give the medians of 10 on
+/// `viservo compare-estimators` (pure translation N = 28: 1.39 vs 1.37 deg); without it 10
+/// were not enough (3.9 deg).
 const MAX_ITERATIONS: usize = 5;
 
 /// Iterations of every start before the lowest goes on alone.
@@ -249,8 +251,8 @@ fn sampson_of_slices(
 /// step is to be taken from it, the normal equations in the tangent basis of t. They are
 /// formed lazily ([`State::normal_equations`]): the Jacobian pass costs about twice a pass of
 /// the cost alone, and the last point of every search, a tournament loser's included, takes
-/// no step (11.9 of these passes per estimate at N = 12 under 1 px noise, 4.6 of them never
-/// used).
+/// no step (9.0 of these passes per estimate at N = 12 under 1 px noise, 11.9 when every
+/// point taken formed them, `hl_count`).
 #[derive(Clone, Copy)]
 struct State {
     r: Matrix3<f64>,
