@@ -314,12 +314,13 @@ fn table(results: &[CaseResult], samples: usize, noise: f64) -> String {
     s
 }
 
-/// Malis's claims (Sec. 5): HL (the refined default) at least as accurate as EL and VP for the
-/// planar target, the pure rotations and the pure translation; and the linear HL on the
-/// bounded triples against all triples (the same algorithm on fewer rows).
 /// Up to this N HL on the bounded triple set must be at least as accurate as on all triples.
 const ALL_TRIPLES_BOUND_N: usize = 28;
 
+/// Malis's claims (Sec. 5): HL (the refined default) at least as accurate as EL and VP for the
+/// planar target, the pure rotations and the pure translation; HL against HL on all triples
+/// up to [`ALL_TRIPLES_BOUND_N`] (the bound on the bounded triple set); and the
+/// linear HL on the bounded triples against all triples (the same algorithm on fewer rows).
 fn claims(results: &[CaseResult]) -> String {
     let idx = |e: Estimator| ESTIMATORS.iter().position(|&x| x == e).unwrap_or(0);
     let (hl, linear, all, elx, vpx, dltx) = (
@@ -333,7 +334,6 @@ fn claims(results: &[CaseResult]) -> String {
     let mut s = String::from("\nClaims (median errors, per N):\n");
     for r in results {
         let (mut rot_ok, mut trans_ok, mut trans_n, mut ratio_sum) = (0, 0, 0, 0.0);
-        // The bound on the bounded triple set: HL no worse than HL on all triples, N <= 28.
         let (mut vs_all_ok, mut vs_all_n) = (0, 0);
         for (row, &size) in r.cells.iter().zip(&r.sizes) {
             if size <= ALL_TRIPLES_BOUND_N {
