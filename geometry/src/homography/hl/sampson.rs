@@ -373,11 +373,10 @@ mod tests {
             (d, c)
         };
         let (des, cur): (Vec<_>, Vec<_>) = (0..13).map(point).unzip();
-        let h = |p: &Vector2<f64>| Vector3::new(p.x, p.y, 1.0);
         for n in 1..=13 {
             let points = Points::new(&des[..n], &cur[..n]);
             let expected: f64 = (0..n)
-                .map(|i| sampson_error(&e, &h(&des[i]), &h(&cur[i])))
+                .map(|i| sampson_error(&e, &des[i].push(1.0), &cur[i].push(1.0)))
                 .sum();
             let basis = tangent_basis(&t);
             for cost in [
