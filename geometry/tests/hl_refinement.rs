@@ -55,3 +55,56 @@ fn refined_hl_beats_the_linear_hl_at_eight_and_nine_points() {
         assert!(a < 0.8 * b, "N = {n}: refined {a} deg vs linear {b} deg");
     }
 }
+
+/// Malis Sec. 5.2.3's generic displacement (theta-u (64, -16, 138) deg, a 153 deg rotation,
+/// t = (-38, 38, 45) cm) of targets in a 20 cm cube 0.6 m away with their first four points
+/// coplanar, as `viservo compare-estimators` draws them, 1 px of noise, N = 8 and 9: for some
+/// targets no start taken from HL's linear answer reaches the true motion's basin in about
+/// half the samples, and the refinement has to search globally (`hl/refine.rs`, the rotation
+/// grid). Without the search HL failed (an error, or no candidate in front) on 33-56% of the
+/// samples of two of six targets in `viservo compare-estimators`. The decomposition's choice
+/// is checked too, with the true normal as the prior.
+#[test]
+fn refined_hl_finds_a_large_rotation_from_eight_and_nine_points() {
+    let rotation = so3::exp(&Vector3::new(64.0_f64, -16.0, 138.0).map(f64::to_radians));
+    let translation = Vector3::new(-0.38, 0.38, 0.45);
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let project = |p: &Vector3<f64>| nalgebra::Vector2::new(p.x / p.z, p.y / p.z);
+    for n in [8, 9] {
+        let (mut failed, mut errors) = (0, Vec::new());
+        for _target in 0..8 {
+            let corners = [[-0.08, -0.08], [0.09, -0.07], [0.0, 0.09], [0.07, 0.06]];
+            let mut points: Vec<Vector3<f64>> = corners
+                .iter()
+                .map(|c| {
+                    let jitter = [0; 2].map(|_| rng.gen_range(-0.01..0.01));
+                    Vector3::new(c[0] + jitter[0], c[1] + jitter[1], 0.6)
+                })
+                .collect();
+            while points.len() < n {
+                let c = [0; 3].map(|_| rng.gen_range(-0.1..0.1));
+                points.push(Vector3::new(c[0], c[1], 0.6 + c[2]));
+            }
+            let des: Vec<_> = points.iter().map(project).collect();
+            let cur: Vec<_> = points
+                .iter()
+                .map(|p| project(&(rotation * p + translation)))
+                .collect();
+            for _ in 0..40 {
+                let (des, cur) = (noisy(&mut rng, &des), noisy(&mut rng, &cur));
+                let error = hl::estimate_with_noise(&des, &cur, Some([0, 1, 2]), Some(SIGMA))
+                    .ok()
+                    .and_then(|est| decompose_estimate(&est, &des, &cur, Some(&Vector3::z())).ok())
+                    .and_then(|dec| dec.chosen_pose().copied())
+                    .map(|pose| so3::distance(&pose.rotation, &rotation).to_degrees());
+                match error {
+                    Some(e) if e < 45.0 => errors.push(e),
+                    _ => failed += 1,
+                }
+            }
+        }
+        let m = median(errors);
+        assert!(failed <= 3, "N = {n}: {failed} of 320 failed");
+        assert!(m < 10.0, "N = {n}: median rotation error {m} deg");
+    }
+}

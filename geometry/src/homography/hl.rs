@@ -109,6 +109,7 @@ mod cubic;
 pub(crate) mod frame;
 mod reference;
 mod refine;
+mod rotation_grid;
 mod sampson;
 mod triples;
 mod zero_parallax;
@@ -512,7 +513,7 @@ fn estimate_framed<const CAP: usize>(
             };
             // Step 5, only where eq. 30 resolved the parallax (no polish for a small gap).
             let refined = if refine_motion && separated {
-                refine::refine(&homography, &epipole, desired, current, refs)
+                refine::refine(&homography, &epipole, desired, current, refs, noise)
             } else {
                 None
             };

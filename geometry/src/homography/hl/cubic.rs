@@ -182,12 +182,21 @@ pub(crate) fn diagonal_from_monomials(
 /// evaluated from the lines themselves, so that near zero parallax (lines of size eps) it
 /// keeps its relative accuracy instead of cancelling O(1) monomial terms down to O(eps^2).
 /// d f / d h_a = sum over the three lines of p_a ((l_k x l_l) x m)_a.
+///
+/// (The lines are written out, not `[0, 1, 2].map(..)`: whether the map is inlined depends on
+/// the size of the caller, and when it was not, this function cost 2x, ~3k instructions of
+/// HL at N = 8, `hl_count`.)
+#[inline]
 pub(crate) fn concurrency_with_gradient(
     m: [&Vector3<f64>; 3],
     p: [&Vector3<f64>; 3],
     h: &Vector3<f64>,
 ) -> (f64, Vector3<f64>) {
-    let l = [0, 1, 2].map(|i| m[i].cross(&p[i].component_mul(h)));
+    let l = [
+        m[0].cross(&p[0].component_mul(h)),
+        m[1].cross(&p[1].component_mul(h)),
+        m[2].cross(&p[2].component_mul(h)),
+    ];
     let c = [l[1].cross(&l[2]), l[2].cross(&l[0]), l[0].cross(&l[1])];
     let value = l[0].dot(&c[0]);
     let mut grad = Vector3::zeros();

@@ -21,6 +21,9 @@
 //!    cost, and none below [`RESIDUAL_FLOOR`], so noise-free data stay exact. Every start runs
 //!    [`TOURNAMENT_ITERATIONS`], then the lowest goes on alone; [`untwist`] puts the winner's
 //!    points in front of the cameras.
+//! 2b. When the winner fails the F-test below, leaves a reference point behind a camera, or
+//!    (image noise known) has a cost the noise does not explain, the same search from the
+//!    best rotations of a 60-rotation grid of SO(3) ([`grid_starts`]); the lower cost wins.
 //! 3. The three reference points triangulated with the refined (R, t), their plane n*, d*, and
 //!    H_e = R + t n*^T / d* (Malis eq. 36, `el::reference_plane_homography`); the epipole is
 //!    the refined t. With a reference point behind a camera there is no plane, only the
@@ -34,10 +37,12 @@ use crate::homography::el::{reference_plane_homography, triangulate};
 use crate::linalg::svd3;
 use crate::so3::{exp, skew};
 
+use super::rotation_grid::icosahedral_rotations;
 use super::sampson::{
     best_translation, refine_stride, sampson_cost, sampson_normal_equations, Normal, Points,
 };
 use super::tangent_basis;
+use super::zero_parallax::noise_explains_sampson;
 
 /// Levenberg-Marquardt iterations at most per start (each two passes over the points, the
 /// variable projection and the trial's cost, and a third, the normal equations, when a step
@@ -45,6 +50,9 @@ use super::tangent_basis;
 /// `viservo compare-estimators` (pure translation N = 28: 1.39 vs 1.37 deg); without it 10
 /// were not enough (3.9 deg).
 const MAX_ITERATIONS: usize = 5;
+
+/// Rotations of the grid kept as starts of the global search.
+const GRID_STARTS: usize = 4;
 
 /// Iterations of every start before the lowest goes on alone.
 const TOURNAMENT_ITERATIONS: usize = 2;
@@ -79,6 +87,7 @@ pub(super) fn refine(
     desired: &[Vector2<f64>],
     current: &[Vector2<f64>],
     refs: [usize; 3],
+    noise: Option<f64>,
 ) -> Option<Refined> {
     // The linear answer's own epipolar geometry F = [e]x H (Malis eq. 16-17): on noise-free
     // images it fits to rounding and there is nothing to refine (this also skips the
@@ -94,15 +103,21 @@ pub(super) fn refine(
     let points = Points::new(desired, current);
     let ref_des = refs.map(|i| desired[i]);
     let ref_cur = refs.map(|i| current[i]);
-    let dec = decompose(h, &ref_des, &ref_cur, None).ok()?;
+    // A linear H with no candidate in front (it can be noise alone at N = 8-9 under a large
+    // rotation) leaves the starts from F below.
+    let dec = decompose(h, &ref_des, &ref_cur, None).ok();
     // Every candidate with the reference points in front is a start: the one along HL's
     // epipole is not reliably the right one (under pure translation the epipole is far outside
     // the image and poorly determined), and from the wrong one Levenberg-Marquardt stops in a
     // local minimum ~15 deg away (measured in 40% of the samples at N = 28).
     let mut starts = [None; 6];
     let mut count = 0;
-    for i in (0..dec.count).filter(|&i| dec.in_front[i]) {
-        let pose = &dec.candidates[i];
+    let visible = dec.iter().flat_map(|d| {
+        (0..d.count)
+            .filter(|&i| d.in_front[i])
+            .map(|i| d.candidates[i])
+    });
+    for pose in visible {
         let norm = pose.t_over_d.norm();
         if norm > 0.0 {
             starts[count] = Some(State::new(&points, pose.rotation, pose.t_over_d / norm));
@@ -117,23 +132,34 @@ pub(super) fn refine(
         starts[count] = Some(state);
         count += 1;
     }
+    if count == 0 {
+        return None;
+    }
     let starts = &mut starts[..count];
-    starts.sort_unstable_by(|a, b| cost_of(a).total_cmp(&cost_of(b)));
-    if !(cost_of(&starts[0]) > cost_floor(&points)) {
+    if !starts.iter().all(|s| cost_of(s) > cost_floor(&points)) {
         return None; // noise-free to rounding (unreachable after the check on F above)
     }
-    // A tournament: a few iterations from every start, then the lowest goes on alone (running
-    // every start to the end cost ~2x, for the same answer in `viservo compare-estimators`).
-    let mut best: Option<Search> = None;
-    for start in starts.iter().flatten() {
-        let search = Search::new(*start).run(&points, TOURNAMENT_ITERATIONS);
-        if best.is_none_or(|b| search.state.cost < b.state.cost) {
-            best = Some(search);
+    let n = points.len() as f64;
+    let bound = super::zero_parallax::f_quantile_95(n - 5.0, n - 7.0);
+    let passes = |cost: f64| cost / (n - 5.0) <= bound * linear_cost / (n - 7.0);
+    let mut best = tournament(&points, starts)?;
+    let mut answer = finish(&points, &best, desired, current, refs);
+    // No start reached a motion that passes (below) with the reference points in front and,
+    // when the image noise is known, a cost it explains: the global search of the rotation
+    // grid ([`grid_starts`]). At N = 8-9 under the generic displacement of `viservo
+    // compare-estimators` (a 153 deg rotation) every start from HL's linear answer ended in
+    // a local minimum ~300x the true motion's cost for some targets, and HL failed on 33-56%
+    // of their samples (seeds 1 and 3); with the grid on 0-1%.
+    let explained =
+        |cost: f64| noise.is_none_or(|sigma| noise_explains_sampson(cost, points.len(), sigma));
+    if !(passes(best.cost) && answer.plane.is_some() && explained(best.cost)) {
+        if let Some(global) =
+            tournament(&points, &mut grid_starts(&points)).filter(|g| g.cost < best.cost)
+        {
+            best = global;
+            answer = finish(&points, &best, desired, current, refs);
         }
     }
-    let best = best?
-        .run(&points, MAX_ITERATIONS - TOURNAMENT_ITERATIONS)
-        .state;
     // The refined motion must explain the images about as well as the linear HL's own
     // epipolar geometry F = [e]x H (Malis eq. 16-17), which is projective: exact on noise-free
     // images read with wrong intrinsics, where no Euclidean E = [t]x R fits and the
@@ -148,12 +174,65 @@ pub(super) fn refine(
     // noisy 9-point 2.5D loop of `control/tests/sim_scenarios.rs` stop near the goal and
     // spoiled the self-calibration of `planner_tracking.rs`; with the untwisted plane and
     // `HomographyOptions::calibrated` both pass.)
-    let n = points.len() as f64;
-    let bound = super::zero_parallax::f_quantile_95(n - 5.0, n - 7.0);
-    if !(best.cost / (n - 5.0) <= bound * linear_cost / (n - 7.0)) {
-        return None;
+    passes(best.cost).then_some(answer)
+}
+
+/// The [`GRID_STARTS`] rotations of the icosahedral grid of lowest Sampson cost, t re-solved
+/// for each (variable projection from the optical axis, twice: the frozen denominators of
+/// [`best_translation`] start from an arbitrary t; a third pass changed no figure of
+/// `viservo compare-estimators --seed 1..6`, a single one made one worse). A global search
+/// of R, the slow variable: with t at its optimum for each R the cost over SO(3) has a few
+/// wide basins, and every rotation is within 45 deg of the grid ([`super::rotation_grid`]).
+/// Its cost, 60 rotations x 3 passes over the points, is ~230k instructions at N = 12 (two
+/// to three estimates' worth), paid only where the first search failed.
+fn grid_starts(points: &Points) -> [Option<State>; GRID_STARTS] {
+    let mut best: [Option<State>; GRID_STARTS] = [None; GRID_STARTS];
+    let axis = Vector3::new(0.0, 0.0, 1.0);
+    for r in icosahedral_rotations() {
+        let t = best_translation(points, &r, &best_translation(points, &r, &axis));
+        let cost = sampson_cost(points, &(skew(&t) * r));
+        // Replace the highest kept (an empty slot is infinitely high).
+        let mut worst = 0;
+        for k in 1..GRID_STARTS {
+            if cost_of(&best[k]) > cost_of(&best[worst]) {
+                worst = k;
+            }
+        }
+        if cost < cost_of(&best[worst]) {
+            best[worst] = Some(State::trial(r, t, cost));
+        }
     }
-    let (r, t) = untwist(&points, &best);
+    best.map(|s| s.map(|s| State::new(points, s.r, s.t)))
+}
+
+/// A tournament: a few iterations from every start, then the lowest goes on alone (running
+/// every start to the end cost ~2x, for the same answer in `viservo compare-estimators`).
+fn tournament(points: &Points, starts: &mut [Option<State>]) -> Option<State> {
+    starts.sort_unstable_by(|a, b| cost_of(a).total_cmp(&cost_of(b)));
+    let mut best: Option<Search> = None;
+    for start in starts.iter().flatten() {
+        let search = Search::new(*start).run(points, TOURNAMENT_ITERATIONS);
+        if best.is_none_or(|b| search.state.cost < b.state.cost) {
+            best = Some(search);
+        }
+    }
+    Some(
+        best?
+            .run(points, MAX_ITERATIONS - TOURNAMENT_ITERATIONS)
+            .state,
+    )
+}
+
+/// Step 3: the winner untwisted, its cost over all points, and the plane of the reference
+/// points when they are in front of both cameras.
+fn finish(
+    points: &Points,
+    best: &State,
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+    refs: [usize; 3],
+) -> Refined {
+    let (r, t) = untwist(points, best);
     let cost = if points.stride == 1 {
         best.cost
     } else {
@@ -169,7 +248,7 @@ pub(super) fn refine(
         .then(|| reference_plane_homography(&r, &t, desired, current, refs).ok())
         .flatten()
         .map(|h| (h, t));
-    Some(Refined { cost, plane })
+    Refined { cost, plane }
 }
 
 /// Two starts from F taken as an essential matrix (Hartley-Zisserman Result 9.19:

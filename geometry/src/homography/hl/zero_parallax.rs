@@ -132,6 +132,16 @@ pub(crate) fn one_homography_fits(
         <= KNOWN_NOISE_MARGIN * chi_square_quantile_95(dof) * sigma * sigma
 }
 
+/// The Sampson cost of a refined motion over `n` points is what image noise of standard
+/// deviation `sigma` (normalised units) explains: below [`KNOWN_NOISE_MARGIN`] times the 95%
+/// point of its distribution at the optimum, sigma^2 chi^2(n - 5) (each Sampson term is the
+/// squared first-order distance of a correspondence to the epipolar variety, one residual per
+/// point; (R, t/|t|) takes 5).
+pub(crate) fn noise_explains_sampson(cost: f64, n: usize, sigma: f64) -> bool {
+    let dof = n.saturating_sub(5).max(1) as f64;
+    cost <= KNOWN_NOISE_MARGIN * chi_square_quantile_95(dof) * sigma * sigma
+}
+
 /// How far beyond its 95% point the chi-square statistic of [`one_homography_fits`] must be
 /// for a parallax: the false-alarm rate under zero parallax is then ~1e-4 at N = 8 and below
 /// 1e-6 from N = 12, and a noise understated by up to 1.4x is tolerated. A parallax fitted to
