@@ -51,6 +51,11 @@ const SAME_SOLUTION_TOL: f64 = 1e-6;
 /// the noise alone; with parallax the twin's is the parallax itself).
 pub const EPIPOLAR_DECIDES: f64 = 0.25;
 
+/// A candidate with only the reference points in front is chosen when its Sampson cost is
+/// below this fraction of every other's (`overruled_by_epipolar_fit`; 0.1 gave the same
+/// figures on `viservo compare-estimators --seed 1..6`).
+pub const EPIPOLAR_OVERRULES: f64 = 0.05;
+
 /// A normal prior decides by itself when the nearest candidate's normal is within this
 /// fraction of the angle to the next one's.
 pub const PRIOR_DECIDES: f64 = 0.5;
@@ -314,7 +319,9 @@ pub fn decompose(
 /// four points off the plane, let the twin fit best); so a prior that clearly prefers one
 /// candidate ([`PRIOR_DECIDES`]) is kept, and only an indecisive or absent prior is overruled.
 /// The points serve both tests: the in-front test of [`decompose`] and the epipolar fit,
-/// which needs points off the plane.
+/// which needs points off the plane. Before both, a candidate that fits the epipolar geometry
+/// far better than every other ([`EPIPOLAR_OVERRULES`]) but fails the in-front test on a
+/// point off the plane is chosen (`overruled_by_epipolar_fit`).
 ///
 /// Errors: those of [`decompose`].
 pub fn decompose_estimate(
@@ -323,14 +330,93 @@ pub fn decompose_estimate(
     current: &[Vector2<f64>],
     normal_prior: Option<&Vector3<f64>>,
 ) -> Result<Decomposition> {
-    let mut dec = decompose(&estimate.h, desired, current, normal_prior)?;
+    let all = decompose(&estimate.h, desired, current, normal_prior);
+    if let Some(dec) = overruled_by_epipolar_fit(estimate, &all, desired, current, normal_prior) {
+        return Ok(dec);
+    }
+    let mut dec = all?;
     let prior_decides = normal_prior.is_some_and(|p| prior_is_decisive(&dec, p));
     if estimate.epipole.is_some() && !dec.pure_rotation && !prior_decides {
-        if let Some(i) = choose_by_epipolar_fit(&dec, desired, current) {
+        let visible = dec.in_front;
+        if let Some(i) = choose_by_epipolar_fit(
+            &dec,
+            &visible,
+            |_, k| visible[k],
+            desired,
+            current,
+            EPIPOLAR_DECIDES,
+        ) {
             dec.chosen = Some(i);
         }
     }
     Ok(dec)
+}
+
+/// With parallax, the decomposition with only the reference points in front (the rays of the
+/// points off the plane need not meet it, and with a noisy normal some of the true
+/// candidate's do not) when one of its candidates explains the epipolar geometry of all points
+/// [`EPIPOLAR_OVERRULES`] times better than every other, and the usual test of all points
+/// rejected it; its `in_front` then refers to the reference points. None otherwise (and for
+/// an error other than no candidate in front: the caller returns it).
+///
+/// Why: under pure translation at N = 8-10 (`viservo compare-estimators`, seeds 1-6) HL's
+/// refined motion had a quarter to a tenth of the true motion's cost, its twin 3-30 times
+/// the true cost, and the twin was chosen because a point or two of the refined motion's
+/// rays missed the plane: 10 HL figures better by more than 10% (seed 1, N = 8: the rotation's
+/// median 13.0 -> 10.6 deg), none worse by more than 2%. The prior is not overruled: at
+/// N = 8 on the generic displacement the twin of the true motion can fit best.
+fn overruled_by_epipolar_fit(
+    estimate: &HomographyEstimate,
+    all: &Result<Decomposition>,
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+    normal_prior: Option<&Vector3<f64>>,
+) -> Option<Decomposition> {
+    if !matches!(all, Ok(_) | Err(GeometryError::NoValidDecomposition)) {
+        return None;
+    }
+    let refs = estimate
+        .reference_points
+        .filter(|_| estimate.epipole.is_some())?;
+    if refs.iter().any(|&i| i >= desired.len()) {
+        return None;
+    }
+    let (ref_des, ref_cur) = (refs.map(|i| desired[i]), refs.map(|i| current[i]));
+    // The candidates depend on H alone: only the in-front test is redone, on the reference
+    // points (the decomposition itself only when no candidate passed the test of all points).
+    let mut dec = match all {
+        Ok(a) => *a,
+        Err(_) => decompose(&estimate.h, &ref_des, &ref_cur, normal_prior).ok()?,
+    };
+    if dec.pure_rotation {
+        return None;
+    }
+    let visible_all = all.as_ref().map_or([false; 4], |a| a.in_front);
+    for k in 0..dec.count {
+        dec.in_front[k] = in_front(&dec.candidates[k], &ref_des, &ref_cur);
+    }
+    if (0..dec.count).all(|k| visible_all[k] || !dec.in_front[k]) {
+        return None; // no candidate that only the points off the plane rejected
+    }
+    // Against every candidate of another rotation, in front or not: the winner must stand out
+    // by its fit alone (it may be the only one with the reference points in front). The
+    // candidate (R, -t/d*, -n*) has the same E up to sign, hence the same cost.
+    let rotations = dec.candidates.map(|c| c.rotation);
+    let other_rotation = |a: usize, b: usize| (rotations[a] - rotations[b]).norm() > 1e-9;
+    let contenders = dec.in_front;
+    let i = choose_by_epipolar_fit(
+        &dec,
+        &contenders,
+        other_rotation,
+        desired,
+        current,
+        EPIPOLAR_OVERRULES,
+    )?;
+    if visible_all[i] {
+        return None; // in front of every point: the usual rules apply
+    }
+    dec.chosen = Some(i);
+    Some(dec)
 }
 
 /// The prior tells the visible candidates apart: the angle from it to the nearest candidate's
@@ -402,14 +488,17 @@ fn choose(out: &Decomposition, prior: Option<&Vector3<f64>>) -> Option<usize> {
     }
 }
 
-/// The visible candidate whose E = [t]x R has the smallest Sampson cost over all points
-/// (Hartley-Zisserman eq. 11.9), when that cost is below [`EPIPOLAR_DECIDES`] times every
-/// other visible candidate's; None otherwise (one candidate in front, or no parallax to tell
-/// them apart).
+/// The contender whose E = [t]x R has the smallest Sampson cost over all points
+/// (Hartley-Zisserman eq. 11.9), when that cost is below `ratio` times that of every other
+/// candidate `rival(best, k)` admits; None otherwise (no rival, or no parallax to tell them
+/// apart). The usual rule: the visible candidates against each other, [`EPIPOLAR_DECIDES`].
 fn choose_by_epipolar_fit(
     out: &Decomposition,
+    contenders: &[bool; 4],
+    rival: impl Fn(usize, usize) -> bool,
     desired: &[Vector2<f64>],
     current: &[Vector2<f64>],
+    ratio: f64,
 ) -> Option<usize> {
     let cost = |i: usize| {
         let c = &out.candidates[i];
@@ -420,18 +509,17 @@ fn choose_by_epipolar_fit(
             .map(|(d, m)| sampson_error(&e, &d.push(1.0), &m.push(1.0)))
             .sum::<f64>()
     };
-    let mut visible = (0..out.count).filter(|&i| out.in_front[i]);
-    let mut best = (visible.next()?, 0.0);
-    best.1 = cost(best.0);
-    let mut runner_up = f64::INFINITY;
-    for i in visible {
-        let ci = cost(i);
-        if ci < best.1 {
-            runner_up = best.1;
-            best = (i, ci);
-        } else {
-            runner_up = runner_up.min(ci);
-        }
+    // Each cost at most once: the contenders', then the rivals' not yet known.
+    let mut costs = [f64::NAN; 4];
+    for i in (0..out.count).filter(|&i| contenders[i]) {
+        costs[i] = cost(i);
     }
-    (runner_up.is_finite() && best.1 < EPIPOLAR_DECIDES * runner_up).then_some(best.0)
+    let best = (0..out.count)
+        .filter(|&i| contenders[i])
+        .min_by(|&a, &b| costs[a].total_cmp(&costs[b]))?;
+    let runner_up = (0..out.count)
+        .filter(|&i| i != best && rival(best, i))
+        .map(|i| if contenders[i] { costs[i] } else { cost(i) })
+        .fold(f64::INFINITY, f64::min);
+    (runner_up.is_finite() && costs[best] < ratio * runner_up).then_some(best)
 }

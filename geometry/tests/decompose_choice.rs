@@ -111,3 +111,66 @@ fn planar_targets_keep_the_prior_rule() {
         assert!(is_true(dec.chosen_pose().unwrap(), &s), "trial {trial}");
     }
 }
+
+/// A steep reference plane (x = 0.2 m, seen at a grazing angle) with points on the camera's
+/// side of it: their rays never meet the plane in front of the camera, so the in-front test
+/// of all points rejects the true candidate; its epipolar fit over all points is exact and
+/// the twin's is not, so `decompose_estimate` still chooses it (`EPIPOLAR_OVERRULES`), and
+/// reports the in-front test on the reference points. Noise-free, HL and VP, with and without
+/// a normal prior.
+#[test]
+fn epipolar_fit_overrules_points_whose_rays_miss_the_plane() {
+    let mut rng = ChaCha8Rng::seed_from_u64(17);
+    let (mut overruled, mut trials) = (0, 0);
+    for trial in 0..40 {
+        let n = [8, 12, 28][trial % 3];
+        let mut points = vec![
+            Vector3::new(0.2, -0.15, 0.9),
+            Vector3::new(0.2, 0.15, 1.0),
+            Vector3::new(0.2, 0.0, 1.3),
+        ];
+        while points.len() < n {
+            points.push(Vector3::new(
+                rng.gen_range(-0.2..0.15),
+                rng.gen_range(-0.2..0.2),
+                rng.gen_range(0.8..1.3),
+            ));
+        }
+        let r = random_rotation(&mut rng, 0.3);
+        let t = random_translation(&mut rng, 1.0) * rng.gen_range(0.05..0.2);
+        let cur: Vec<Vector3<f64>> = points.iter().map(|p| r * p + t).collect();
+        if cur.iter().any(|p| p.z < 0.2) {
+            continue;
+        }
+        let project = |p: &Vector3<f64>| nalgebra::Vector2::new(p.x / p.z, p.y / p.z);
+        let s = Scene {
+            desired: points.iter().map(project).collect(),
+            current: cur.iter().map(project).collect(),
+            points,
+            rotation: r,
+            translation: t,
+        };
+        let (normal, _) = reference_plane(&s);
+        let estimators: [(&str, Estimator); 2] = [("hl", hl::estimate), ("vp", vp::estimate)];
+        for (name, f) in estimators {
+            let est = f(&s.desired, &s.current, Some([0, 1, 2])).unwrap();
+            assert!(est.epipole.is_some(), "{name}: parallax found");
+            let plain = decompose(&est.h, &s.desired, &s.current, None);
+            let true_rejected = plain.map_or(true, |d| {
+                (0..d.count).all(|i| !(d.in_front[i] && is_true(&d.candidates[i], &s)))
+            });
+            for prior in [None, Some(&normal)] {
+                let dec = decompose_estimate(&est, &s.desired, &s.current, prior).unwrap();
+                let chosen = dec.chosen_pose().expect("a candidate chosen");
+                assert!(
+                    is_true(chosen, &s),
+                    "{name} trial {trial}: the twin was chosen"
+                );
+            }
+            trials += 1;
+            overruled += usize::from(true_rejected);
+        }
+    }
+    // The scene does what it is for: most trials have a point whose ray misses the plane.
+    assert!(overruled * 2 > trials, "{overruled} of {trials}");
+}
