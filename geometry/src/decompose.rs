@@ -52,8 +52,9 @@ const SAME_SOLUTION_TOL: f64 = 1e-6;
 pub const EPIPOLAR_DECIDES: f64 = 0.25;
 
 /// A candidate with only the reference points in front is chosen when its Sampson cost is
-/// below this fraction of every other's (`overruled_by_epipolar_fit`; 0.1 gave the same
-/// figures on `viservo compare-estimators --seed 1..6`).
+/// below this fraction of that of every candidate of another rotation
+/// (`overruled_by_epipolar_fit`; 0.1 gave the same figures on
+/// `viservo compare-estimators --seed 1..6`).
 pub const EPIPOLAR_OVERRULES: f64 = 0.05;
 
 /// A normal prior decides by itself when the nearest candidate's normal is within this
@@ -352,12 +353,13 @@ pub fn decompose_estimate(
     Ok(dec)
 }
 
-/// With parallax, the decomposition with only the reference points in front (the rays of the
+/// With parallax, the decomposition tested on the reference points alone (the rays of the
 /// points off the plane need not meet it, and with a noisy normal some of the true
-/// candidate's do not) when one of its candidates explains the epipolar geometry of all points
-/// [`EPIPOLAR_OVERRULES`] times better than every other, and the usual test of all points
-/// rejected it; its `in_front` then refers to the reference points. None otherwise (and for
-/// an error other than no candidate in front: the caller returns it).
+/// candidate's do not), when one of its candidates in front has a Sampson cost over all
+/// points below [`EPIPOLAR_OVERRULES`] times that of every candidate of another rotation and
+/// the usual test of all points rejected it; its `in_front` then refers to the reference
+/// points. None otherwise (and for an error other than no candidate in front: the caller
+/// returns it).
 ///
 /// Why: under pure translation at N = 8-10 (`viservo compare-estimators`, seeds 1-6) HL's
 /// refined motion had a quarter to a tenth of the true motion's cost, its twin 3-30 times

@@ -89,10 +89,12 @@
 //!
 //! The claim (HL at least as accurate as EL and VP, median rotation error, `viservo
 //! compare-estimators --seed 1..6`): planar, null and pure rotations 23 of 23 N with every
-//! target; generic 23 of 23; pure translation 21 / 21 / 16 / 19 / 23 / 20 of 23 (it was
-//! 20 / 19 / 5 / 13 / 19 / 17), the candidate chosen by `decompose::decompose_estimate`;
-//! translation-direction median 22-23 of 23. Where it still loses: N = 8-10 (five to seven points
-//! off the plane: at N = 8, 13.0 deg against EL's 9.05 with seed 1; even from the true motion the
+//! target; generic 23 of 23 (with 0-1 failures in 100 samples at N = 8-9 since the global
+//! search of `hl/refine.rs`, 33-56 for two targets before); pure translation
+//! 21 / 22 / 18 / 20 / 23 / 20 of 23 (it was 20 / 19 / 5 / 13 / 19 / 17), the candidate chosen
+//! by `decompose::decompose_estimate`; translation-direction median 22-23 of 23. Where it still
+//! loses: N = 8-10 (five to seven points off the plane: at N = 8, 10.6 deg against EL's 9.05
+//! with seed 1, 13.0 before the epipolar overrule of the decomposition; even from the true motion the
 //! minimum of the Sampson cost lies 5.6 deg away), and N = 13-18 with the target of seed 3 (4.5 vs
 //! 3.9 deg at N = 14), where the Sampson minimum is farther from the truth than EL's linear answer
 //! (its cost is lower than the true motion's: no start helps). The paper's own claim for this case

@@ -21,10 +21,10 @@
 //!    cost, and none below [`RESIDUAL_FLOOR`], so noise-free data stay exact. Every start runs
 //!    [`TOURNAMENT_ITERATIONS`], then the lowest goes on alone; [`untwist`] puts the winner's
 //!    points in front of the cameras.
-//! 2b. When the winner fails the F-test below, leaves a reference point behind a camera, or
+//! 3. When the winner fails the F-test below, leaves a reference point behind a camera, or
 //!    (image noise known) has a cost the noise does not explain, the same search from the
 //!    best rotations of a 60-rotation grid of SO(3) ([`grid_starts`]); the lower cost wins.
-//! 3. The three reference points triangulated with the refined (R, t), their plane n*, d*, and
+//! 4. The three reference points triangulated with the refined (R, t), their plane n*, d*, and
 //!    H_e = R + t n*^T / d* (Malis eq. 36, `el::reference_plane_homography`); the epipole is
 //!    the refined t. With a reference point behind a camera there is no plane, only the
 //!    refined cost, which `hl.rs` still uses to decide about zero parallax.
@@ -223,7 +223,7 @@ fn tournament(points: &Points, starts: &mut [Option<State>]) -> Option<State> {
     )
 }
 
-/// Step 3: the winner untwisted, its cost over all points, and the plane of the reference
+/// Step 4: the winner untwisted, its cost over all points, and the plane of the reference
 /// points when they are in front of both cameras.
 fn finish(
     points: &Points,
