@@ -91,3 +91,43 @@ fn quick_comparison_writes_csv_and_plots() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `--sizes` beyond the paper's 30 points: the target is drawn with as many points, HL-all
+/// (O(N^3)) is not run there (empty cells, no failures counted), and sizes HL cannot take are
+/// refused with a message.
+#[test]
+fn sizes_beyond_thirty_draw_more_points_and_skip_all_triples() {
+    let dir = std::env::temp_dir().join(format!("viservo-compare-sizes-{}", std::process::id()));
+    let run = |sizes: &str| {
+        Command::new(env!("CARGO_BIN_EXE_viservo"))
+            .args(["compare-estimators", "--samples", "3", "--sizes", sizes])
+            .arg("--out")
+            .arg(&dir)
+            .output()
+            .expect("run viservo")
+    };
+    let out = run("12,40");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}");
+    assert!(stdout.contains("of the 40 points leave"), "{stdout}");
+    let csv = std::fs::read_to_string(dir.join("compare_estimators.csv")).expect("csv");
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 5 * 2 * 6, "5 cases x 2 sizes x 6 estimators");
+    for row in &rows {
+        let (n, estimator) = (row[col("n")], row[col("estimator")]);
+        let (ok, failures) = (row[col("samples_ok")], row[col("failures")]);
+        if estimator == "HL-all" && n == "40" {
+            assert_eq!((ok, failures), ("0", "0"), "{row:?}");
+        } else if estimator == "HL" {
+            assert_eq!(ok, "3", "{row:?}");
+        }
+    }
+    for bad in ["7", "257", "12,x"] {
+        let out = run(bad);
+        assert!(!out.status.success(), "--sizes {bad} accepted");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

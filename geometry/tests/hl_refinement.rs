@@ -1,16 +1,17 @@
 //! HL's Sampson refinement under noise (hl/refine.rs): at N = 8 and 9, where the linear
 //! answer's F = [e]x H keeps one or two residual degrees of freedom, the refined motion is
 //! kept unless its cost per degree of freedom is significantly higher (an F-test), and it is
-//! clearly more accurate than the paper's linear HL.
+//! clearly more accurate than the paper's linear HL. Beyond 40 points it still uses every
+//! point, and gains from them.
 
 mod estimators_support;
 
 use estimators_support::{noisy, random_rotation, scene, Shape, SIGMA};
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use viservo_geometry::decompose::decompose_estimate;
-use viservo_geometry::homography::hl;
+use viservo_geometry::homography::{el, hl};
 use viservo_geometry::so3;
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -56,6 +57,28 @@ fn refined_hl_beats_the_linear_hl_at_eight_and_nine_points() {
     }
 }
 
+/// A target of `n` points as `viservo compare-estimators` draws them (Malis Sec. 5): the
+/// first four on the plane Z = 0.6 m, the others in a 20 cm cube about it.
+fn malis_target(rng: &mut ChaCha8Rng, n: usize) -> Vec<Vector3<f64>> {
+    let corners = [[-0.08, -0.08], [0.09, -0.07], [0.0, 0.09], [0.07, 0.06]];
+    let mut points: Vec<Vector3<f64>> = corners
+        .iter()
+        .map(|c| {
+            let jitter = [0; 2].map(|_| rng.gen_range(-0.01..0.01));
+            Vector3::new(c[0] + jitter[0], c[1] + jitter[1], 0.6)
+        })
+        .collect();
+    while points.len() < n {
+        let c = [0; 3].map(|_| rng.gen_range(-0.1..0.1));
+        points.push(Vector3::new(c[0], c[1], 0.6 + c[2]));
+    }
+    points
+}
+
+fn project(p: &Vector3<f64>) -> nalgebra::Vector2<f64> {
+    nalgebra::Vector2::new(p.x / p.z, p.y / p.z)
+}
+
 /// Malis Sec. 5.2.3's generic displacement (theta-u (64, -16, 138) deg, a 153 deg rotation,
 /// t = (-38, 38, 45) cm) of targets in a 20 cm cube 0.6 m away with their first four points
 /// coplanar, as `viservo compare-estimators` draws them, 1 px of noise, N = 8 and 9: for some
@@ -69,22 +92,10 @@ fn refined_hl_finds_a_large_rotation_from_eight_and_nine_points() {
     let rotation = so3::exp(&Vector3::new(64.0_f64, -16.0, 138.0).map(f64::to_radians));
     let translation = Vector3::new(-0.38, 0.38, 0.45);
     let mut rng = ChaCha8Rng::seed_from_u64(5);
-    let project = |p: &Vector3<f64>| nalgebra::Vector2::new(p.x / p.z, p.y / p.z);
     for n in [8, 9] {
         let (mut failed, mut errors) = (0, Vec::new());
         for _target in 0..8 {
-            let corners = [[-0.08, -0.08], [0.09, -0.07], [0.0, 0.09], [0.07, 0.06]];
-            let mut points: Vec<Vector3<f64>> = corners
-                .iter()
-                .map(|c| {
-                    let jitter = [0; 2].map(|_| rng.gen_range(-0.01..0.01));
-                    Vector3::new(c[0] + jitter[0], c[1] + jitter[1], 0.6)
-                })
-                .collect();
-            while points.len() < n {
-                let c = [0; 3].map(|_| rng.gen_range(-0.1..0.1));
-                points.push(Vector3::new(c[0], c[1], 0.6 + c[2]));
-            }
+            let points = malis_target(&mut rng, n);
             let des: Vec<_> = points.iter().map(project).collect();
             let cur: Vec<_> = points
                 .iter()
@@ -107,4 +118,44 @@ fn refined_hl_finds_a_large_rotation_from_eight_and_nine_points() {
         assert!(failed <= 3, "N = {n}: {failed} of 320 failed");
         assert!(m < 10.0, "N = {n}: median rotation error {m} deg");
     }
+}
+
+/// Malis Sec. 5.2.2's pure translation (6, 6, 6) cm, 1 px of noise, targets of 100 points as
+/// `viservo compare-estimators` draws them, their first 30, 60 and 100 points: the refined HL
+/// gains from more points and is at least about as accurate as EL (which uses all of them).
+/// Until 2026-12-24 the refinement ran on a strided subset of about 40 beyond 40 points (25
+/// of them at N = 50), and HL lost to EL from N = 50 (`viservo compare-estimators --sizes
+/// 30,40,50,70,100 --seed 1..6`: in 35 of 60 cells of this case and the generic one).
+#[test]
+fn refined_hl_gains_from_every_point_beyond_forty() {
+    let translation = Vector3::new(0.06, 0.06, 0.06);
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let sizes = [30, 60, 100];
+    let (mut hl_errors, mut el_errors) = (vec![Vec::new(); 3], Vec::new());
+    for _target in 0..4 {
+        let points = malis_target(&mut rng, 100);
+        let des: Vec<_> = points.iter().map(project).collect();
+        let cur: Vec<_> = points.iter().map(|p| project(&(p + translation))).collect();
+        for _ in 0..30 {
+            let (des, cur) = (noisy(&mut rng, &des), noisy(&mut rng, &cur));
+            for (errors, &n) in hl_errors.iter_mut().zip(&sizes) {
+                let (des, cur) = (&des[..n], &cur[..n]);
+                let error = hl::estimate_with_noise(des, cur, Some([0, 1, 2]), Some(SIGMA))
+                    .ok()
+                    .and_then(|est| decompose_estimate(&est, des, cur, Some(&Vector3::z())).ok())
+                    .and_then(|dec| dec.chosen_pose().copied())
+                    .map_or(180.0, |pose| {
+                        so3::distance(&pose.rotation, &Matrix3::identity()).to_degrees()
+                    });
+                errors.push(error);
+            }
+            let motion = el::estimate_motion(&des, &cur).unwrap();
+            el_errors.push(so3::distance(&motion.rotation, &Matrix3::identity()).to_degrees());
+        }
+    }
+    let [m30, m60, m100] = [0, 1, 2].map(|i| median(hl_errors[i].clone()));
+    let el100 = median(el_errors);
+    assert!(m60 < 0.9 * m30, "N = 60: {m60} deg, N = 30: {m30}");
+    assert!(m100 < 0.8 * m30, "N = 100: {m100} deg, N = 30: {m30}");
+    assert!(m100 <= 1.1 * el100, "N = 100: HL {m100} deg, EL {el100}");
 }

@@ -1,4 +1,4 @@
-//! `viservo compare-estimators [--out DIR] [--samples 100] [--seed S] [--quick]`: reproduces
+//! `viservo compare-estimators [--out DIR] [--samples 100] [--seed S] [--quick] [--sizes N,..]`: reproduces
 //! the simulations of Malis Sec. 5 (Figures 14-18). For each displacement (planar target;
 //! null rotation; rotation (6, 6, 6) deg; translation (6, 6, 6) cm; generic t = (-38, 38, 45)
 //! cm, u theta = (64, -16, 138) deg) and each number of points N = 8..30, `samples` noisy image
@@ -11,7 +11,9 @@
 //! (`decompose::decompose_estimate`). Errors (Sec. 5): the
 //! rotation angle of R R-hat^T and the angle between t and t-hat, in degrees.
 //! Prints the medians, writes compare_estimators.csv (median, mean absolute deviation, max,
-//! failures) and one SVG per displacement into --out.
+//! failures) and one SVG per displacement into --out. `--sizes` replaces N = 8..30 (the paper's
+//! range) by a list, up to 256 points; HL-all, O(N^3), is not run beyond N = 30 (its cells are
+//! empty, as if every sample had failed, but without counting failures).
 
 mod plot;
 mod scene;
@@ -29,7 +31,7 @@ use viservo_geometry::decompose::decompose_estimate;
 use viservo_geometry::homography::{dlt, el, hl, vp, HomographyEstimate};
 use viservo_geometry::{so3, Result as GeoResult};
 
-use scene::{Case, CASES, MAX_TARGET_POINTS};
+use scene::{Case, CASES, TARGET_POINTS};
 use stats::{summarize, Summary};
 
 #[derive(clap::Args)]
@@ -49,7 +51,13 @@ pub struct Args {
     /// N in {8, 12, 20, 28} and at most 20 samples (for tests and debug builds).
     #[arg(long)]
     pub quick: bool,
+    /// Numbers of points to compare, e.g. `30,50,100` (8..=256; default 8..=30, the paper's).
+    #[arg(long, value_delimiter = ',', num_args = 1..)]
+    pub sizes: Option<Vec<usize>>,
 }
+
+/// Beyond this N HL over all triples (O(N^3): 152k rows at N = 100) is not run.
+const ALL_TRIPLES_MAX_N: usize = 30;
 
 /// The estimators compared, in the order of the table.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -100,6 +108,8 @@ pub struct CaseResult {
     pub case: Case,
     pub sizes: Vec<usize>,
     pub cells: Vec<Vec<Cell>>,
+    /// Points of the target, and how many of them leave the image.
+    pub points: usize,
     pub outside_image: usize,
 }
 
@@ -110,11 +120,20 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
     if args.samples == 0 {
         bail!("--samples must be at least 1");
     }
-    let sizes: Vec<usize> = if args.quick {
-        vec![8, 12, 20, 28]
-    } else {
-        (8..=MAX_TARGET_POINTS).collect()
+    let sizes: Vec<usize> = match (&args.sizes, args.quick) {
+        (Some(sizes), _) => sizes.clone(),
+        (None, true) => vec![8, 12, 20, 28],
+        (None, false) => (8..=TARGET_POINTS).collect(),
     };
+    if let Some(&n) = sizes
+        .iter()
+        .find(|&&n| !(8..=viservo_geometry::MAX_POINTS).contains(&n))
+    {
+        bail!(
+            "--sizes: {n} is outside 8..={} (HL needs 8 points)",
+            viservo_geometry::MAX_POINTS
+        );
+    }
     let samples = if args.quick {
         args.samples.min(20)
     } else {
@@ -162,7 +181,8 @@ fn run_case(
     // HL is told the noise the simulation adds (normalised units), which it needs at N <= 9
     // to tell zero parallax from a real one (`hl::estimate_with_noise`).
     let image_noise = Some(noise.std_dev() / scene::camera().fx).filter(|s| *s > 0.0);
-    let points = scene::target(&mut rng, case.planar);
+    let count = sizes.iter().copied().fold(TARGET_POINTS, usize::max);
+    let points = scene::target(&mut rng, case.planar, count);
     let (normal, _) = scene::reference_plane(&points);
     let (des_px, cur_px, outside_image) = scene::project(&points, case);
     // errors[n_index][estimator]
@@ -180,6 +200,9 @@ fn run_case(
         let cur = scene::noisy_normalised(&mut rng, &cur_px, noise);
         for (ni, &n) in sizes.iter().enumerate() {
             for (ei, &e) in ESTIMATORS.iter().enumerate() {
+                if e == Estimator::HlAll && n > ALL_TRIPLES_MAX_N {
+                    continue;
+                }
                 let slot = &mut errors[ni][ei];
                 match motion(e, case.planar, &des[..n], &cur[..n], &normal, image_noise) {
                     Some((r, t)) => {
@@ -208,6 +231,7 @@ fn run_case(
         case: *case,
         sizes: sizes.to_vec(),
         cells,
+        points: count,
         outside_image,
     }
 }
@@ -280,8 +304,8 @@ fn table(results: &[CaseResult], samples: usize, noise: f64) -> String {
             c.theta_u_deg,
             if r.outside_image > 0 {
                 format!(
-                    " ({} of the 30 points leave the 640x480 image)",
-                    r.outside_image
+                    " ({} of the {} points leave the 640x480 image)",
+                    r.outside_image, r.points
                 )
             } else {
                 String::new()
@@ -334,7 +358,7 @@ fn claims(results: &[CaseResult]) -> String {
     let mut s = String::from("\nClaims (median errors, per N):\n");
     for r in results {
         let (mut rot_ok, mut trans_ok, mut trans_n, mut ratio_sum) = (0, 0, 0, 0.0);
-        let (mut vs_all_ok, mut vs_all_n) = (0, 0);
+        let (mut vs_all_ok, mut vs_all_n, mut ratio_n) = (0, 0, 0);
         for (row, &size) in r.cells.iter().zip(&r.sizes) {
             if size <= ALL_TRIPLES_BOUND_N {
                 vs_all_n += 1;
@@ -353,7 +377,11 @@ fn claims(results: &[CaseResult]) -> String {
                     trans_ok += 1;
                 }
             }
-            ratio_sum += row[linear].rotation.median / row[all].rotation.median;
+            let ratio = row[linear].rotation.median / row[all].rotation.median;
+            if ratio.is_finite() {
+                ratio_sum += ratio;
+                ratio_n += 1;
+            }
         }
         let n = r.cells.len();
         let _ = write!(
@@ -367,7 +395,7 @@ fn claims(results: &[CaseResult]) -> String {
         let _ = writeln!(
             s,
             "; HL <= HL-all (N <= {ALL_TRIPLES_BOUND_N}) {vs_all_ok}/{vs_all_n}; mean HL-linear / HL-all rotation median {:.3}",
-            ratio_sum / n as f64
+            ratio_sum / ratio_n as f64
         );
     }
     if let Some(g) = results.iter().find(|r| r.case.name == "generic") {

@@ -60,8 +60,10 @@
 //!    exact), and the result is kept unless its cost per degree of freedom is significantly
 //!    above that of the linear answer's own F = [e]x H (F-test at 95%): E assumes the
 //!    intrinsics, HL does not, and on images read with wrong intrinsics the linear H stays the
-//!    exact collineation (`control/tests/planner_mezouar.rs`). Above 40 points it runs on an
-//!    evenly strided subset of about 40. [`estimate_linear`] is the paper's algorithm without this step.
+//!    exact collineation (`control/tests/planner_mezouar.rs`). It runs on every point (on a
+//!    strided subset of about 40 beyond 40 points until 2026-12-24, which made HL less
+//!    accurate than EL from N = 50, `hl/sampson.rs`). [`estimate_linear`] is the paper's
+//!    algorithm without this step.
 //!
 //! Why step 5, measured (`viservo compare-estimators`, pure translation (6, 6, 6) cm, 1 px):
 //! the linear HL lost to EL (rotation 5.14 vs 2.30 deg median at N = 28, 7.62 vs 4.56 at

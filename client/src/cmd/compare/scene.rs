@@ -1,4 +1,4 @@
-//! The simulated set-up of Malis Sec. 5: a target of up to 30 points (planar, or in a 20 cm
+//! The simulated set-up of Malis Sec. 5: a target of 30 points or more (planar, or in a 20 cm
 //! cube with the first 4 coplanar), the five displacements of Sec. 5.1-5.2.3, and noisy
 //! images (Gaussian, `noise_px` standard deviation on every pixel coordinate).
 //!
@@ -12,8 +12,9 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use viservo_geometry::{so3, CameraIntrinsics};
 
-/// Largest number of points of a target (the figures go from 8 to 30).
-pub const MAX_TARGET_POINTS: usize = 30;
+/// Points of a target by default (the figures go from 8 to 30); `--sizes` beyond it draws
+/// more, the first 30 being the same.
+pub const TARGET_POINTS: usize = 30;
 
 /// Depth of the target centre in the desired camera frame (metres).
 const TARGET_DEPTH: f64 = 0.6;
@@ -92,10 +93,11 @@ pub fn camera() -> CameraIntrinsics {
 
 /// The target in the desired camera frame: the first four points on the plane Z = 0.6 m
 /// (a well-spread quadrilateral, jittered; points 0, 1, 2 are the reference points), the
-/// others uniform in the 20 cm cube (non-planar) or on the same plane (planar).
-pub fn target(rng: &mut ChaCha8Rng, planar: bool) -> Vec<Vector3<f64>> {
+/// others uniform in the 20 cm cube (non-planar) or on the same plane (planar); `count` >= 4
+/// points in all.
+pub fn target(rng: &mut ChaCha8Rng, planar: bool, count: usize) -> Vec<Vector3<f64>> {
     let corners = [[-0.08, -0.08], [0.09, -0.07], [0.0, 0.09], [0.07, 0.06]];
-    let mut points = Vec::with_capacity(MAX_TARGET_POINTS);
+    let mut points = Vec::with_capacity(count);
     for c in corners {
         let (x, y) = (
             c[0] + rng.gen_range(-0.01..0.01),
@@ -103,7 +105,7 @@ pub fn target(rng: &mut ChaCha8Rng, planar: bool) -> Vec<Vector3<f64>> {
         );
         points.push(Vector3::new(x, y, TARGET_DEPTH));
     }
-    while points.len() < MAX_TARGET_POINTS {
+    while points.len() < count {
         let (x, y) = (rng.gen_range(-0.1..0.1), rng.gen_range(-0.1..0.1));
         let z = if planar {
             0.0

@@ -39,7 +39,8 @@ use crate::so3::{exp, skew};
 
 use super::rotation_grid::icosahedral_rotations;
 use super::sampson::{
-    best_translation, refine_stride, sampson_cost, sampson_normal_equations, Normal, Points,
+    best_translation, sampson_cost, sampson_normal_equations, Normal, Points, LANES, MAX_BLOCKS,
+    MEDIUM_BLOCKS, SMALL_BLOCKS,
 };
 use super::tangent_basis;
 use super::zero_parallax::noise_explains_sampson;
@@ -94,13 +95,47 @@ pub(super) fn refine(
     // decomposition and the Jacobian passes, a quarter of HL's cost at N = 12, and the copy
     // of the points).
     let f_linear = skew(epipole) * h;
-    let stride = refine_stride(desired.len());
-    let linear_cost = sampson_of_slices(desired, current, stride, &f_linear);
-    let used = desired.len().div_ceil(stride);
-    if !(linear_cost > RESIDUAL_FLOOR * RESIDUAL_FLOOR * used as f64) {
+    let linear_cost = sampson_of_slices(desired, current, &f_linear);
+    if !(linear_cost > RESIDUAL_FLOOR * RESIDUAL_FLOOR * desired.len() as f64) {
         return None;
     }
-    let points = Points::new(desired, current);
+    let linear = Linear {
+        h,
+        f: &f_linear,
+        cost: linear_cost,
+    };
+    match desired.len() {
+        n if n <= LANES * SMALL_BLOCKS => {
+            refine_with::<SMALL_BLOCKS>(&linear, desired, current, refs, noise)
+        }
+        n if n <= LANES * MEDIUM_BLOCKS => {
+            refine_with::<MEDIUM_BLOCKS>(&linear, desired, current, refs, noise)
+        }
+        _ => refine_with::<MAX_BLOCKS>(&linear, desired, current, refs, noise),
+    }
+}
+
+/// The linear answer [`refine`] starts from: H, its F = [e]x H and that F's Sampson cost.
+struct Linear<'a> {
+    h: &'a Matrix3<f64>,
+    f: &'a Matrix3<f64>,
+    cost: f64,
+}
+
+/// [`refine`] past its noise-free check, with the points in B blocks (LANES B >= N).
+fn refine_with<const B: usize>(
+    linear: &Linear,
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+    refs: [usize; 3],
+    noise: Option<f64>,
+) -> Option<Refined> {
+    let &Linear {
+        h,
+        f: f_linear,
+        cost: linear_cost,
+    } = linear;
+    let points = Points::<B>::new(desired, current);
     let ref_des = refs.map(|i| desired[i]);
     let ref_cur = refs.map(|i| current[i]);
     // A linear H with no candidate in front (it can be noise alone at N = 8-9 under a large
@@ -128,7 +163,7 @@ pub(super) fn refine(
     // nearest motion), which depends on the epipole and on all points, not only on the plane
     // of the reference points: under pure translation it cut the rotation error's mean
     // absolute deviation at N = 28 from 1.13 to 0.89 deg (`viservo compare-estimators`).
-    for state in essential_starts(&points, &f_linear).into_iter().flatten() {
+    for state in essential_starts(&points, f_linear).into_iter().flatten() {
         starts[count] = Some(state);
         count += 1;
     }
@@ -185,7 +220,7 @@ pub(super) fn refine(
 /// wide basins, and every rotation is within 45 deg of the grid ([`super::rotation_grid`]).
 /// Its cost, 60 rotations x 3 passes over the points, is ~230k instructions at N = 12 (two
 /// to three estimates' worth), paid only where the first search failed.
-fn grid_starts(points: &Points) -> [Option<State>; GRID_STARTS] {
+fn grid_starts<const B: usize>(points: &Points<B>) -> [Option<State>; GRID_STARTS] {
     let mut best: [Option<State>; GRID_STARTS] = [None; GRID_STARTS];
     let axis = Vector3::new(0.0, 0.0, 1.0);
     for r in icosahedral_rotations() {
@@ -207,7 +242,7 @@ fn grid_starts(points: &Points) -> [Option<State>; GRID_STARTS] {
 
 /// A tournament: a few iterations from every start, then the lowest goes on alone (running
 /// every start to the end cost ~2x, for the same answer in `viservo compare-estimators`).
-fn tournament(points: &Points, starts: &mut [Option<State>]) -> Option<State> {
+fn tournament<const B: usize>(points: &Points<B>, starts: &mut [Option<State>]) -> Option<State> {
     starts.sort_unstable_by(|a, b| cost_of(a).total_cmp(&cost_of(b)));
     let mut best: Option<Search> = None;
     for start in starts.iter().flatten() {
@@ -225,19 +260,15 @@ fn tournament(points: &Points, starts: &mut [Option<State>]) -> Option<State> {
 
 /// Step 4: the winner untwisted, its cost over all points, and the plane of the reference
 /// points when they are in front of both cameras.
-fn finish(
-    points: &Points,
+fn finish<const B: usize>(
+    points: &Points<B>,
     best: &State,
     desired: &[Vector2<f64>],
     current: &[Vector2<f64>],
     refs: [usize; 3],
 ) -> Refined {
     let (r, t) = untwist(points, best);
-    let cost = if points.stride == 1 {
-        best.cost
-    } else {
-        sampson_of_slices(desired, current, 1, &(skew(&t) * r))
-    };
+    let cost = best.cost;
     // The plane is rebuilt from the three reference points: each must be in front of both
     // cameras under the refined motion, or the plane (and H) is noise (near the goal, where
     // the parallax is of the size of the noise, `control/tests/sim_scenarios.rs`).
@@ -256,7 +287,7 @@ fn finish(
 /// The two rotations are a twisted pair (R' = R_t(pi) R, E' = -E): both are kept because
 /// Levenberg-Marquardt from the twisted one explores the mirror image of the same cost,
 /// i.e. is a second start; [`untwist`] puts the winner in front of the cameras.
-fn essential_starts(points: &Points, f: &Matrix3<f64>) -> [Option<State>; 2] {
+fn essential_starts<const B: usize>(points: &Points<B>, f: &Matrix3<f64>) -> [Option<State>; 2] {
     let Ok(svd) = svd3(f) else {
         return [None; 2];
     };
@@ -278,7 +309,7 @@ fn essential_starts(points: &Points, f: &Matrix3<f64>) -> [Option<State>; 2] {
 /// The motion of `state` or its twisted pair (R_t(pi) R, the same E up to sign), whichever
 /// puts more points in front of both cameras; the sign of t is free (E is homogeneous and
 /// `reference_plane_homography` gives the same H for t and -t).
-fn untwist(points: &Points, state: &State) -> (Matrix3<f64>, Vector3<f64>) {
+fn untwist<const B: usize>(points: &Points<B>, state: &State) -> (Matrix3<f64>, Vector3<f64>) {
     let t = state.t;
     // R_t(pi) = 2 t t^T - I for unit t.
     let twisted = (t * t.transpose() * 2.0 - Matrix3::identity()) * state.r;
@@ -300,7 +331,7 @@ fn untwist(points: &Points, state: &State) -> (Matrix3<f64>, Vector3<f64>) {
 }
 
 /// The cost below which there is nothing to refine ([`RESIDUAL_FLOOR`] per point).
-fn cost_floor(points: &Points) -> f64 {
+fn cost_floor<const B: usize>(points: &Points<B>) -> f64 {
     RESIDUAL_FLOOR * RESIDUAL_FLOOR * points.len() as f64
 }
 
@@ -312,15 +343,10 @@ fn homogeneous(p: &Vector2<f64>) -> Vector3<f64> {
     Vector3::new(p.x, p.y, 1.0)
 }
 
-/// [`sampson_cost`] of every `stride`-th point of the slices, without copying them.
-fn sampson_of_slices(
-    desired: &[Vector2<f64>],
-    current: &[Vector2<f64>],
-    stride: usize,
-    f: &Matrix3<f64>,
-) -> f64 {
+/// [`sampson_cost`] of the slices, without copying them.
+fn sampson_of_slices(desired: &[Vector2<f64>], current: &[Vector2<f64>], f: &Matrix3<f64>) -> f64 {
     let mut cost = 0.0;
-    for (d, c) in desired.iter().zip(current).step_by(stride) {
+    for (d, c) in desired.iter().zip(current) {
         cost += sampson_error(f, &homogeneous(d), &homogeneous(c));
     }
     cost
@@ -342,7 +368,7 @@ struct State {
 
 impl State {
     /// A start: its cost and normal equations (every start takes a step in the tournament).
-    fn new(points: &Points, r: Matrix3<f64>, t: Vector3<f64>) -> Self {
+    fn new<const B: usize>(points: &Points<B>, r: Matrix3<f64>, t: Vector3<f64>) -> Self {
         let mut state = Self::trial(r, t, f64::NAN);
         state.cost = state.normal_equations(points).1.cost;
         state
@@ -359,7 +385,10 @@ impl State {
     }
 
     /// The tangent basis of t and the normal equations there, formed at the first call.
-    fn normal_equations(&mut self, points: &Points) -> ([Vector3<f64>; 2], Normal) {
+    fn normal_equations<const B: usize>(
+        &mut self,
+        points: &Points<B>,
+    ) -> ([Vector3<f64>; 2], Normal) {
         *self.normal.get_or_insert_with(|| {
             let basis = tangent_basis(&self.t);
             (
@@ -389,7 +418,7 @@ impl Search {
         }
     }
 
-    fn run(mut self, points: &Points, iterations: usize) -> Self {
+    fn run<const B: usize>(mut self, points: &Points<B>, iterations: usize) -> Self {
         let floor = cost_floor(points);
         for _ in 0..iterations {
             if self.done || !(self.state.cost > floor) {

@@ -12,18 +12,14 @@
 
 use nalgebra::{Matrix3, SMatrix, SVector, Vector2, Vector3};
 
+use crate::error::MAX_POINTS;
 use crate::so3::skew;
 
 pub(super) type Matrix5 = SMatrix<f64, 5, 5>;
 pub(super) type Vector5 = SVector<f64, 5>;
 
 /// Points per block: independent lanes of every pass.
-const LANES: usize = 4;
-
-/// Beyond this many points the refinement uses a strided subset of about this size.
-pub(super) const MAX_REFINE_POINTS: usize = 40;
-
-const BLOCKS: usize = MAX_REFINE_POINTS.div_ceil(LANES);
+pub(super) const LANES: usize = 4;
 
 /// [`LANES`] correspondences: desired (dx, dy, 1) and current (cx, cy, 1), normalised.
 #[derive(Clone, Copy)]
@@ -44,42 +40,45 @@ const EMPTY_BLOCK: Block = Block {
     weight: [0.0; LANES],
 };
 
-/// Every `stride`-th point: all up to [`MAX_REFINE_POINTS`], about that many beyond.
-pub(super) fn refine_stride(n: usize) -> usize {
-    n.div_ceil(MAX_REFINE_POINTS).max(1)
-}
+/// Blocks of [`Points`] for N points: the refinement dispatches on N to one of these
+/// capacities (`refine::refine`), since a points array is written on every call and one of
+/// MAX_POINTS entries (10 KB) for 12 points cost ~2% of a refined HL (`hl_count`, 1 px).
+pub(super) const SMALL_BLOCKS: usize = 16usize.div_ceil(LANES);
+pub(super) const MEDIUM_BLOCKS: usize = 64usize.div_ceil(LANES);
+pub(super) const MAX_BLOCKS: usize = MAX_POINTS.div_ceil(LANES);
 
-/// The points the refinement runs on: every point up to [`MAX_REFINE_POINTS`], an evenly
-/// strided subset beyond (the cost is linear in N; at N = 100 all points would double HL's),
-/// copied once into blocks (a strided zip of the slices in every pass cost ~15k of the ~150k
-/// instructions of HL at N = 12 under 1 px noise, `hl_count`).
-pub(super) struct Points<'a> {
+/// The points the refinement runs on, all of them, copied once into blocks (a zip of the
+/// slices in every pass cost ~15k of the ~150k instructions of HL at N = 12 under 1 px
+/// noise, `hl_count`). Every point: until 2026-12-24 an evenly strided subset of about 40
+/// was used beyond 40 points, which made HL less accurate than EL from N = 50 (`viservo
+/// compare-estimators` extended to N = 100, seed 1: pure translation 2.01 vs 1.39 deg at
+/// N = 50, 1.53 vs 1.00 at N = 100; with every point 1.23 and 0.91), for 30% fewer
+/// instructions at N = 100 under 1 px noise. B blocks hold up to LANES B points.
+pub(super) struct Points<'a, const B: usize> {
     desired: &'a [Vector2<f64>],
     current: &'a [Vector2<f64>],
-    pub stride: usize,
-    blocks: [Block; BLOCKS],
+    blocks: [Block; B],
     len: usize,
 }
 
-impl<'a> Points<'a> {
+impl<'a, const B: usize> Points<'a, B> {
+    /// The first LANES B correspondences (callers pick B >= N / LANES).
     pub fn new(desired: &'a [Vector2<f64>], current: &'a [Vector2<f64>]) -> Self {
-        let stride = refine_stride(desired.len());
+        let len = desired.len().min(current.len()).min(B * LANES);
+        let (desired, current) = (&desired[..len], &current[..len]);
         let mut points = Self {
             desired,
             current,
-            stride,
-            blocks: [EMPTY_BLOCK; BLOCKS],
-            len: 0,
+            blocks: [EMPTY_BLOCK; B],
+            len,
         };
-        let strided = desired.iter().zip(current).step_by(stride);
-        for (k, (d, c)) in strided.take(MAX_REFINE_POINTS).enumerate() {
+        for (k, (d, c)) in desired.iter().zip(current).enumerate() {
             let (block, lane) = (&mut points.blocks[k / LANES], k % LANES);
             block.dx[lane] = d.x;
             block.dy[lane] = d.y;
             block.cx[lane] = c.x;
             block.cy[lane] = c.y;
             block.weight[lane] = 1.0;
-            points.len = k + 1;
         }
         points
     }
@@ -90,7 +89,7 @@ impl<'a> Points<'a> {
 
     /// The same points as given (for the triangulations of `refine::untwist`).
     pub fn iter_raw(&self) -> impl Iterator<Item = (&'a Vector2<f64>, &'a Vector2<f64>)> {
-        self.desired.iter().zip(self.current).step_by(self.stride)
+        self.desired.iter().zip(self.current)
     }
 
     /// How many points the refinement uses.
@@ -144,7 +143,7 @@ fn lane_sum(acc: &[f64; LANES]) -> f64 {
 /// The Sampson error of a fundamental (or essential) matrix F summed over the points
 /// (Hartley-Zisserman eq. 11.9), as (s / sqrt(g))^2, rounded as [`sampson_normal_equations`]
 /// rounds it: a trial point's cost is compared with costs that pass gave.
-pub(super) fn sampson_cost(points: &Points, f: &Matrix3<f64>) -> f64 {
+pub(super) fn sampson_cost<const B: usize>(points: &Points<B>, f: &Matrix3<f64>) -> f64 {
     let f = entries(f);
     let mut acc = [0.0; LANES];
     for b in points.blocks() {
@@ -168,8 +167,8 @@ pub(super) fn sampson_cost(points: &Points, f: &Matrix3<f64>) -> f64 {
 /// Sampson cost (the rotation / translation ambiguity of small fields of view); putting t at
 /// its optimum for each R is variable projection (Golub-Pereyra), and lets Levenberg-Marquardt
 /// follow the valley in a few steps instead of dozens.
-pub(super) fn best_translation(
-    points: &Points,
+pub(super) fn best_translation<const B: usize>(
+    points: &Points<B>,
     r: &Matrix3<f64>,
     t0: &Vector3<f64>,
 ) -> Vector3<f64> {
@@ -253,8 +252,8 @@ const UPPER: [(usize, usize); 15] = {
 /// (m^T E m*)^2 / ((E m*)_1^2 + (E m*)_2^2 + (E^T m)_1^2 + (E^T m)_2^2)), with the Jacobian
 /// of each residual r = m^T E m* / sqrt(g) in the 5 parameters: dE = [t]x [w]x R for
 /// R <- exp([w]x) R and dE = [b]x R for t <- t + b (b in the tangent plane of the sphere).
-pub(super) fn sampson_normal_equations(
-    points: &Points,
+pub(super) fn sampson_normal_equations<const B: usize>(
+    points: &Points<B>,
     r: &Matrix3<f64>,
     t: &Vector3<f64>,
     basis: &[Vector3<f64>; 2],
@@ -333,7 +332,7 @@ mod tests {
         ];
         let basis = tangent_basis(&t);
         for k in 0..3 {
-            let points = Points::new(&des[k..k + 1], &cur[k..k + 1]);
+            let points = Points::<SMALL_BLOCKS>::new(&des[k..k + 1], &cur[k..k + 1]);
             let at = sampson_normal_equations(&points, &r, &t, &basis);
             // One point: jtr = J r and cost = r^2 with r > 0 on these data.
             let res = at.cost.sqrt();
@@ -374,7 +373,7 @@ mod tests {
         };
         let (des, cur): (Vec<_>, Vec<_>) = (0..13).map(point).unzip();
         for n in 1..=13 {
-            let points = Points::new(&des[..n], &cur[..n]);
+            let points = Points::<SMALL_BLOCKS>::new(&des[..n], &cur[..n]);
             let expected: f64 = (0..n)
                 .map(|i| sampson_error(&e, &des[i].push(1.0), &cur[i].push(1.0)))
                 .sum();
