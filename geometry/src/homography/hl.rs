@@ -63,7 +63,8 @@
 //!    exact collineation (`control/tests/planner_mezouar.rs`). It runs on every point (on a
 //!    strided subset of about 40 beyond 40 points until 2026-12-24, which made HL less
 //!    accurate than EL from N = 50, `hl/sampson.rs`). [`estimate_linear`] is the paper's
-//!    algorithm without this step.
+//!    algorithm without this step. Beyond 67 points the linear steps 1-4 of this estimate run
+//!    on 64 evenly spread non-reference points ([`LINEAR_STAGE_POINTS`]), this step on all.
 //!
 //! Why step 5, measured (`viservo compare-estimators`, pure translation (6, 6, 6) cm, 1 px):
 //! the linear HL lost to EL (rotation 5.14 vs 2.30 deg median at N = 28, 7.62 vs 4.56 at
@@ -253,9 +254,10 @@ pub(crate) fn resolve_reference_points(
 /// The non-reference points in the reference frame: current m~ and desired m~* (unit norm),
 /// and where the original points are, in matching order. (Indices rather than copies of the
 /// original points: writing the fixed-capacity arrays is a visible part of HL's cost.)
-/// `CAP` (>= the number of points) sizes the arrays: zeroing and moving 256 entries of each
-/// cost more than filling them at N = 12, so callers pick a capacity near N
-/// ([`with_framed_points`]).
+/// `CAP` sizes the arrays: zeroing and moving 256 entries of each cost more than filling them
+/// at N = 12, so callers pick a capacity near N ([`with_framed_points`]). With more than CAP
+/// non-reference points, CAP of them evenly spread in input order are kept (the refined HL's
+/// linear stage, [`LINEAR_STAGE_POINTS`]).
 pub(crate) struct FramedPoints<'a, const CAP: usize> {
     pub cur: [Vector3<f64>; CAP],
     pub des: [Vector3<f64>; CAP],
@@ -266,7 +268,8 @@ pub(crate) struct FramedPoints<'a, const CAP: usize> {
 }
 
 impl<'a, const CAP: usize> FramedPoints<'a, CAP> {
-    /// The points of `desired`/`current` not in `skip`, at most `CAP` of them.
+    /// The points of `desired`/`current` not in `skip` (distinct indices of those slices),
+    /// all of them up to `CAP`, else `CAP` evenly spread ones.
     pub(crate) fn new(
         frame: &ReferenceFrame,
         desired: &'a [Vector2<f64>],
@@ -281,10 +284,20 @@ impl<'a, const CAP: usize> FramedPoints<'a, CAP> {
             current,
             len: 0,
         };
+        // Bresenham's spread: the k-th of the m candidates is kept when floor((k + 1) CAP / m)
+        // steps, i.e. all of them when m <= CAP and exactly CAP otherwise (without a
+        // division per point).
+        let m = desired.len().min(current.len()).saturating_sub(skip.len());
+        let mut carry = 0;
         for (i, (d, c)) in desired.iter().zip(current).enumerate() {
             if skip.contains(&i) {
                 continue;
             }
+            carry += CAP;
+            if carry < m {
+                continue;
+            }
+            carry -= m;
             if out.len == CAP {
                 break;
             }
@@ -421,10 +434,26 @@ fn estimate_configured(
     };
     match desired.len() {
         n if n <= SMALL_CAPACITY => estimate_framed::<SMALL_CAPACITY>(&frame, &input),
-        n if n <= MEDIUM_CAPACITY => estimate_framed::<MEDIUM_CAPACITY>(&frame, &input),
+        n if n <= MEDIUM_CAPACITY || refine => {
+            estimate_framed::<LINEAR_STAGE_POINTS>(&frame, &input)
+        }
         _ => estimate_framed::<MAX_POINTS>(&frame, &input),
     }
 }
+
+/// The refined HL's linear stage (eq. 30-32 and the zero-parallax tests) runs on at most this
+/// many non-reference points, evenly spread (`FramedPoints::new`); the refinement of step 5
+/// and the all-points DLT of the zero-parallax fallback see every point, and so set the
+/// accuracy under noise (noise-free, any 64 points give the exact answer). [`estimate_linear`],
+/// the paper's algorithm, keeps every point. Measured on 2026-12-24 against every point:
+/// noise-free N = 100 303k -> 213k instructions per HL + decomposition (`hl_count`), 1 px
+/// (told) 735k -> 652k; `viservo compare-estimators --sizes 30,40,50,70,100 --seed 1..6`, 600
+/// HL figures: 7 worse by more than 2% (one sample of seed 4 at N = 100 in a local minimum
+/// 14.5 deg away, which the tighter trigger of the global search, `SAMPSON_NOISE_MARGIN` of
+/// `hl/zero_parallax.rs`, then caught: 2 worse, by 4%); with 33 points (a stride of 3) 9
+/// worse, with 25 39 (the rotation's maximum under pure translation 4-6 -> 14-17 deg: the
+/// linear start decides the basin).
+const LINEAR_STAGE_POINTS: usize = MEDIUM_CAPACITY;
 
 /// Capacities of [`FramedPoints`] below MAX_POINTS, picked by N: the servo's targets
 /// (8..16 points) and mid-size sets.

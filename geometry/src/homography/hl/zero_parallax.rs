@@ -133,14 +133,26 @@ pub(crate) fn one_homography_fits(
 }
 
 /// The Sampson cost of a refined motion over `n` points is what image noise of standard
-/// deviation `sigma` (normalised units) explains: below [`KNOWN_NOISE_MARGIN`] times the 95%
-/// point of its distribution at the optimum, sigma^2 chi^2(n - 5) (each Sampson term is the
-/// squared first-order distance of a correspondence to the epipolar variety, one residual per
-/// point; (R, t/|t|) takes 5).
+/// deviation `sigma` (normalised units) explains: below [`SAMPSON_NOISE_MARGIN`] times the
+/// 95% point of its distribution at the optimum, sigma^2 chi^2(n - 5) (each Sampson term is
+/// the squared first-order distance of a correspondence to the epipolar variety, one residual
+/// per point; (R, t/|t|) takes 5).
 pub(crate) fn noise_explains_sampson(cost: f64, n: usize, sigma: f64) -> bool {
     let dof = n.saturating_sub(5).max(1) as f64;
-    cost <= KNOWN_NOISE_MARGIN * chi_square_quantile_95(dof) * sigma * sigma
+    cost <= SAMPSON_NOISE_MARGIN * chi_square_quantile_95(dof) * sigma * sigma
 }
+
+/// The margin of [`noise_explains_sampson`], which only sends the refinement to its global
+/// search (`hl/refine.rs`), whose answer is kept when its cost is lower: a false alarm costs
+/// time, not accuracy, so it is tighter than [`KNOWN_NOISE_MARGIN`] (a noise understated by
+/// up to 1.2x passes). At 2 a local minimum ~14.5 deg from a pure translation with 2.2x the
+/// true motion's cost passed at N = 100 (chi^2(95) concentrates: its 95% point is 1.24x its
+/// mean). Measured on 2026-12-24 against 2, `viservo compare-estimators --seed 1..6`: N = 8..30
+/// 12 HL figures better by more than 10% (pure translation maxima 18.7 -> 9.8, 18.2 -> 9.3 deg
+/// at seed 4), 7 worse by more than 2% (seed 3, N = 22-23: 15.3 -> 20.4 deg, the lower cost
+/// farther from the truth); `--sizes 30,40,50,70,100` 7 worse -> 2 (with the linear stage of
+/// `hl.rs` on 64 points); no change in the instructions of `hl_count` (told, 1 px).
+const SAMPSON_NOISE_MARGIN: f64 = 1.5;
 
 /// How far beyond its 95% point the chi-square statistic of [`one_homography_fits`] must be
 /// for a parallax: the false-alarm rate under zero parallax is then ~1e-4 at N = 8 and below
