@@ -131,3 +131,45 @@ fn sizes_beyond_thirty_draw_more_points_and_skip_all_triples() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The two samples where HL used to fail (`viservo compare-estimators`, generic displacement:
+/// seed 1 sample 48 at N = 8, seed 3 sample 52 at N = 9; the noise of a sample does not
+/// depend on `--sizes`). There the linear H has no decomposition candidate in front and the
+/// F-test against its F = [e]x H, which fits 8-9 points almost exactly by chance, rejected a
+/// refined motion with the reference points in front (`hl/refine.rs`): HL now keeps it.
+#[test]
+fn hl_keeps_the_refined_motion_when_the_linear_h_has_no_candidate_in_front() {
+    for (seed, n) in [("1", "8"), ("3", "9")] {
+        let dir = std::env::temp_dir().join(format!(
+            "viservo-compare-front-{seed}-{}",
+            std::process::id()
+        ));
+        let out = Command::new(env!("CARGO_BIN_EXE_viservo"))
+            .args([
+                "compare-estimators",
+                "--samples",
+                "53",
+                "--seed",
+                seed,
+                "--sizes",
+                n,
+            ])
+            .arg("--out")
+            .arg(&dir)
+            .output()
+            .expect("run viservo");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stdout)
+        );
+        let csv = std::fs::read_to_string(dir.join("compare_estimators.csv")).expect("csv");
+        let row = csv
+            .lines()
+            .find(|l| l.starts_with("generic,") && l.split(',').nth(3) == Some("HL"))
+            .expect("generic HL row");
+        let failures = row.rsplit(',').next().unwrap();
+        assert_eq!(failures, "0", "seed {seed}, N = {n}: {row}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

@@ -92,9 +92,9 @@
 //!
 //! The claim (HL at least as accurate as EL and VP, median rotation error, `viservo
 //! compare-estimators --seed 1..6`): planar, null and pure rotations 23 of 23 N with every
-//! target; generic 23 of 23 (with 0-1 failures in 100 samples at N = 8-9 since the global
-//! search of `hl/refine.rs`, 33-56 for two targets before); pure translation
-//! 21 / 22 / 18 / 20 / 23 / 20 of 23 (it was 20 / 19 / 5 / 13 / 19 / 17), the candidate chosen
+//! target; generic 23 of 23 (no failure in 100 samples at N = 8-9 since the global search
+//! of `hl/refine.rs` and its cheirality rules, 33-56 for two targets before); pure translation
+//! 21 / 22 / 18 / 21 / 23 / 20 of 23 (it was 20 / 19 / 5 / 13 / 19 / 17), the candidate chosen
 //! by `decompose::decompose_estimate`; translation-direction median 22-23 of 23. Where it still
 //! loses: N = 8-10 (five to seven points off the plane: at N = 8, 10.6 deg against EL's 9.05
 //! with seed 1, 13.0 before the epipolar overrule of the decomposition; even from the true motion the

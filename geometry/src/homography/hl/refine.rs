@@ -23,7 +23,8 @@
 //!    points in front of the cameras.
 //! 3. When the winner fails the F-test below, leaves a reference point behind a camera, or
 //!    (image noise known) has a cost the noise does not explain, the same search from the
-//!    best rotations of a 60-rotation grid of SO(3) ([`grid_starts`]); the lower cost wins.
+//!    best rotations of a 60-rotation grid of SO(3) ([`grid_starts`]); the answer with the
+//!    reference points in front wins, then the lower cost.
 //! 4. The three reference points triangulated with the refined (R, t), their plane n*, d*, and
 //!    H_e = R + t n*^T / d* (Malis eq. 36, `el::reference_plane_homography`); the epipole is
 //!    the refined t. With a reference point behind a camera there is no plane, only the
@@ -152,7 +153,9 @@ fn refine_with<const B: usize>(
             .filter(|&i| d.in_front[i])
             .map(|i| d.candidates[i])
     });
+    let mut linear_in_front = false;
     for pose in visible {
+        linear_in_front = true;
         let norm = pose.t_over_d.norm();
         if norm > 0.0 {
             starts[count] = Some(State::new(&points, pose.rotation, pose.t_over_d / norm));
@@ -188,11 +191,18 @@ fn refine_with<const B: usize>(
     let explained =
         |cost: f64| noise.is_none_or(|sigma| noise_explains_sampson(cost, points.len(), sigma));
     if !(passes(best.cost) && answer.plane.is_some() && explained(best.cost)) {
-        if let Some(global) =
-            tournament(&points, &mut grid_starts(&points)).filter(|g| g.cost < best.cost)
-        {
-            best = global;
-            answer = finish(&points, &best, desired, current, refs);
+        if let Some(global) = tournament(&points, &mut grid_starts(&points)) {
+            let found = finish(&points, &global, desired, current, refs);
+            // The reference points in front (cheirality, a hard constraint: they are real
+            // points seen by both cameras) first, then the lower cost. By the cost alone a
+            // grid answer with them in front lost to a cheaper one without (seed 4, pure
+            // translation, N = 9 of `viservo compare-estimators`: median 8.87 -> 7.46 deg,
+            // EL 7.75, no other HL figure changed by 2%).
+            let key = |r: &Refined, cost: f64| (r.plane.is_none(), cost);
+            if key(&found, global.cost) < key(&answer, best.cost) {
+                best = global;
+                answer = found;
+            }
         }
     }
     // The refined motion must explain the images about as well as the linear HL's own
@@ -208,8 +218,13 @@ fn refine_with<const B: usize>(
     // pure translation N = 9 14.15 -> 9.61 deg (seed 1). (On 2026-12-19 this test made the
     // noisy 9-point 2.5D loop of `control/tests/sim_scenarios.rs` stop near the goal and
     // spoiled the self-calibration of `planner_tracking.rs`; with the untwisted plane and
-    // `HomographyOptions::calibrated` both pass.)
-    passes(best.cost).then_some(answer)
+    // `HomographyOptions::calibrated` both pass.) Without a candidate of the linear H in
+    // front there is nothing to fall back on (its decomposition fails), and a refined motion
+    // with the reference points in front is kept whatever the test: at N = 8-9, where F keeps
+    // one or two residual degrees of freedom, F's cost can be ~1e-4 of the noise's by chance
+    // (seed 1 generic N = 8, sample 48 of `viservo compare-estimators`: 2.4e-10 against the
+    // motion's 5.7e-6, which 1 px of noise explains), and HL failed there.
+    (passes(best.cost) || (!linear_in_front && answer.plane.is_some())).then_some(answer)
 }
 
 /// The [`GRID_STARTS`] rotations of the icosahedral grid of lowest Sampson cost, t re-solved
