@@ -153,9 +153,7 @@ fn refine_with<const B: usize>(
             .filter(|&i| d.in_front[i])
             .map(|i| d.candidates[i])
     });
-    let mut linear_in_front = false;
     for pose in visible {
-        linear_in_front = true;
         let norm = pose.t_over_d.norm();
         if norm > 0.0 {
             starts[count] = Some(State::new(&points, pose.rotation, pose.t_over_d / norm));
@@ -224,6 +222,7 @@ fn refine_with<const B: usize>(
     // one or two residual degrees of freedom, F's cost can be ~1e-4 of the noise's by chance
     // (seed 1 generic N = 8, sample 48 of `viservo compare-estimators`: 2.4e-10 against the
     // motion's 5.7e-6, which 1 px of noise explains), and HL failed there.
+    let linear_in_front = dec.is_some_and(|d| d.in_front[..d.count].contains(&true));
     (passes(best.cost) || (!linear_in_front && answer.plane.is_some())).then_some(answer)
 }
 
