@@ -268,9 +268,25 @@ proptest! {
     }
 }
 
+/// The duplicate verdict by the definition: the lexicographically first pair (i, j) closer
+/// than 1e-12 in either image, tested over all pairs.
+fn all_pairs_verdict(d: &[Vector2<f64>], c: &[Vector2<f64>]) -> Result<(), GeometryError> {
+    for i in 0..d.len() {
+        for j in (i + 1)..d.len() {
+            if (d[i] - d[j]).norm_squared() < 1e-24 || (c[i] - c[j]).norm_squared() < 1e-24 {
+                return Err(GeometryError::DuplicatePoints {
+                    first: i,
+                    second: j,
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(200))]
-    /// The sort-based duplicate search (N > 24) reports exactly the pair the all-pairs
+    /// The hash-grid duplicate search (N > 8) reports exactly the pair the all-pairs
     /// definition does: the lexicographically first (i, j) coinciding in either image.
     #[test]
     fn duplicate_detection_matches_the_all_pairs_definition(
@@ -288,19 +304,43 @@ proptest! {
                 target[b] = target[a] + Vector2::new(0.0, 1e-13 * rng.gen_range(0.0..1.0));
             }
         }
-        let mut expected = None;
-        'outer: for i in 0..n {
-            for j in (i + 1)..n {
-                if (d[i] - d[j]).norm() < 1e-12 || (c[i] - c[j]).norm() < 1e-12 {
-                    expected = Some((i, j));
-                    break 'outer;
+        prop_assert_eq!(homography::validate_correspondences(&d, &c, 1), all_pairs_verdict(&d, &c));
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(200))]
+    /// Pairs closer than the tolerance in any direction, anywhere (straddling multiples of
+    /// 1e-6 and 1e-3, on a grid of equal coordinates, at magnitudes up to 1e12), are found
+    /// exactly as the all-pairs definition finds them, and pairs just beyond it are not.
+    #[test]
+    fn duplicates_are_found_wherever_the_points_lie(
+        seed in 0u64..u64::MAX, n in 9usize..200, scale_exp in -3i32..12, grid in proptest::bool::ANY,
+        pairs in proptest::collection::vec((0usize..200, 0usize..200, 0.0f64..std::f64::consts::TAU, 0.0f64..2.0), 0..4),
+    ) {
+        use rand::Rng;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let scale = 10f64.powi(scale_exp);
+        let side = (n as f64).sqrt().ceil() as usize;
+        let mut d: Vec<Vector2<f64>> = (0..n)
+            .map(|i| {
+                if grid {
+                    Vector2::new((i % side) as f64, (i / side) as f64) * 1e-3
+                } else {
+                    // Near multiples of 1e-6: where the cells of a grid search would split.
+                    let k = rng.gen_range(-1_000_000i64..1_000_000) as f64 * 1e-6;
+                    Vector2::new(k, rng.gen_range(-1.0..1.0)) * scale
                 }
+            })
+            .collect();
+        let c: Vec<Vector2<f64>> = (0..n).map(|_| Vector2::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0))).collect();
+        for (a, b, angle, r) in pairs {
+            let (a, b) = (a % n, b % n);
+            if a != b {
+                // Up to twice the tolerance away: about half of these are duplicates.
+                d[b] = d[a] + Vector2::new(angle.cos(), angle.sin()) * (r * 1e-12);
             }
         }
-        let got = homography::validate_correspondences(&d, &c, 1);
-        match expected {
-            None => prop_assert!(got.is_ok()),
-            Some((first, second)) => prop_assert_eq!(got, Err(GeometryError::DuplicatePoints { first, second })),
-        }
+        prop_assert_eq!(homography::validate_correspondences(&d, &c, 1), all_pairs_verdict(&d, &c));
     }
 }

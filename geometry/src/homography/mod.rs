@@ -276,8 +276,9 @@ pub fn validate_correspondences(
 
 /// Two points closer than this (normalised units, ~1e-9 px) are the same point.
 const DUP_TOL: f64 = 1e-12;
-/// Up to this many points the all-pairs test is faster than sorting.
-const SMALL_SET: usize = 24;
+/// Up to this many points the all-pairs test (28 pairs at 8) is cheaper than the hash grid
+/// of [`first_duplicate`] (by ~200 instructions at N = 8, `hl_count`; equal at N = 12).
+const SMALL_SET: usize = 8;
 
 /// The lexicographically first pair (i < j) that coincides in either image, by testing all
 /// pairs (for small sets).
@@ -307,56 +308,90 @@ fn first_duplicate_quadratic(
     None
 }
 
-/// The lexicographically first pair (i < j) of coinciding points of one image, in
-/// O(N log N): the points sorted by x on the stack, then only neighbours within DUP_TOL in x
-/// are compared (the all-pairs loop costs ~10 us at N = 256, more than some estimators).
-/// Points must be finite. The answer, the smallest close pair, does not depend on how
-/// points of equal x are ordered.
+/// The lexicographically first pair (i < j) of coinciding points of one image, in O(N):
+/// each point is looked up in a fixed-capacity hash grid of the points before it, then
+/// inserted (sorting the points by x instead, the earlier way, cost ~11k instructions per
+/// image at N = 100, `hl_count`). Points must be finite.
 fn first_duplicate(points: &[Vector2<f64>]) -> Option<(usize, usize)> {
     let n = points.len().min(MAX_POINTS);
     // Fixed-capacity storage is written on every call, so its size is picked near N.
     if n <= 64 {
-        first_duplicate_sorted::<64>(&points[..n])
+        first_duplicate_hashed::<64, 128>(&points[..n])
     } else {
-        first_duplicate_sorted::<MAX_POINTS>(&points[..n])
+        first_duplicate_hashed::<MAX_POINTS, { 2 * MAX_POINTS }>(&points[..n])
     }
 }
 
-/// [`first_duplicate`] of at most CAP <= 256 points.
-fn first_duplicate_sorted<const CAP: usize>(points: &[Vector2<f64>]) -> Option<(usize, usize)> {
-    let n = points.len().min(CAP).min(256);
-    // Sorted as single integers: the key of x in the order of total_cmp with its lowest 8
-    // bits replaced by the index (n <= 256). Sorting these in place instead of indices by
-    // their float x cut each sort from ~21k to ~5k instructions at N = 100. The truncation
-    // orders points only to within 256 ulp of x, so the scan's window is widened by
-    // `slack` >= 512 ulp of the largest |x|: no pair closer than DUP_TOL in x is missed,
-    // and the answer (the smallest close pair) does not depend on the order.
-    let mut order = [0u64; CAP];
-    let mut largest = 0.0f64;
-    for (i, (o, p)) in order.iter_mut().zip(points).enumerate() {
-        *o = (total_order_key(p.x) & !0xff) | i as u64;
-        largest = largest.max(p.x.abs());
-    }
-    let slack = largest * f64::EPSILON * 512.0;
-    let order = &mut order[..n];
-    // In place (pattern-defeating quicksort): no allocation.
-    order.sort_unstable();
-    let index = |key: u64| (key & 0xff) as usize;
+/// Side of the cells of the hash grid (normalised units): far above DUP_TOL, so the
+/// tolerance square of a point almost always lies in one cell (one lookup per point), and far
+/// below the spacing of distinct image points (1e-6 ~ 1e-3 px), so cells rarely share points.
+const DUP_CELL: f64 = 1e-6;
+
+/// The cell key of v: the bits of v / DUP_CELL + 1.5 * 2^52, i.e. (below 2^51 cells) a
+/// constant plus v / DUP_CELL rounded to an integer, in one addition (a float-to-integer
+/// cast, which Rust saturates, cost ~6 instructions, four per point). The rounding is
+/// monotone in v, and an interval of width 4 DUP_TOL meets at most two keys at any
+/// magnitude (beyond ~2e9 it is a single float), which is all the search needs.
+#[inline]
+fn dup_cell(v: f64) -> u64 {
+    const SNAP: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52
+    (v * (1.0 / DUP_CELL) + SNAP).to_bits()
+}
+
+/// The bucket of cell (cx, cy) among B (a power of two): multiplicative hashing.
+#[inline]
+fn dup_bucket<const B: usize>(cx: u64, cy: u64) -> usize {
+    let h = cx.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ cy.wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
+    (h >> (64 - B.trailing_zeros())) as usize
+}
+
+/// [`first_duplicate`] of at most CAP <= 256 points with B >= CAP buckets (a power of two).
+/// A pair closer than DUP_TOL has its second point's cell within the cells of the first
+/// point moved by +-2 DUP_TOL in x and y (the cell is monotone in each coordinate; the factor
+/// 2 covers the rounding of the distance test), so looking up those (one to four) cells finds
+/// every such pair; the answer is the smallest pair found, whatever the hashing.
+fn first_duplicate_hashed<const CAP: usize, const B: usize>(
+    points: &[Vector2<f64>],
+) -> Option<(usize, usize)> {
+    const EMPTY: u16 = u16::MAX;
+    let mut head = [EMPTY; B];
+    let mut next = [EMPTY; CAP];
+    let reach = 2.0 * DUP_TOL;
     let mut best: Option<(usize, usize)> = None;
-    for (k, &ka) in order.iter().enumerate() {
-        let a = index(ka);
-        let pa = points[a];
-        for &kb in &order[k + 1..] {
-            let b = index(kb);
-            let pb = points[b];
-            if pb.x - pa.x >= DUP_TOL + slack {
-                break;
+    for (i, p) in points.iter().enumerate().take(CAP) {
+        let (x0, x1) = (dup_cell(p.x - reach), dup_cell(p.x + reach));
+        let (y0, y1) = (dup_cell(p.y - reach), dup_cell(p.y + reach));
+        let mut scan = |cx: u64, cy: u64| {
+            let mut j = head[dup_bucket::<B>(cx, cy)];
+            while let Some(q) = points.get(j as usize) {
+                if (q - p).norm_squared() < DUP_TOL * DUP_TOL {
+                    let pair = (j as usize, i);
+                    best = Some(best.map_or(pair, |b| b.min(pair)));
+                }
+                j = next[j as usize];
             }
-            if (pa - pb).norm_squared() < DUP_TOL * DUP_TOL {
-                let pair = (a.min(b), a.max(b));
-                best = Some(best.map_or(pair, |p| p.min(pair)));
+        };
+        let own = if x0 == x1 && y0 == y1 {
+            // Almost always: the tolerance square lies in one cell.
+            scan(x0, y0);
+            (x0, y0)
+        } else {
+            // Each distinct cell once (a repeated one would only find the same pairs again).
+            scan(x0, y0);
+            if x1 != x0 {
+                scan(x1, y0);
             }
-        }
+            if y1 != y0 {
+                scan(x0, y1);
+                if x1 != x0 {
+                    scan(x1, y1);
+                }
+            }
+            (dup_cell(p.x), dup_cell(p.y))
+        };
+        let b = dup_bucket::<B>(own.0, own.1);
+        next[i] = head[b];
+        head[b] = i as u16; // i < CAP <= 256
     }
     best
 }

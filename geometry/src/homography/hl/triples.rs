@@ -7,7 +7,7 @@
 //! lines through points far apart in angle meet at large angles, which conditions their
 //! concurrency), and each point j is combined with the points at fixed fractions of the
 //! turn away from it, (j, j + a, j + b) mod n for [`OFFSET_FRACTIONS`]: six per point up to
-//! 30 points, then fewer (down to four) as n grows (see [`MIN_PER_POINT`]), less the triples
+//! 30 points, then fewer (down to three) as n grows (see [`MIN_PER_POINT`]), less the triples
 //! that rounding of the fractions repeats at small n (`distinct_starts`: 39 of 54 at N = 12).
 //! `viservo compare-estimators` compares this set with all triples under noise.
 
@@ -33,16 +33,22 @@ const OFFSET_FRACTIONS: [(f64, f64); 6] = [
 /// rows, but at least [`MIN_PER_POINT`].
 const BOUNDED_ROWS: usize = 180;
 
-/// Fewest triples per point of the bounded set. With 1 px noise on 20 cm cube targets (1 m
-/// away, generic displacement, 300 samples), 4 per point instead of 6 left the median rotation
-/// error unchanged at N = 50 (6.00 vs 5.98 deg) and N = 100 (5.12 vs 5.29 deg), the mean within
-/// 2%, and cut HL at N = 100 from ~32 to ~26 us; 3 per point cost 3% in the mean.
-const MIN_PER_POINT: usize = 4;
+/// Fewest triples per point of the bounded set (from 60 non-reference points on). With 1 px
+/// noise on 20 cm cube targets (1 m away, generic displacement, 300 samples), 4 per point
+/// instead of 6 left the median rotation error of the linear HL unchanged at N = 50 (6.00 vs
+/// 5.98 deg) and N = 100 (5.12 vs 5.29 deg), the mean within 2%. 3 instead of 4 (2026-12-24,
+/// `viservo compare-estimators --sizes 30,40,50,70,100 --seed 1..6`, the N = 70 and 100 cells):
+/// the refined HL's figures moved by a geometric mean factor of 1.0005 (rotation median),
+/// 0.9999 (its mean absolute deviation), 0.9998 (its maximum), 1.0022 (translation median),
+/// none by more than 3%; the linear HL's by 1.001-1.010; the refined HL + decomposition at
+/// N = 100 took 175k instead of 199k instructions (`hl_count`, noise-free; its linear stage
+/// has 64 points, `hl.rs`).
+const MIN_PER_POINT: usize = 3;
 
 /// Which triples to use.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum TripleSet {
-    /// O(N): four to six well-spread triples per point (all triples when that is fewer).
+    /// O(N): three to six well-spread triples per point (all triples when that is fewer).
     Bounded,
     /// All C(n, 3) triples, O(N^3), as in the paper (for comparisons only).
     All,
@@ -315,8 +321,8 @@ mod tests {
                 },
             );
             assert!(count <= 6 * n, "n = {n}: {count} triples");
-            if n > 45 {
-                assert_eq!(count, 4 * n, "n = {n}: four per point");
+            if n >= 60 {
+                assert_eq!(count, 3 * n, "n = {n}: three per point");
             }
             assert!(seen.iter().all(|&s| s > 0), "every point used at n = {n}");
         }
@@ -337,7 +343,12 @@ mod tests {
                     count += 1;
                 },
             );
-            assert!(count >= 4 * n - 2 * n / 3, "n = {n}: only {count} triples");
+            // At least four per point (three from 60 points on) survive rounding's repeats.
+            let per_point = BOUNDED_ROWS.div_ceil(n).clamp(MIN_PER_POINT, 4);
+            assert!(
+                count >= per_point * n - 2 * n / 3,
+                "n = {n}: only {count} triples"
+            );
         }
     }
 
