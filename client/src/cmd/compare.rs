@@ -123,15 +123,17 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
     let sizes: Vec<usize> = match (&args.sizes, args.quick) {
         (Some(sizes), _) => sizes.clone(),
         (None, true) => vec![8, 12, 20, 28],
-        (None, false) => (8..=TARGET_POINTS).collect(),
+        (None, false) => (hl::MIN_POINTS..=TARGET_POINTS).collect(),
     };
     if let Some(&n) = sizes
         .iter()
-        .find(|&&n| !(8..=viservo_geometry::MAX_POINTS).contains(&n))
+        .find(|&&n| !(hl::MIN_POINTS..=viservo_geometry::MAX_POINTS).contains(&n))
     {
         bail!(
-            "--sizes: {n} is outside 8..={} (HL needs 8 points)",
-            viservo_geometry::MAX_POINTS
+            "--sizes: {n} is outside {}..={} (HL needs {} points)",
+            hl::MIN_POINTS,
+            viservo_geometry::MAX_POINTS,
+            hl::MIN_POINTS
         );
     }
     let samples = if args.quick {

@@ -123,8 +123,8 @@ fn largest_triangle<const CAP: usize, const HULL: usize>(
     desired: &[Vector2<f64>],
 ) -> Option<[usize; 3]> {
     let desired = &desired[..desired.len().min(CAP)];
-    let mut sorted = [NO_VERTEX; CAP];
-    let n = if CAP <= SMALL_SORT {
+    if CAP <= SMALL_SORT {
+        let mut sorted = [NO_VERTEX; CAP];
         for (i, (s, p)) in sorted.iter_mut().zip(desired).enumerate() {
             *s = Vertex {
                 p: *p,
@@ -133,31 +133,58 @@ fn largest_triangle<const CAP: usize, const HULL: usize>(
         }
         let n = desired.len();
         sorted[..n].sort_unstable_by(|a, b| a.p.x.total_cmp(&b.p.x).then(a.p.y.total_cmp(&b.p.y)));
-        n
-    } else {
-        // Akl-Toussaint: the points strictly inside the quadrilateral of the extreme points
-        // in x and y are inside the hull, so only the others are sorted and chained (about a
-        // third of them for 100 points of the servo's targets). Then the same order (of
-        // distinct points) from integer keys compared in place: with the float comparator
-        // through the vertices, sorting all points cost ~14k instructions at N = 100.
-        let mut keys = [(0u64, 0u64, 0u16); CAP];
-        let mut kept = 0;
-        let outside = outside_extremes(desired);
-        for (i, p) in desired.iter().enumerate() {
-            if outside(p) {
-                keys[kept] = (total_order_key(p.x), total_order_key(p.y), i as u16);
-                kept += 1;
-            }
+        return hull_triangle::<CAP, HULL>(&sorted[..n]);
+    }
+    // Akl-Toussaint: the points strictly inside the quadrilateral of the extreme points in x
+    // and y are inside the hull, so only the others are sorted and chained (about a third of
+    // them for 100 points of the servo's targets), in arrays sized by their number.
+    let mut kept = [0u16; CAP];
+    let mut count = 0;
+    let outside = outside_extremes(desired);
+    for (i, p) in desired.iter().enumerate() {
+        if outside(p) {
+            kept[count] = i as u16; // i < MAX_POINTS = 256
+            count += 1;
         }
-        keys[..kept].sort_unstable();
-        for (s, &(_, _, i)) in sorted.iter_mut().zip(&keys[..kept]) {
-            *s = Vertex {
-                p: desired[i as usize],
-                index: i,
-            };
-        }
-        kept
-    };
+    }
+    let kept = &kept[..count];
+    match count {
+        0..=16 => sorted_hull_triangle::<16, 33>(desired, kept),
+        17..=64 => sorted_hull_triangle::<64, 129>(desired, kept),
+        65..=128 => sorted_hull_triangle::<128, 257>(desired, kept),
+        _ => sorted_hull_triangle::<MAX_POINTS, { 2 * MAX_POINTS + 1 }>(desired, kept),
+    }
+}
+
+/// [`hull_triangle`] of the points `kept` (at most K indices into `desired`), sorted from
+/// integer keys compared in place (the same order, of distinct points, as the float
+/// comparator, which through the vertices cost ~14k instructions at N = 100 for all points).
+fn sorted_hull_triangle<const K: usize, const HULL: usize>(
+    desired: &[Vector2<f64>],
+    kept: &[u16],
+) -> Option<[usize; 3]> {
+    let kept = &kept[..kept.len().min(K)];
+    let mut keys = [(0u64, 0u64, 0u16); K];
+    for (k, &i) in keys.iter_mut().zip(kept) {
+        let p = desired[i as usize];
+        *k = (total_order_key(p.x), total_order_key(p.y), i);
+    }
+    let keys = &mut keys[..kept.len()];
+    keys.sort_unstable();
+    let mut sorted = [NO_VERTEX; K];
+    for (s, &(_, _, i)) in sorted.iter_mut().zip(keys.iter()) {
+        *s = Vertex {
+            p: desired[i as usize],
+            index: i,
+        };
+    }
+    hull_triangle::<K, HULL>(&sorted[..kept.len()])
+}
+
+/// The largest triangle with vertices among `sorted` (at most K points in (x, y) order, HULL =
+/// 2 K + 1), None when their hull has fewer than three vertices.
+fn hull_triangle<const K: usize, const HULL: usize>(sorted: &[Vertex]) -> Option<[usize; 3]> {
+    let n = sorted.len().min(K);
     // Monotone chain: lower hull then upper hull, collinear points dropped. The chain holds
     // positions into `sorted` (u16: 2 bytes per slot to zero instead of 24).
     let mut chain = [0u16; HULL];
@@ -183,7 +210,7 @@ fn largest_triangle<const CAP: usize, const HULL: usize>(
         return None;
     }
     // The hull's vertices themselves, for the search below (at most n of them).
-    let mut hull = [NO_VERTEX; CAP];
+    let mut hull = [NO_VERTEX; K];
     for (v, &c) in hull.iter_mut().zip(&chain[..h]) {
         *v = sorted[c as usize];
     }
