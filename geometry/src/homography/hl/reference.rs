@@ -156,29 +156,41 @@ fn largest_triangle<const CAP: usize, const HULL: usize>(
     }
 }
 
-/// [`hull_triangle`] of the points `kept` (at most K indices into `desired`), sorted from
-/// integer keys compared in place (the same order, of distinct points, as the float
-/// comparator, which through the vertices cost ~14k instructions at N = 100 for all points).
+/// [`hull_triangle`] of the points `kept` (at most K indices into `desired`) in (x, y) order:
+/// sorted as single integers (the key of x in the order of `total_cmp` with its lowest 8 bits
+/// replaced by the index, N <= 256), which orders x to within 256 ulp, then an insertion pass
+/// on the exact (x, y) order that finds nothing to move unless points share x to 256 ulp
+/// (tuples of both keys sorted instead cost ~6k more instructions at N = 100, `hl_count`).
 fn sorted_hull_triangle<const K: usize, const HULL: usize>(
     desired: &[Vector2<f64>],
     kept: &[u16],
 ) -> Option<[usize; 3]> {
     let kept = &kept[..kept.len().min(K)];
-    let mut keys = [(0u64, 0u64, 0u16); K];
+    let n = kept.len();
+    let mut keys = [0u64; K];
     for (k, &i) in keys.iter_mut().zip(kept) {
-        let p = desired[i as usize];
-        *k = (total_order_key(p.x), total_order_key(p.y), i);
+        *k = (total_order_key(desired[i as usize].x) & !0xff) | u64::from(i);
     }
-    let keys = &mut keys[..kept.len()];
-    keys.sort_unstable();
+    keys[..n].sort_unstable();
     let mut sorted = [NO_VERTEX; K];
-    for (s, &(_, _, i)) in sorted.iter_mut().zip(keys.iter()) {
+    for (s, &key) in sorted.iter_mut().zip(&keys[..n]) {
+        let index = (key & 0xff) as u16;
         *s = Vertex {
-            p: desired[i as usize],
-            index: i,
+            p: desired[index as usize],
+            index,
         };
     }
-    hull_triangle::<K, HULL>(&sorted[..kept.len()])
+    let before = |a: &Vertex, b: &Vertex| {
+        a.p.x.total_cmp(&b.p.x).then(a.p.y.total_cmp(&b.p.y)) == std::cmp::Ordering::Less
+    };
+    for a in 1..n {
+        let mut b = a;
+        while b > 0 && before(&sorted[b], &sorted[b - 1]) {
+            sorted.swap(b, b - 1);
+            b -= 1;
+        }
+    }
+    hull_triangle::<K, HULL>(&sorted[..n])
 }
 
 /// The largest triangle with vertices among `sorted` (at most K points in (x, y) order, HULL =
@@ -295,6 +307,45 @@ mod tests {
                 let got = cross(&p[a], &p[b], &p[c]).abs();
                 assert!((got - brute_force(&p)).abs() < 1e-12, "n = {n}");
             }
+        }
+    }
+
+    #[test]
+    fn grids_with_shared_coordinates_match_brute_force() {
+        // Columns of equal x (the integer sort keys tie, the insertion pass orders them by y),
+        // jittered by a few ulp in some columns, in a shuffled input order.
+        for (cols, rows) in [(5usize, 4usize), (10, 10), (3, 40), (17, 15)] {
+            let mut p: Vec<Vector2<f64>> = (0..cols * rows)
+                .map(|i| {
+                    let (c, r) = (i % cols, i / cols);
+                    let x = 0.1 * c as f64 - 0.3;
+                    let x = if c % 3 == 1 {
+                        x + (r as f64) * f64::EPSILON
+                    } else {
+                        x
+                    };
+                    Vector2::new(x, 0.05 * r as f64 + 0.01 * c as f64)
+                })
+                .collect();
+            let len = p.len();
+            for i in 0..len {
+                p.swap(i, (i * 7919 + 13) % len);
+            }
+            let [a, b, c] = choose_reference_points(&p).unwrap();
+            let got = cross(&p[a], &p[b], &p[c]).abs();
+            assert!((got - brute_force(&p)).abs() < 1e-12, "{cols} x {rows}");
+        }
+        // A tall column of equal x whose two ends, with the one point far right, are the only
+        // largest triangle: both ends must survive the ordering into the hull.
+        for shift in 0..9 {
+            let mut p: Vec<Vector2<f64>> = (0..9)
+                .map(|i| Vector2::new(0.0, ((i + shift) % 9) as f64 * 0.25 - 1.0))
+                .collect();
+            p.push(Vector2::new(1.0, 0.0));
+            p.extend((0..8).map(|i| Vector2::new(0.3 + 0.05 * i as f64, 0.1 - 0.02 * i as f64)));
+            let [a, b, c] = choose_reference_points(&p).unwrap();
+            let got = cross(&p[a], &p[b], &p[c]).abs();
+            assert!((got - 2.0).abs() < 1e-12, "shift {shift}: {got}");
         }
     }
 
