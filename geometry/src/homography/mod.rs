@@ -372,7 +372,8 @@ fn first_duplicate_hashed<const CAP: usize, const B: usize>(
             }
         };
         let own = if x0 == x1 && y0 == y1 {
-            // Almost always: the tolerance square lies in one cell.
+            // Almost always: the tolerance square lies in one cell. A branch of its own: the
+            // general branch alone cost 0.4k more instructions per HL at N = 12, 3.7k at 100.
             scan(x0, y0);
             (x0, y0)
         } else {
