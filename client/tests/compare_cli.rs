@@ -4,24 +4,24 @@
 //! translation the refined HL beats the linear one from N = 20.
 
 use std::collections::HashMap;
-use std::process::Command;
+use std::path::Path;
+use std::process::{Command, Output};
+
+/// `viservo compare-estimators ARGS --out DIR`.
+fn compare(args: &[&str], dir: &Path) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_viservo"))
+        .arg("compare-estimators")
+        .args(args)
+        .arg("--out")
+        .arg(dir)
+        .output()
+        .expect("run viservo")
+}
 
 #[test]
 fn quick_comparison_writes_csv_and_plots() {
     let dir = std::env::temp_dir().join(format!("viservo-compare-{}", std::process::id()));
-    let out = Command::new(env!("CARGO_BIN_EXE_viservo"))
-        .args([
-            "compare-estimators",
-            "--quick",
-            "--samples",
-            "12",
-            "--seed",
-            "3",
-            "--out",
-        ])
-        .arg(&dir)
-        .output()
-        .expect("run viservo");
+    let out = compare(&["--quick", "--samples", "12", "--seed", "3"], &dir);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         out.status.success(),
@@ -98,14 +98,7 @@ fn quick_comparison_writes_csv_and_plots() {
 #[test]
 fn sizes_beyond_thirty_draw_more_points_and_skip_all_triples() {
     let dir = std::env::temp_dir().join(format!("viservo-compare-sizes-{}", std::process::id()));
-    let run = |sizes: &str| {
-        Command::new(env!("CARGO_BIN_EXE_viservo"))
-            .args(["compare-estimators", "--samples", "3", "--sizes", sizes])
-            .arg("--out")
-            .arg(&dir)
-            .output()
-            .expect("run viservo")
-    };
+    let run = |sizes: &str| compare(&["--samples", "3", "--sizes", sizes], &dir);
     let out = run("12,40");
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{stdout}");
@@ -144,20 +137,7 @@ fn hl_keeps_the_refined_motion_when_the_linear_h_has_no_candidate_in_front() {
             "viservo-compare-front-{seed}-{}",
             std::process::id()
         ));
-        let out = Command::new(env!("CARGO_BIN_EXE_viservo"))
-            .args([
-                "compare-estimators",
-                "--samples",
-                "53",
-                "--seed",
-                seed,
-                "--sizes",
-                n,
-            ])
-            .arg("--out")
-            .arg(&dir)
-            .output()
-            .expect("run viservo");
+        let out = compare(&["--samples", "53", "--seed", seed, "--sizes", n], &dir);
         assert!(
             out.status.success(),
             "{}",
