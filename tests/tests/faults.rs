@@ -1,5 +1,6 @@
-//! End to end faults: a SIGKILLed sim or daemon, invalid frames, malformed goals, and the goal
-//! library across a SIGKILL of the daemon. Each test has its own prefix and processes.
+//! End to end faults: a SIGKILLed sim or daemon, invalid frames, malformed goals, the goal
+//! library across a SIGKILL of the daemon, and clients opening the screw board while daemons
+//! are replaced. Each test has its own prefix and processes.
 
 use std::time::{Duration, Instant};
 
@@ -484,4 +485,80 @@ fn clients_exit_2_when_nothing_runs() {
             "{args:?}"
         );
     }
+}
+
+/// Client apps open the screw board at any moment, also while a daemon is being replaced: its
+/// SIGKILLed predecessor's node is still registered, and the successor (and every client,
+/// `client/src/ipc.rs`) cleans dead nodes, which can remove the board while it is being
+/// opened. With no sim and no long-lived reader holding the board, the daemon is its only
+/// owner, so each takeover goes through that removal. A thread opens the board afresh in a
+/// loop the whole time (node, dead-node clean-up, board, reader, one read, as a client does);
+/// every open must succeed, and after each takeover a freshly opened board must show the new
+/// daemon's screws (one board, not a client's orphan next to the daemon's).
+#[test]
+fn clients_opening_the_screw_board_across_daemon_takeovers_always_get_the_live_board() {
+    use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+    use std::sync::{Arc, Mutex};
+    const TAKEOVERS: usize = 6;
+    let world = World::new("reopen");
+    let bus = Bus::new(&world);
+    let stop = Arc::new(AtomicBool::new(false));
+    let opened = Arc::new(AtomicUsize::new(0));
+    let errors = Arc::new(Mutex::new(Vec::<String>::new()));
+    let churn = {
+        let (stop, opened, errors) = (stop.clone(), opened.clone(), errors.clone());
+        let names = bus.names.clone();
+        std::thread::spawn(move || {
+            while !stop.load(Ordering::Relaxed) {
+                let node = iceoryx2::prelude::NodeBuilder::new()
+                    .name(&names.node("client").as_str().try_into().expect("node name"))
+                    .signal_handling_mode(iceoryx2::prelude::SignalHandlingMode::Disabled)
+                    .create::<iceoryx2::prelude::ipc::Service>()
+                    .expect("client node");
+                node.try_cleanup_dead_nodes();
+                let opened_board = services::screw_board(&node, &names)
+                    .and_then(|board| viservo_protocol::ScrewReader::new(&board));
+                match opened_board {
+                    Ok(mut reader) => {
+                        let _ = reader.latest();
+                        opened.fetch_add(1, Ordering::Relaxed);
+                    }
+                    Err(e) => errors.lock().expect("errors").push(e.to_string()),
+                }
+            }
+        })
+    };
+    let fresh_screw_after = |after_ns: u64| {
+        wait_for(Duration::from_secs(20), || {
+            let board = services::screw_board(&bus.node, &bus.names).ok()?;
+            let mut reader = viservo_protocol::ScrewReader::new(&board).ok()?;
+            reader.latest().filter(|(_, s)| s.publish_ns > after_ns)
+        })
+    };
+    for round in 0..=TAKEOVERS {
+        let mut daemon = world.spawn_daemon("");
+        wait_daemon_up(&bus, &daemon);
+        assert!(
+            fresh_screw_after(daemon.started_ns).is_some(),
+            "round {round}: a freshly opened board shows no screw of the new daemon; log:\n{}",
+            daemon.log_text()
+        );
+        daemon.kill9();
+    }
+    stop.store(true, Ordering::Relaxed);
+    churn.join().expect("the client thread");
+    let errors = errors.lock().expect("errors");
+    let opened = opened.load(Ordering::Relaxed);
+    eprintln!("{opened} board opens across {TAKEOVERS} takeovers");
+    assert!(
+        errors.is_empty(),
+        "{} of {} opens failed, first: {:?}",
+        errors.len(),
+        errors.len() + opened,
+        errors.first()
+    );
+    assert!(
+        opened > TAKEOVERS,
+        "the client thread barely ran: {opened} opens"
+    );
 }
