@@ -10,7 +10,9 @@
 //! With a further argument `time` it prints the fastest per-call wall-clock time over batches
 //! of 800 calls instead; with `noise=P` the images carry Gaussian noise of P pixels (f = 800 px),
 //! where HL's refinement runs (on noise-free images it stops at its first check); `told` also
-//! gives HL that noise (`HomographyOptions::image_noise`).
+//! gives HL that noise (`HomographyOptions::image_noise`). `planar` puts the points on the plane
+//! z = 0.8, `rotation` makes the displacement a pure rotation (both zero parallax: HL answers
+//! with its fallback, the all-points DLT or the best rotation).
 
 use std::hint::black_box;
 
@@ -30,7 +32,16 @@ const SCENES: usize = 8;
 
 type Scene = (Vec<Vector2<f64>>, Vec<Vector2<f64>>);
 
-fn scene(rng: &mut ChaCha8Rng, n: usize, noise: f64) -> Scene {
+/// What the scenes hold: the generic displacement of a cube target (default), the same with
+/// the points on the plane z = 0.8 (`planar`), or a pure rotation (`rotation`, t = 0).
+#[derive(Clone, Copy, PartialEq)]
+enum Kind {
+    Generic,
+    Planar,
+    Rotation,
+}
+
+fn scene(rng: &mut ChaCha8Rng, n: usize, noise: f64, kind: Kind) -> Scene {
     let normal = rand_distr::Normal::new(0.0, noise / 800.0).expect("finite noise");
     let jitter = |v: Vector2<f64>, rng: &mut ChaCha8Rng| {
         if noise > 0.0 {
@@ -42,13 +53,20 @@ fn scene(rng: &mut ChaCha8Rng, n: usize, noise: f64) -> Scene {
     'retry: loop {
         let r: Matrix3<f64> = so3::exp(&(random_unit(rng) * rng.gen_range(0.1..0.5)));
         let t = random_unit(rng) * rng.gen_range(0.05..0.3);
+        let t = if kind == Kind::Rotation {
+            Vector3::zeros()
+        } else {
+            t
+        };
         let (mut des, mut cur) = (Vec::new(), Vec::new());
         for _ in 0..n {
-            let p = Vector3::new(
+            let (x, y, dz) = (
                 rng.gen_range(-0.1..0.1),
                 rng.gen_range(-0.1..0.1),
-                0.8 + rng.gen_range(-0.1..0.1),
+                rng.gen_range(-0.1..0.1),
             );
+            let z = if kind == Kind::Planar { 0.8 } else { 0.8 + dz };
+            let p = Vector3::new(x, y, z);
             let q = r * p + t;
             if q.z < 0.1 {
                 continue 'retry;
@@ -71,8 +89,17 @@ fn main() {
         .iter()
         .find_map(|a| a.strip_prefix("noise=")?.parse().ok())
         .unwrap_or(0.0);
+    let kind = if rest.iter().any(|a| a == "planar") {
+        Kind::Planar
+    } else if rest.iter().any(|a| a == "rotation") {
+        Kind::Rotation
+    } else {
+        Kind::Generic
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(2026);
-    let scenes: Vec<Scene> = (0..SCENES).map(|_| scene(&mut rng, n, noise)).collect();
+    let scenes: Vec<Scene> = (0..SCENES)
+        .map(|_| scene(&mut rng, n, noise, kind))
+        .collect();
     // `hl-linear...`: the paper's linear HL (what `calibrated: false` runs).
     // `told`: HL is given the noise (as the daemon with `control.image_noise_px`), so the
     // chi-square test of the all-points DLT decides zero parallax.

@@ -544,8 +544,16 @@ fn estimate_framed<const CAP: usize>(
                     )
                 }
             };
-            // Step 5, only where eq. 30 resolved the parallax (no polish for a small gap).
-            let refined = if refine_motion && separated {
+            // Step 5, only where eq. 30 resolved the parallax (no polish for a small gap), and
+            // not when the stated noise already explains the data by one homography: the
+            // zero-parallax answer is then returned whatever the refinement finds (the arms
+            // below). Skipping it there (2026-12-24) left every answer as it was
+            // (`viservo compare-estimators --seed 1..6`, N = 8..30 and 30..100, byte-identical
+            // CSVs) and took 1 px, told, N = 12 from 284k to 57k instructions per call for a
+            // pure rotation, 125k to 58k for a planar target (`hl_count ... told rotation`,
+            // `planar`): in `viservo compare-estimators` at N = 12, 609 of the 612 global
+            // searches of the refinement were for samples answered by one homography.
+            let refined = if refine_motion && separated && !(noise.is_some() && explained) {
                 refine::refine(&homography, &epipole, desired, current, refs, noise)
             } else {
                 None
