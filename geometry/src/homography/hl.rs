@@ -486,12 +486,30 @@ fn estimate_framed<const CAP: usize>(
         solver,
         refine: refine_motion,
     } = *input;
+    // With the noise stated, its chi-square test of the all-points DLT decides zero parallax
+    // (`zero_parallax::one_homography_fits`), and it comes first: when one homography explains
+    // the data the answer is the zero-parallax fallback's, and neither HL's linear stage nor
+    // its refinement is needed. (Until 2026-12-24 both ran first and their answer was then
+    // discarded: 1 px, N = 12, 284k instructions per call for a pure rotation and 125k for a
+    // planar target, now 32k and 33k, `hl_count ... told rotation`, `planar`; in `viservo
+    // compare-estimators` at N = 12, 609 of the 612 global searches of the refinement were
+    // for samples answered by one homography. The CSVs of `--seed 1..6`, N = 8..30 and
+    // 30..100, are byte-identical.)
+    let told_dlt = match noise {
+        Some(sigma) => match told_zero_parallax(desired, current, sigma, refs)? {
+            Ok(answer) => return Ok(answer),
+            Err(flat) => Some(flat),
+        },
+        None => None,
+    };
     let pts = FramedPoints::<CAP>::new(frame, desired, current, &refs);
     let n = pts.len;
 
-    // Zero-parallax model: its residual decides below whether one homography explains the data.
+    // Zero-parallax model (without the noise): its residual decides below whether one
+    // homography explains the data. (Fitted with the noise too: skipping it there cost the
+    // path without the noise 0.3k instructions at N = 12 and 1.2k at N = 100, `hl_count`.)
     let (h_flat, _) = null_vector3(solver, |sink| flat_rows(&pts, sink))?;
-    let homography_flat = frame.homography(&h_flat);
+    let homography_flat = told_dlt.is_none().then(|| frame.homography(&h_flat));
 
     // HL: eq. 30 over the chosen triples, then eq. 32.
     let schedule = TripleSchedule::<CAP>::new(n, |j| pts.des_raw(j), set);
@@ -520,21 +538,16 @@ fn estimate_framed<const CAP: usize>(
         Ok((homography, epipole))
     });
 
-    let flat_residual = transfer_residual(&homography_flat, &pts);
     // The all-points DLT of the zero-parallax answer, formed at most once.
-    let mut flat_dlt = None;
+    let mut flat_dlt = told_dlt;
     let hl_choice = match hl {
         Ok((homography, epipole)) => {
             let floor = RESIDUAL_FLOOR * RESIDUAL_FLOOR;
-            let (explained, clear) = match noise {
-                // The stated noise decides when there is one (`zero_parallax::one_homography_fits`).
-                Some(sigma) => {
-                    let flat = dlt::estimate(desired, current)?;
-                    let fits = zero_parallax::one_homography_fits(desired, current, &flat.h, sigma);
-                    flat_dlt = Some(flat);
-                    (fits, true)
-                }
-                None => {
+            let (explained, clear) = match &homography_flat {
+                // The stated noise found a parallax above.
+                None => (false, true),
+                Some(homography_flat) => {
+                    let flat_residual = transfer_residual(homography_flat, &pts);
                     let epi = epipolar_residual(&homography, &epipole, &pts);
                     let explained =
                         zero_parallax::one_homography_explains(flat_residual, epi, n, floor);
@@ -544,16 +557,8 @@ fn estimate_framed<const CAP: usize>(
                     )
                 }
             };
-            // Step 5, only where eq. 30 resolved the parallax (no polish for a small gap), and
-            // not when the stated noise already explains the data by one homography: the
-            // zero-parallax answer is then returned whatever the refinement finds (the arms
-            // below). Skipping it there (2026-12-24) left every answer as it was
-            // (`viservo compare-estimators --seed 1..6`, N = 8..30 and 30..100, byte-identical
-            // CSVs) and took 1 px, told, N = 12 from 284k to 57k instructions per call for a
-            // pure rotation, 125k to 58k for a planar target (`hl_count ... told rotation`,
-            // `planar`): in `viservo compare-estimators` at N = 12, 609 of the 612 global
-            // searches of the refinement were for samples answered by one homography.
-            let refined = if refine_motion && separated && !(noise.is_some() && explained) {
+            // Step 5, only where eq. 30 resolved the parallax (no polish for a small gap).
+            let refined = if refine_motion && separated {
                 refine::refine(&homography, &epipole, desired, current, refs, noise)
             } else {
                 None
@@ -594,14 +599,43 @@ fn estimate_framed<const CAP: usize>(
                 Some(flat) => flat,
                 None => dlt::estimate(desired, current)?,
             };
-            Ok(HomographyEstimate {
-                h: zero_parallax::rotation_or_homography(desired, current, &flat.h, noise)?,
-                method: Method::Hl,
-                reference_points: Some(refs),
-                epipole: None,
-            })
+            zero_parallax_estimate(desired, current, &flat.h, noise, refs)
         }
     }
+}
+
+/// With the image noise `sigma` stated: HL's zero-parallax answer when the all-points DLT
+/// fits within it (`zero_parallax::one_homography_fits`), else that DLT (`Err`) for later.
+/// (Not inlined: the path without the noise is the one whose cost `hl_count` tracks.)
+#[inline(never)]
+fn told_zero_parallax(
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+    sigma: f64,
+    refs: [usize; 3],
+) -> Result<core::result::Result<HomographyEstimate, HomographyEstimate>> {
+    let flat = dlt::estimate(desired, current)?;
+    if zero_parallax::one_homography_fits(desired, current, &flat.h, sigma) {
+        return zero_parallax_estimate(desired, current, &flat.h, Some(sigma), refs).map(Ok);
+    }
+    Ok(Err(flat))
+}
+
+/// HL's answer at zero parallax: the best pure rotation or the all-points DLT `flat`
+/// (`zero_parallax::rotation_or_homography`), the epipole undetermined.
+fn zero_parallax_estimate(
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+    flat: &Matrix3<f64>,
+    noise: Option<f64>,
+    refs: [usize; 3],
+) -> Result<HomographyEstimate> {
+    Ok(HomographyEstimate {
+        h: zero_parallax::rotation_or_homography(desired, current, flat, noise)?,
+        method: Method::Hl,
+        reference_points: Some(refs),
+        epipole: None,
+    })
 }
 
 /// Sum over the triples of f(h)^2 and, with `basis`, the 2x2 Gauss-Newton normal equations
