@@ -6,7 +6,9 @@
 //! `cargo build --release --example hl_count -p viservo-geometry`, then
 //! `valgrind --tool=callgrind --callgrind-out-file=/tmp/cg.out target/release/examples/hl_count 12 hl 1000`
 //! and divide the total (`callgrind_annotate`) by the number of calls (calls x 8 scenes).
-//! `what`: `hl`, `hl+decompose`, `hl-linear`, `hl-linear+decompose` (the paper's linear HL).
+//! `what`: `hl`, `hl+decompose`, `hl-linear`, `hl-linear+decompose` (the paper's linear HL),
+//! `auto`, `auto+decompose` (`Method::Auto`, what the daemon runs by default: the DLT's
+//! planarity test, then HL).
 //! With a further argument `time` it prints the fastest per-call wall-clock time over batches
 //! of 800 calls instead; with `noise=P` the images carry Gaussian noise of P pixels (f = 800 px),
 //! where HL's refinement runs (on noise-free images it stops at its first check); `told` also
@@ -105,7 +107,11 @@ fn main() {
     // chi-square test of the all-points DLT decides zero parallax.
     let told = rest.iter().any(|a| a == "told") && noise > 0.0;
     let options = HomographyOptions {
-        method: Method::Hl,
+        method: if what.starts_with("auto") {
+            Method::Auto
+        } else {
+            Method::Hl
+        },
         calibrated: !what.starts_with("hl-linear"),
         image_noise: told.then_some(noise / 800.0),
         ..Default::default()

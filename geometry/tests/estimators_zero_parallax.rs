@@ -190,3 +190,41 @@ fn noisy_pure_rotation_told_the_noise_gets_the_rotation_model() {
         );
     }
 }
+
+/// `Auto` hands HL the DLT it formed for its planarity test (`hl::estimate_after_dlt`), which
+/// HL's zero-parallax test and fallback then use instead of forming it again: its answer must
+/// be HL's own to the bit, with and without the noise stated, at zero parallax (pure
+/// rotations), with a parallax (translations) and at the N where HL's tests differ.
+#[test]
+fn auto_on_non_planar_data_answers_exactly_as_hl() {
+    use viservo_geometry::homography::{estimate, HomographyOptions, Method};
+    let mut rng = ChaCha8Rng::seed_from_u64(23);
+    let mut compared = 0;
+    for n in [8, 9, 12, 20, 40] {
+        for translation in [0.0, 0.02, 0.1] {
+            for _ in 0..6 {
+                let rotation = random_rotation(&mut rng, 0.3);
+                let t = estimators_support::random_translation(&mut rng, translation);
+                let s = scene(&mut rng, n, Shape::Volume, rotation, t);
+                let (des, cur) = (noisy(&mut rng, &s.desired), noisy(&mut rng, &s.current));
+                for noise in [None, Some(SIGMA)] {
+                    let options = HomographyOptions {
+                        method: Method::Auto,
+                        image_noise: noise,
+                        ..Default::default()
+                    };
+                    let auto = estimate(&des, &cur, &options).unwrap();
+                    if auto.method != Method::Hl {
+                        continue; // taken for planar: the DLT itself
+                    }
+                    let own = hl::estimate_with_noise(&des, &cur, None, noise).unwrap();
+                    assert_eq!(auto, own, "N = {n}, |t| = {translation}, noise {noise:?}");
+                    compared += 1;
+                }
+            }
+        }
+    }
+    // Nearly every case reaches HL: 1 px of noise puts the DLT's worst transfer error above
+    // the default planarity tolerance (1e-3, 0.8 px).
+    assert!(compared >= 170, "only {compared} of 180 cases reached HL");
+}

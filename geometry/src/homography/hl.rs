@@ -18,8 +18,8 @@
 //! 3. Small parallax (t -> 0, e.g. |t| < 1 mm). The linear system combines O(1) monomial
 //!    coefficients into a value O(parallax^2), so rounding alone costs ~1e-16 / parallax^2
 //!    (1e-7 at |t| = 0.7 mm). When the gap of the system says so (sigma_6 / sigma_1 not
-//!    certified above 1e-4 by `NullSpace::solve_separated`), two Gauss-Newton steps
-//!    on the same cost, evaluated from the lines themselves with x = x(h) enforced (`refine`),
+//!    certified above 1e-4 by `NullSpace::solve_separated`), two Gauss-Newton steps on the
+//!    same cost, evaluated from the lines themselves with x = x(h) enforced (`hl/polish.rs`),
 //!    bring h back to rounding level. They are also taken when there are fewer than 28 rows,
 //!    because under noise the relaxation is then poor: at N = 8 (10 triples, 7 unknowns)
 //!    the relaxed linear x is far from any x(h) and the polish cuts the median rotation error
@@ -112,6 +112,7 @@
 
 mod cubic;
 pub(crate) mod frame;
+mod polish;
 mod reference;
 mod refine;
 mod rotation_grid;
@@ -119,7 +120,7 @@ mod sampson;
 mod triples;
 mod zero_parallax;
 
-use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
+use nalgebra::{Matrix3, Vector2, Vector3};
 
 use crate::error::{GeometryError, Result, MAX_POINTS};
 use crate::homography::{
@@ -127,9 +128,7 @@ use crate::homography::{
 };
 use crate::linalg::{NormalEquations, NullSpace, NullVector, RowSink};
 
-use cubic::{
-    concurrency_with_gradient, diagonal_from_monomials, point_products, triple_row_with, MONOMIALS,
-};
+use cubic::{diagonal_from_monomials, point_products, triple_row_with, MONOMIALS};
 use frame::{validate_reference_points, ReferenceFrame};
 
 pub use reference::choose_reference_points;
@@ -187,7 +186,7 @@ pub fn estimate_with_noise(
     reference_points: Option<[usize; 3]>,
     noise: Option<f64>,
 ) -> Result<HomographyEstimate> {
-    estimate_bounded(desired, current, reference_points, noise, true)
+    estimate_bounded(desired, current, reference_points, noise, true, None)
 }
 
 /// The paper's linear HL (Malis Sec. 2.2.5, eq. 26-32) without the Sampson refinement of
@@ -199,17 +198,35 @@ pub fn estimate_linear(
     reference_points: Option<[usize; 3]>,
     noise: Option<f64>,
 ) -> Result<HomographyEstimate> {
-    estimate_bounded(desired, current, reference_points, noise, false)
+    estimate_bounded(desired, current, reference_points, noise, false, None)
+}
+
+/// [`estimate_with_noise`] (`refine`) or [`estimate_linear`] (not `refine`) when the caller has
+/// already formed `dlt`, the all-points DLT of the same correspondences (`dlt::estimate`):
+/// HL's zero-parallax test and fallback then take it instead of forming it again, with the
+/// same answer. `homography::estimate`'s `Auto` forms it for its planarity test, and with
+/// the noise stated (the chi-square test) or at zero parallax HL needed it again: 21k
+/// instructions at N = 12 (`hl_count`).
+pub(crate) fn estimate_after_dlt(
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+    reference_points: Option<[usize; 3]>,
+    noise: Option<f64>,
+    refine: bool,
+    dlt: HomographyEstimate,
+) -> Result<HomographyEstimate> {
+    estimate_bounded(desired, current, reference_points, noise, refine, Some(dlt))
 }
 
 /// [`estimate_with_noise`] (`refine`) or [`estimate_linear`]: the noise checked, the bounded
-/// triple set, the fast solver.
+/// triple set, the fast solver; `dlt` as in [`estimate_after_dlt`].
 fn estimate_bounded(
     desired: &[Vector2<f64>],
     current: &[Vector2<f64>],
     reference_points: Option<[usize; 3]>,
     noise: Option<f64>,
     refine: bool,
+    dlt: Option<HomographyEstimate>,
 ) -> Result<HomographyEstimate> {
     if noise.is_some_and(|s| !(s > 0.0 && s.is_finite())) {
         return Err(GeometryError::InvalidNoise {
@@ -217,7 +234,7 @@ fn estimate_bounded(
         });
     }
     let config = (TripleSet::Bounded, Solver::Fast, refine);
-    estimate_configured(desired, current, reference_points, noise, config)
+    estimate_configured(desired, current, reference_points, noise, config, dlt)
 }
 
 /// Malis HL with every triple of epipolar lines, exactly as printed (O(N^3) rows, linear, no
@@ -233,6 +250,7 @@ pub fn estimate_all_triples(
         reference_points,
         None,
         (TripleSet::All, Solver::Fast, false),
+        None,
     )
 }
 
@@ -409,16 +427,18 @@ pub(crate) fn estimate_with(
         reference_points,
         noise,
         (set, solver, true),
+        None,
     )
 }
 
-/// HL with (triple set, solver, Sampson refinement).
+/// HL with (triple set, solver, Sampson refinement), `dlt` as in [`estimate_after_dlt`].
 fn estimate_configured(
     desired: &[Vector2<f64>],
     current: &[Vector2<f64>],
     reference_points: Option<[usize; 3]>,
     noise: Option<f64>,
     (set, solver, refine): (TripleSet, Solver, bool),
+    dlt: Option<HomographyEstimate>,
 ) -> Result<HomographyEstimate> {
     validate_correspondences(desired, current, MIN_POINTS)?;
     let refs = resolve_reference_points(desired, current, reference_points)?;
@@ -431,6 +451,7 @@ fn estimate_configured(
         set,
         solver,
         refine,
+        dlt,
     };
     match desired.len() {
         n if n <= SMALL_CAPACITY => estimate_framed::<SMALL_CAPACITY>(&frame, &input),
@@ -470,6 +491,8 @@ struct Input<'a> {
     solver: Solver,
     /// Step 5: the Sampson refinement of `hl/refine.rs`.
     refine: bool,
+    /// The all-points DLT, when the caller has formed it ([`estimate_after_dlt`]).
+    dlt: Option<HomographyEstimate>,
 }
 
 /// HL in the reference frame with the non-reference points in arrays of capacity CAP >= N.
@@ -485,6 +508,7 @@ fn estimate_framed<const CAP: usize>(
         set,
         solver,
         refine: refine_motion,
+        dlt: given_dlt,
     } = *input;
     // With the noise stated, its chi-square test of the all-points DLT decides zero parallax
     // (`zero_parallax::one_homography_fits`), and it comes first: when one homography explains
@@ -496,7 +520,7 @@ fn estimate_framed<const CAP: usize>(
     // for samples answered by one homography. The CSVs of `--seed 1..6`, N = 8..30 and
     // 30..100, are byte-identical.)
     let told_dlt = match noise {
-        Some(sigma) => match told_zero_parallax(desired, current, sigma, refs)? {
+        Some(sigma) => match told_zero_parallax(desired, current, sigma, refs, given_dlt)? {
             Ok(answer) => return Ok(answer),
             Err(flat) => Some(flat),
         },
@@ -509,7 +533,7 @@ fn estimate_framed<const CAP: usize>(
     // homography explains the data. (Fitted with the noise too: skipping it there cost the
     // path without the noise 0.3k instructions at N = 12 and 1.2k at N = 100, `hl_count`.)
     let (h_flat, _) = null_vector3(solver, |sink| flat_rows(&pts, sink))?;
-    let homography_flat = told_dlt.is_none().then(|| frame.homography(&h_flat));
+    let homography_flat = noise.is_none().then(|| frame.homography(&h_flat));
 
     // HL: eq. 30 over the chosen triples, then eq. 32.
     let schedule = TripleSchedule::<CAP>::new(n, |j| pts.des_raw(j), set);
@@ -529,7 +553,7 @@ fn estimate_framed<const CAP: usize>(
     let polish = cubic.rows() < POLISH_BELOW_ROWS || !separated;
     let hl = diagonal_from_monomials(&x, solver).and_then(|h| {
         let h = if polish {
-            refine(&pts, &schedule, &h)
+            polish::polish(&pts, &schedule, &h)
         } else {
             h
         };
@@ -539,7 +563,7 @@ fn estimate_framed<const CAP: usize>(
     });
 
     // The all-points DLT of the zero-parallax answer, formed at most once.
-    let mut flat_dlt = told_dlt;
+    let mut flat_dlt = told_dlt.or(given_dlt);
     let hl_choice = match hl {
         Ok((homography, epipole)) => {
             let floor = RESIDUAL_FLOOR * RESIDUAL_FLOOR;
@@ -571,7 +595,10 @@ fn estimate_framed<const CAP: usize>(
                 // marginally, on HL's linear residuals: the refined motion's residual over all
                 // points gets a second opinion (`epipolar_fits_better`).
                 Some(r) if noise.is_none() => {
-                    let flat = dlt::estimate(desired, current)?;
+                    let flat = match flat_dlt {
+                        Some(flat) => flat,
+                        None => dlt::estimate(desired, current)?,
+                    };
                     let res_h = zero_parallax::homography_residual(desired, current, &flat.h);
                     flat_dlt = Some(flat);
                     if zero_parallax::epipolar_fits_better(res_h, r.cost, desired.len()) {
@@ -605,7 +632,8 @@ fn estimate_framed<const CAP: usize>(
 }
 
 /// With the image noise `sigma` stated: HL's zero-parallax answer when the all-points DLT
-/// fits within it (`zero_parallax::one_homography_fits`), else that DLT (`Err`) for later.
+/// (`given_dlt`, or formed here) fits within it (`zero_parallax::one_homography_fits`), else
+/// that DLT (`Err`) for later.
 /// (Not inlined: the path without the noise is the one whose cost `hl_count` tracks.)
 #[inline(never)]
 fn told_zero_parallax(
@@ -613,8 +641,12 @@ fn told_zero_parallax(
     current: &[Vector2<f64>],
     sigma: f64,
     refs: [usize; 3],
+    given_dlt: Option<HomographyEstimate>,
 ) -> Result<core::result::Result<HomographyEstimate, HomographyEstimate>> {
-    let flat = dlt::estimate(desired, current)?;
+    let flat = match given_dlt {
+        Some(flat) => flat,
+        None => dlt::estimate(desired, current)?,
+    };
     if zero_parallax::one_homography_fits(desired, current, &flat.h, sigma) {
         return zero_parallax_estimate(desired, current, &flat.h, Some(sigma), refs).map(Ok);
     }
@@ -638,89 +670,12 @@ fn zero_parallax_estimate(
     })
 }
 
-/// Sum over the triples of f(h)^2 and, with `basis`, the 2x2 Gauss-Newton normal equations
-/// in the tangent plane of the unit sphere at h.
-fn concurrency_cost<const CAP: usize>(
-    pts: &FramedPoints<CAP>,
-    schedule: &TripleSchedule<CAP>,
-    h: &Vector3<f64>,
-    basis: Option<&[Vector3<f64>; 2]>,
-) -> (f64, Matrix2<f64>, Vector2<f64>) {
-    let (mut cost, mut jtj, mut jtf) = (0.0, Matrix2::zeros(), Vector2::zeros());
-    schedule.for_each(|j, k, l| {
-        let (f, g) = concurrency_with_gradient(
-            [&pts.cur[j], &pts.cur[k], &pts.cur[l]],
-            [&pts.des[j], &pts.des[k], &pts.des[l]],
-            h,
-        );
-        cost += f * f;
-        if let Some([b1, b2]) = basis {
-            let jt = Vector2::new(g.dot(b1), g.dot(b2));
-            jtj += jt * jt.transpose();
-            jtf += jt * f;
-        }
-    });
-    (cost, jtj, jtf)
-}
-
 /// Polish when the gap of the 7-column system (second smallest over largest singular value)
 /// is below this: the rounding error of the linear solution, ~1e-16 / gap, could exceed 1e-12.
 const POLISH_BELOW_GAP: f64 = 1e-4;
 
 /// Polish when the system has fewer rows than this (4 per unknown): N = 8 and 9.
 const POLISH_BELOW_ROWS: usize = 28;
-
-/// Gauss-Newton steps after the linear solution (3 passes over the triples in all).
-const REFINE_STEPS: usize = 2;
-
-/// Polishes the linear HL solution by Gauss-Newton steps on the same cost, the sum of
-/// det[l_j l_k l_l]^2 over the triples, with the constraint x = x(h) of eq. 31 now enforced
-/// (the linear step relaxes it to any x in R^7) and |h| = 1. Why: the linear system is formed
-/// from O(1) monomial coefficients whose combination near the solution is O(parallax^2), so as
-/// t -> 0 rounding alone costs ~1e-16 / parallax^2 (1e-7 at |t| = 0.7 mm); the cost evaluated
-/// from the lines (`concurrency_with_gradient`) keeps full accuracy, and Gauss-Newton converges
-/// quadratically from the linear solution (two steps reach rounding level). A step that does
-/// not lower the cost is refused.
-fn refine<const CAP: usize>(
-    pts: &FramedPoints<CAP>,
-    schedule: &TripleSchedule<CAP>,
-    h0: &Vector3<f64>,
-) -> Vector3<f64> {
-    let mut h = h0.normalize();
-    let mut basis = tangent_basis(&h);
-    let (mut cost, mut jtj, mut jtf) = concurrency_cost(pts, schedule, &h, Some(&basis));
-    for step in 0..REFINE_STEPS {
-        let Some(inv) = jtj.try_inverse() else { break };
-        let delta = -(inv * jtf);
-        let candidate = (h + basis[0] * delta.x + basis[1] * delta.y).normalize();
-        let next_basis = tangent_basis(&candidate);
-        let last = step + 1 == REFINE_STEPS;
-        let (new_cost, new_jtj, new_jtf) = concurrency_cost(
-            pts,
-            schedule,
-            &candidate,
-            if last { None } else { Some(&next_basis) },
-        );
-        if !(new_cost < cost) {
-            break;
-        }
-        (h, basis, cost, jtj, jtf) = (candidate, next_basis, new_cost, new_jtj, new_jtf);
-    }
-    h
-}
-
-/// Two unit vectors completing the unit vector h to an orthonormal basis.
-fn tangent_basis(h: &Vector3<f64>) -> [Vector3<f64>; 2] {
-    let axis = if h.x.abs() <= h.y.abs() && h.x.abs() <= h.z.abs() {
-        Vector3::x()
-    } else if h.y.abs() <= h.z.abs() {
-        Vector3::y()
-    } else {
-        Vector3::z()
-    };
-    let b1 = h.cross(&axis).normalize();
-    [b1, h.cross(&b1)]
-}
 
 /// The epipole (current image, unit norm): the common point of the lines
 /// l_j = m~_j x D m~*_j (eq. 16-17), least squares over the unit lines, mapped back by M.

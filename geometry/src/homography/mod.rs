@@ -61,6 +61,15 @@ pub fn estimate(
                     if max_transfer_error(&est.h, desired, current) <= options.planar_tolerance {
                         return Ok(est);
                     }
+                    // HL's zero-parallax test and fallback need this DLT too.
+                    return hl::estimate_after_dlt(
+                        desired,
+                        current,
+                        options.reference_points,
+                        options.image_noise,
+                        options.calibrated,
+                        est,
+                    );
                 }
             }
             estimate(

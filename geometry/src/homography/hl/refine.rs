@@ -38,12 +38,12 @@ use crate::homography::el::{reference_plane_homography, triangulate};
 use crate::linalg::svd3;
 use crate::so3::{exp, skew};
 
+use super::polish::tangent_basis;
 use super::rotation_grid::icosahedral_rotations;
 use super::sampson::{
     best_translation, sampson_cost, sampson_normal_equations, Normal, Points, LANES, MAX_BLOCKS,
     MEDIUM_BLOCKS, SMALL_BLOCKS,
 };
-use super::tangent_basis;
 use super::zero_parallax::noise_explains_sampson;
 
 /// Levenberg-Marquardt iterations at most per start (each two passes over the points, the

@@ -312,7 +312,7 @@ pub(super) fn sampson_normal_equations<const B: usize>(
 mod tests {
     use super::*;
     use crate::fundamental::sampson_error;
-    use crate::homography::hl::tangent_basis;
+    use crate::homography::hl::polish::tangent_basis;
     use crate::so3::exp;
 
     /// The analytic Jacobian of each Sampson residual matches central differences.
