@@ -31,20 +31,67 @@ const RANK_TOL: f64 = 1e-9;
 /// four collinear, all collinear, ...). Noise or non-planar data are not errors here: the
 /// least-squares homography is returned; use `max_transfer_error` to judge its fit.
 pub fn estimate(desired: &[Vector2<f64>], current: &[Vector2<f64>]) -> Result<HomographyEstimate> {
+    estimate_unless_farther(desired, current, None)?.ok_or(GeometryError::Numerical {
+        reason: "the DLT was not solved", // only with a tolerance (none here)
+    })
+}
+
+/// [`estimate`], or `None` when no homography maps every desired point to within `tolerance`
+/// (normalised units) of its current match, which the smallest singular value of the
+/// normalised system certifies without solving it (`NullSpace::solve_separated_unless_above`):
+/// `homography::estimate`'s `Auto` asks whether the DLT fits within its planarity tolerance,
+/// and on a non-planar target the answer is no.
+///
+/// Why that bound holds: with m_j = (x, y, 1) and (u, v) the normalised points, the two rows
+/// of point j times h are (h3 . m_j) (u - u'_j, v - v'_j), (u'_j, v'_j) the transfer of m_j,
+/// and |h3 . m_j| <= |m_j| for |h| = 1, so ||A h||^2 <= max_j e'_j^2 sum_j |m_j|^2 with e'_j
+/// the transfer distance there, s e_j for the normalising scale s of the current points and
+/// e_j the distance in the caller's coordinates. So sigma_min(A)^2 > tolerance^2 s^2 sum_j
+/// |m_j|^2 leaves max_j e_j > tolerance for every H. Measured (`hl_count ... auto`, non-planar
+/// scenes, the noise not stated): noise-free N = 8 / 12 / 100 54.1k / 57.5k / 261.1k ->
+/// 40.0k / 51.4k / 242.5k instructions per `Auto` estimate + decomposition; with 1 px of noise
+/// 149.3k -> 152.6k at N = 12 (HL then needs the DLT more often and forms it itself), 592.9k
+/// -> 586.8k at N = 100.
+pub(crate) fn estimate_within(
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+    tolerance: f64,
+) -> Result<Option<HomographyEstimate>> {
+    estimate_unless_farther(desired, current, Some(tolerance))
+}
+
+#[inline(always)]
+fn estimate_unless_farther(
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+    tolerance: Option<f64>,
+) -> Result<Option<HomographyEstimate>> {
     validate_correspondences(desired, current, MIN_POINTS)?;
     let t_des = hartley_normalization(desired)?;
     let t_cur = hartley_normalization(current)?;
     let mut system = NullSpace::<9>::new();
+    let mut norms_sq = 0.0;
     for (d, c) in desired.iter().zip(current) {
         let m = apply_similarity(&t_des, d);
         let p = apply_similarity(&t_cur, c);
         let (x, y, u, v) = (m.x, m.y, p.x, p.y);
+        norms_sq += x * x + y * y + 1.0;
         system.push([-x, -y, -1.0, 0.0, 0.0, 0.0, u * x, u * y, u]);
         system.push([0.0, 0.0, 0.0, -x, -y, -1.0, v * x, v * y, v]);
     }
     // The rank test is certified without the spectrum estimates when the gap is clear (the
     // usual case), which is most of the cost of a full `solve`.
-    let (hv, determined) = system.solve_separated(RANK_TOL)?;
+    let (hv, determined) = match tolerance {
+        None => system.solve_separated(RANK_TOL)?,
+        Some(tol) => {
+            let scaled = tol * t_cur[(0, 0)];
+            let floor_sq = scaled * scaled * norms_sq;
+            match system.solve_separated_unless_above(RANK_TOL, floor_sq)? {
+                Some(solved) => solved,
+                None => return Ok(None),
+            }
+        }
+    };
     if !determined {
         return Err(GeometryError::Degenerate {
             reason: "points do not determine a homography (collinear subsets)",
@@ -55,10 +102,90 @@ pub fn estimate(desired: &[Vector2<f64>], current: &[Vector2<f64>]) -> Result<Ho
     );
     let h = invert_similarity(&t_cur) * h_n * t_des;
     let h = normalize_euclidean(&h)?;
-    Ok(HomographyEstimate {
+    Ok(Some(HomographyEstimate {
         h,
         method: Method::Dlt,
         reference_points: None,
         epipole: None,
-    })
+    }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::homography::max_transfer_error;
+    use nalgebra::Vector3;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(300))]
+
+        /// The certificate of `estimate_within` is never wrong: when it says no homography
+        /// fits within the tolerance, the DLT's own H leaves a point farther than that. Scenes
+        /// from planar (depth spread 0) to deep, with up to 2 px of noise, tolerances around
+        /// the transfer errors they give.
+        #[test]
+        fn not_planar_is_only_said_of_data_the_dlt_does_not_fit(
+            n in 4usize..40,
+            depth_spread in prop_oneof![Just(0.0), 0.0..0.3f64],
+            noise_px in prop_oneof![Just(0.0), 0.0..2.0f64],
+            log_tolerance in -6.0..-1.0f64,
+            seed in any::<u64>(),
+        ) {
+            use rand::{Rng, SeedableRng};
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let axis = Vector3::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), 1.0);
+            let r = crate::so3::exp(&(axis.normalize() * rng.gen_range(0.0..0.4)));
+            let t = Vector3::new(rng.gen_range(-0.2..0.2), rng.gen_range(-0.2..0.2), 0.1);
+            let jitter = |rng: &mut rand_chacha::ChaCha8Rng| noise_px / 800.0 * rng.gen_range(-1.0..1.0);
+            let (mut des, mut cur) = (Vec::new(), Vec::new());
+            for _ in 0..n {
+                let p = Vector3::new(
+                    rng.gen_range(-0.3..0.3),
+                    rng.gen_range(-0.3..0.3),
+                    1.0 + depth_spread * rng.gen_range(-1.0..1.0),
+                );
+                let q = r * p + t;
+                des.push(Vector2::new(p.x / p.z + jitter(&mut rng), p.y / p.z + jitter(&mut rng)));
+                cur.push(Vector2::new(q.x / q.z + jitter(&mut rng), q.y / q.z + jitter(&mut rng)));
+            }
+            let tolerance = 10f64.powf(log_tolerance);
+            let full = estimate(&des, &cur);
+            match estimate_within(&des, &cur, tolerance) {
+                Ok(Some(est)) => prop_assert_eq!(Ok(est), full),
+                Ok(None) => {
+                    let est = full.expect("the certificate came from a solvable system");
+                    let worst = max_transfer_error(&est.h, &des, &cur);
+                    prop_assert!(worst > tolerance, "certified not planar, DLT fits: {} <= {}", worst, tolerance);
+                }
+                Err(e) => prop_assert_eq!(Err(e), full),
+            }
+        }
+    }
+
+    /// The certificate is not vacuous: deep scenes are told apart without solving.
+    #[test]
+    fn a_deep_target_is_certified_not_planar() {
+        let des: Vec<_> = (0..12)
+            .map(|i| {
+                let p = Vector3::new(
+                    ((i * 7) % 5) as f64 * 0.1 - 0.2,
+                    ((i * 3) % 4) as f64 * 0.1 - 0.15,
+                    0.8 + (i % 3) as f64 * 0.1,
+                );
+                (p, Vector2::new(p.x / p.z, p.y / p.z))
+            })
+            .collect();
+        let cur: Vec<_> = des
+            .iter()
+            .map(|(p, _)| {
+                let q = p + Vector3::new(0.1, 0.0, 0.0);
+                Vector2::new(q.x / q.z, q.y / q.z)
+            })
+            .collect();
+        let des: Vec<_> = des.into_iter().map(|(_, m)| m).collect();
+        assert_eq!(estimate_within(&des, &cur, 1e-3), Ok(None));
+        let full = estimate(&des, &cur).expect("DLT");
+        assert!(max_transfer_error(&full.h, &des, &cur) > 1e-3);
+    }
 }

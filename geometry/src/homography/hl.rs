@@ -186,7 +186,14 @@ pub fn estimate_with_noise(
     reference_points: Option<[usize; 3]>,
     noise: Option<f64>,
 ) -> Result<HomographyEstimate> {
-    estimate_bounded(desired, current, reference_points, noise, true, None)
+    estimate_bounded(
+        desired,
+        current,
+        reference_points,
+        noise,
+        true,
+        NOTHING_DONE,
+    )
 }
 
 /// The paper's linear HL (Malis Sec. 2.2.5, eq. 26-32) without the Sampson refinement of
@@ -198,29 +205,24 @@ pub fn estimate_linear(
     reference_points: Option<[usize; 3]>,
     noise: Option<f64>,
 ) -> Result<HomographyEstimate> {
-    estimate_bounded(desired, current, reference_points, noise, false, None)
+    estimate_bounded(
+        desired,
+        current,
+        reference_points,
+        noise,
+        false,
+        NOTHING_DONE,
+    )
 }
 
-/// [`estimate_with_noise`] (`refine`) or [`estimate_linear`] (not `refine`) when the caller has
-/// already formed `dlt`, the all-points DLT of the same correspondences (`dlt::estimate`):
-/// HL's zero-parallax test and fallback then take it instead of forming it again, with the
-/// same answer. `homography::estimate`'s `Auto` forms it for its planarity test, and with
-/// the noise stated (the chi-square test) or at zero parallax HL needed it again: 21k
-/// instructions at N = 12 (`hl_count`).
+/// [`estimate_with_noise`] (`refine`) or [`estimate_linear`] (not `refine`) on correspondences
+/// the caller has validated (`validate_correspondences`, at least [`MIN_POINTS`] of them),
+/// with `dlt`, the all-points DLT of the same correspondences (`dlt::estimate`), when it has
+/// formed it: HL's zero-parallax test and fallback then take it instead of forming it again,
+/// with the same answer. `homography::estimate`'s `Auto` forms it for its planarity test,
+/// and with the noise stated (the chi-square test) or at zero parallax HL needed it again:
+/// 21k instructions at N = 12 (`hl_count`), and the validation 1.4k.
 pub(crate) fn estimate_after_dlt(
-    desired: &[Vector2<f64>],
-    current: &[Vector2<f64>],
-    reference_points: Option<[usize; 3]>,
-    noise: Option<f64>,
-    refine: bool,
-    dlt: HomographyEstimate,
-) -> Result<HomographyEstimate> {
-    estimate_bounded(desired, current, reference_points, noise, refine, Some(dlt))
-}
-
-/// [`estimate_with_noise`] (`refine`) or [`estimate_linear`]: the noise checked, the bounded
-/// triple set, the fast solver; `dlt` as in [`estimate_after_dlt`].
-fn estimate_bounded(
     desired: &[Vector2<f64>],
     current: &[Vector2<f64>],
     reference_points: Option<[usize; 3]>,
@@ -228,13 +230,43 @@ fn estimate_bounded(
     refine: bool,
     dlt: Option<HomographyEstimate>,
 ) -> Result<HomographyEstimate> {
+    let prior = Prior {
+        validated: true,
+        dlt,
+    };
+    estimate_bounded(desired, current, reference_points, noise, refine, prior)
+}
+
+/// What the caller of [`estimate_configured`] has done already: validated the
+/// correspondences, formed their all-points DLT ([`estimate_after_dlt`]).
+#[derive(Clone, Copy)]
+struct Prior {
+    validated: bool,
+    dlt: Option<HomographyEstimate>,
+}
+
+const NOTHING_DONE: Prior = Prior {
+    validated: false,
+    dlt: None,
+};
+
+/// [`estimate_with_noise`] (`refine`) or [`estimate_linear`]: the noise checked, the bounded
+/// triple set, the fast solver; `prior` as in [`estimate_after_dlt`].
+fn estimate_bounded(
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+    reference_points: Option<[usize; 3]>,
+    noise: Option<f64>,
+    refine: bool,
+    prior: Prior,
+) -> Result<HomographyEstimate> {
     if noise.is_some_and(|s| !(s > 0.0 && s.is_finite())) {
         return Err(GeometryError::InvalidNoise {
             reason: "the standard deviation must be positive and finite",
         });
     }
     let config = (TripleSet::Bounded, Solver::Fast, refine);
-    estimate_configured(desired, current, reference_points, noise, config, dlt)
+    estimate_configured(desired, current, reference_points, noise, config, prior)
 }
 
 /// Malis HL with every triple of epipolar lines, exactly as printed (O(N^3) rows, linear, no
@@ -250,7 +282,7 @@ pub fn estimate_all_triples(
         reference_points,
         None,
         (TripleSet::All, Solver::Fast, false),
-        None,
+        NOTHING_DONE,
     )
 }
 
@@ -427,20 +459,22 @@ pub(crate) fn estimate_with(
         reference_points,
         noise,
         (set, solver, true),
-        None,
+        NOTHING_DONE,
     )
 }
 
-/// HL with (triple set, solver, Sampson refinement), `dlt` as in [`estimate_after_dlt`].
+/// HL with (triple set, solver, Sampson refinement), `prior` as in [`estimate_after_dlt`].
 fn estimate_configured(
     desired: &[Vector2<f64>],
     current: &[Vector2<f64>],
     reference_points: Option<[usize; 3]>,
     noise: Option<f64>,
     (set, solver, refine): (TripleSet, Solver, bool),
-    dlt: Option<HomographyEstimate>,
+    prior: Prior,
 ) -> Result<HomographyEstimate> {
-    validate_correspondences(desired, current, MIN_POINTS)?;
+    if !prior.validated {
+        validate_correspondences(desired, current, MIN_POINTS)?;
+    }
     let refs = resolve_reference_points(desired, current, reference_points)?;
     let frame = ReferenceFrame::new(desired, current, refs)?;
     let input = Input {
@@ -451,7 +485,7 @@ fn estimate_configured(
         set,
         solver,
         refine,
-        dlt,
+        dlt: prior.dlt,
     };
     match desired.len() {
         n if n <= SMALL_CAPACITY => estimate_framed::<SMALL_CAPACITY>(&frame, &input),

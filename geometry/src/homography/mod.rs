@@ -22,6 +22,8 @@ use crate::linalg::{refine_eigenvalue, svd3, symmetric3_eigenvalues};
 /// Fewest points for which `Auto` considers the non-planar estimators (HL needs 3 reference
 /// points and 5 off the plane, Malis Sec. 2.2.5).
 pub const MIN_POINTS_NON_PLANAR: usize = 8;
+// `Auto` hands HL correspondences the DLT validated, with at least this many (`hl::MIN_POINTS`).
+const _: () = assert!(MIN_POINTS_NON_PLANAR >= hl::MIN_POINTS);
 
 /// Estimates the Euclidean homography of `current` relative to `desired` (normalised
 /// coordinates) with the method of `options`.
@@ -57,18 +59,29 @@ pub fn estimate(
             }
             if options.planar.is_none() {
                 // One homography fitting all points is the definition of planar data.
-                if let Ok(est) = dlt::estimate(desired, current) {
-                    if max_transfer_error(&est.h, desired, current) <= options.planar_tolerance {
-                        return Ok(est);
+                // With the noise stated HL needs the DLT itself (its chi-square test), so it is
+                // solved even when the certificate of `estimate_within` could say "not planar"
+                // without solving it (1 px, N = 12: 154k -> 166k instructions that way).
+                let tolerance = options.planar_tolerance;
+                let dlt = match options.image_noise {
+                    Some(_) => dlt::estimate(desired, current).map(Some),
+                    None => dlt::estimate_within(desired, current, tolerance),
+                };
+                if let Ok(dlt) = dlt {
+                    if let Some(est) = dlt {
+                        if max_transfer_error(&est.h, desired, current) <= tolerance {
+                            return Ok(est);
+                        }
                     }
-                    // HL's zero-parallax test and fallback need this DLT too.
+                    // HL's zero-parallax test and fallback need this DLT too (when it was
+                    // solved), and the correspondences are valid (the DLT checked them).
                     return hl::estimate_after_dlt(
                         desired,
                         current,
                         options.reference_points,
                         options.image_noise,
                         options.calibrated,
-                        est,
+                        dlt,
                     );
                 }
             }

@@ -175,39 +175,35 @@ impl<const C: usize> NullSpace<C> {
     ///
     /// Errors: as [`NullSpace::solve`].
     pub fn solve_separated(&self, ratio: f64) -> Result<(SVector<f64, C>, bool)> {
-        let r = self.factor()?;
-        let frobenius_sq: f64 = r.iter().flat_map(|row| row.iter()).map(|v| v * v).sum();
-        if frobenius_sq > 0.0 && frobenius_sq.is_finite() {
-            let scale = r
-                .iter()
-                .flat_map(|row| row.iter())
-                .fold(0.0f64, |a, v| a.max(v.abs()));
-            let d = pivots(&r, scale);
-            let (x, converged) = inverse_iteration(&r, &d, start(0.0), MAX_STEPS, STEP_TOL);
-            if converged {
-                let mu = ratio * ratio * frobenius_sq;
-                let mut g = [[0.0f64; C]; C];
-                for i in 0..C {
-                    for j in i..C {
-                        // (R^T R)_ij = sum_k R_ki R_kj, k <= min(i, j) = i.
-                        let mut s = frobenius_sq * x[i] * x[j];
-                        for row in r.iter().take(i + 1) {
-                            s += row[i] * row[j];
-                        }
-                        g[i][j] = s;
-                        g[j][i] = s;
-                    }
-                    g[i][i] -= mu;
-                }
-                if positive_definite(&mut g) {
-                    return Ok((canonical_sign(x), true));
-                }
-            }
-        }
-        let null = smallest_singular_vector(&r, true);
-        Ok((null.vector, null.second > ratio * null.largest))
+        Ok(separated(&self.factor()?, ratio))
     }
 
+    /// [`NullSpace::solve_separated`], unless the smallest singular value of A is certified
+    /// above sqrt(`floor_sq`) (then `None`): for callers that only need to know that no unit x
+    /// makes ||A x|| that small, which one C x C product and Cholesky tell (the Cholesky of
+    /// R^T R - mu I succeeds only if sigma_min^2 > mu; mu is raised by the rounding of that
+    /// product, ~C eps ||R||_F^2), instead of the inverse iteration of the null vector.
+    ///
+    /// Errors: as [`NullSpace::solve`].
+    pub fn solve_separated_unless_above(
+        &self,
+        ratio: f64,
+        floor_sq: f64,
+    ) -> Result<Option<(SVector<f64, C>, bool)>> {
+        let r = self.factor()?;
+        let frobenius_sq: f64 = r.iter().flat_map(|row| row.iter()).map(|v| v * v).sum();
+        if floor_sq.is_finite() && frobenius_sq.is_finite() {
+            let mu = floor_sq + 16.0 * C as f64 * f64::EPSILON * frobenius_sq;
+            let mut g = gram(&r);
+            for (i, row) in g.iter_mut().enumerate() {
+                row[i] -= mu;
+            }
+            if positive_definite(&mut g) {
+                return Ok(None);
+            }
+        }
+        Ok(Some(separated(&r, ratio)))
+    }
     /// R with the buffered rows folded in, after the checks of [`NullSpace::solve`].
     fn factor(&self) -> Result<[[f64; C]; C]> {
         let in_block =
@@ -235,6 +231,56 @@ impl<const C: usize> NullSpace<C> {
         }
         Ok(r)
     }
+}
+
+/// R^T R of an upper-triangular R: (R^T R)_ij = sum_k R_ki R_kj, k <= min(i, j).
+fn gram<const C: usize>(r: &[[f64; C]; C]) -> [[f64; C]; C] {
+    let mut g = [[0.0f64; C]; C];
+    for i in 0..C {
+        for j in i..C {
+            let mut s = 0.0;
+            for row in r.iter().take(i + 1) {
+                s += row[i] * row[j];
+            }
+            g[i][j] = s;
+            g[j][i] = s;
+        }
+    }
+    g
+}
+
+/// The body of [`NullSpace::solve_separated`] on the factor R.
+fn separated<const C: usize>(r: &[[f64; C]; C], ratio: f64) -> (SVector<f64, C>, bool) {
+    let frobenius_sq: f64 = r.iter().flat_map(|row| row.iter()).map(|v| v * v).sum();
+    if frobenius_sq > 0.0 && frobenius_sq.is_finite() {
+        let scale = r
+            .iter()
+            .flat_map(|row| row.iter())
+            .fold(0.0f64, |a, v| a.max(v.abs()));
+        let d = pivots(r, scale);
+        let (x, converged) = inverse_iteration(r, &d, start(0.0), MAX_STEPS, STEP_TOL);
+        if converged {
+            let mu = ratio * ratio * frobenius_sq;
+            let mut g = [[0.0f64; C]; C];
+            for i in 0..C {
+                for j in i..C {
+                    // (R^T R)_ij = sum_k R_ki R_kj, k <= min(i, j) = i.
+                    let mut s = frobenius_sq * x[i] * x[j];
+                    for row in r.iter().take(i + 1) {
+                        s += row[i] * row[j];
+                    }
+                    g[i][j] = s;
+                    g[j][i] = s;
+                }
+                g[i][i] -= mu;
+            }
+            if positive_definite(&mut g) {
+                return (canonical_sign(x), true);
+            }
+        }
+    }
+    let null = smallest_singular_vector(r, true);
+    (null.vector, null.second > ratio * null.largest)
 }
 
 /// Folds the first L rows of `block` into R, on a copy of those rows alone (`factor` leaves
