@@ -35,12 +35,14 @@ const SCENES: usize = 8;
 type Scene = (Vec<Vector2<f64>>, Vec<Vector2<f64>>);
 
 /// What the scenes hold: the generic displacement of a cube target (default), the same with
-/// the points on the plane z = 0.8 (`planar`), or a pure rotation (`rotation`, t = 0).
+/// the points on the plane z = 0.8 (`planar`), a pure rotation (`rotation`, t = 0), or the
+/// displacement divided by 100 (`near`: 0.5-3 mm, 0.06-0.3 deg, the servo's last cycles).
 #[derive(Clone, Copy, PartialEq)]
 enum Kind {
     Generic,
     Planar,
     Rotation,
+    Near,
 }
 
 fn scene(rng: &mut ChaCha8Rng, n: usize, noise: f64, kind: Kind) -> Scene {
@@ -53,13 +55,14 @@ fn scene(rng: &mut ChaCha8Rng, n: usize, noise: f64, kind: Kind) -> Scene {
         }
     };
     'retry: loop {
-        let r: Matrix3<f64> = so3::exp(&(random_unit(rng) * rng.gen_range(0.1..0.5)));
+        let w = random_unit(rng) * rng.gen_range(0.1..0.5);
         let t = random_unit(rng) * rng.gen_range(0.05..0.3);
-        let t = if kind == Kind::Rotation {
-            Vector3::zeros()
-        } else {
-            t
+        let (w, t) = match kind {
+            Kind::Rotation => (w, Vector3::zeros()),
+            Kind::Near => (w / 100.0, t / 100.0),
+            Kind::Generic | Kind::Planar => (w, t),
         };
+        let r: Matrix3<f64> = so3::exp(&w);
         let (mut des, mut cur) = (Vec::new(), Vec::new());
         for _ in 0..n {
             let (x, y, dz) = (
@@ -95,6 +98,8 @@ fn main() {
         Kind::Planar
     } else if rest.iter().any(|a| a == "rotation") {
         Kind::Rotation
+    } else if rest.iter().any(|a| a == "near") {
+        Kind::Near
     } else {
         Kind::Generic
     };

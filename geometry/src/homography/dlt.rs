@@ -49,9 +49,10 @@ pub fn estimate(desired: &[Vector2<f64>], current: &[Vector2<f64>]) -> Result<Ho
 /// e_j the distance in the caller's coordinates. So sigma_min(A)^2 > tolerance^2 s^2 sum_j
 /// |m_j|^2 leaves max_j e_j > tolerance for every H. Measured (`hl_count ... auto`, non-planar
 /// scenes, the noise not stated): noise-free N = 8 / 12 / 100 54.1k / 57.5k / 261.1k ->
-/// 40.0k / 51.4k / 242.5k instructions per `Auto` estimate + decomposition; with 1 px of noise
+/// 40.0k / 51.4k / 242.7k instructions per `Auto` estimate + decomposition; with 1 px of noise
 /// 149.3k -> 152.6k at N = 12 (HL then needs the DLT more often and forms it itself), 592.9k
-/// -> 586.8k at N = 100.
+/// -> 586.9k at N = 100; near the goal (`near`, 0.05 px, where the DLT fits) 23.3k -> 23.5k,
+/// the cost of the failed test (`NullSpace::solve_separated_unless_above`).
 pub(crate) fn estimate_within(
     desired: &[Vector2<f64>],
     current: &[Vector2<f64>],

@@ -191,8 +191,15 @@ impl<const C: usize> NullSpace<C> {
         floor_sq: f64,
     ) -> Result<Option<(SVector<f64, C>, bool)>> {
         let r = self.factor()?;
-        let frobenius_sq: f64 = r.iter().flat_map(|row| row.iter()).map(|v| v * v).sum();
-        if floor_sq.is_finite() && frobenius_sq.is_finite() {
+        // sigma_min <= |lambda| for every eigenvalue, and those of a triangular R are its
+        // diagonal: with some R_ii^2 <= floor_sq no certificate is possible (planar data, which
+        // the caller solves anyway), found in 2C operations instead of the product and
+        // Cholesky (~2k instructions at C = 9, `hl_count`).
+        let diagonal_sq = (0..C)
+            .map(|i| r[i][i] * r[i][i])
+            .fold(f64::INFINITY, f64::min);
+        if floor_sq.is_finite() && diagonal_sq > floor_sq {
+            let frobenius_sq: f64 = r.iter().flat_map(|row| row.iter()).map(|v| v * v).sum();
             let mu = floor_sq + 16.0 * C as f64 * f64::EPSILON * frobenius_sq;
             let mut g = gram(&r);
             for (i, row) in g.iter_mut().enumerate() {
@@ -204,6 +211,7 @@ impl<const C: usize> NullSpace<C> {
         }
         Ok(Some(separated(&r, ratio)))
     }
+
     /// R with the buffered rows folded in, after the checks of [`NullSpace::solve`].
     fn factor(&self) -> Result<[[f64; C]; C]> {
         let in_block =
