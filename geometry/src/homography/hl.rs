@@ -555,8 +555,8 @@ fn estimate_framed<const CAP: usize>(
     // 30..100, are byte-identical.)
     let told_dlt = match noise {
         Some(sigma) => match told_zero_parallax(desired, current, sigma, refs, given_dlt)? {
-            Ok(answer) => return Ok(answer),
-            Err(flat) => Some(flat),
+            Told::ZeroParallax(answer) => return Ok(answer),
+            Told::Parallax { dlt } => Some(dlt),
         },
         None => None,
     };
@@ -665,10 +665,18 @@ fn estimate_framed<const CAP: usize>(
     }
 }
 
-/// With the image noise `sigma` stated: HL's zero-parallax answer when the all-points DLT
-/// (`given_dlt`, or formed here) fits within it (`zero_parallax::one_homography_fits`), else
-/// that DLT (`Err`) for later.
-/// (Not inlined: the path without the noise is the one whose cost `hl_count` tracks.)
+/// What the stated noise's chi-square test found ([`told_zero_parallax`]).
+enum Told {
+    /// One homography explains the data: HL's answer.
+    ZeroParallax(HomographyEstimate),
+    /// A parallax; the all-points DLT, for the zero-parallax fallback should HL need it.
+    Parallax { dlt: HomographyEstimate },
+}
+
+/// With the image noise `sigma` stated: whether the all-points DLT (`given_dlt`, or formed
+/// here) fits within it (`zero_parallax::one_homography_fits`), with HL's zero-parallax
+/// answer when it does. (Not inlined: the path without the noise is the one whose cost
+/// `hl_count` tracks.)
 #[inline(never)]
 fn told_zero_parallax(
     desired: &[Vector2<f64>],
@@ -676,15 +684,16 @@ fn told_zero_parallax(
     sigma: f64,
     refs: [usize; 3],
     given_dlt: Option<HomographyEstimate>,
-) -> Result<core::result::Result<HomographyEstimate, HomographyEstimate>> {
+) -> Result<Told> {
     let flat = match given_dlt {
         Some(flat) => flat,
         None => dlt::estimate(desired, current)?,
     };
     if zero_parallax::one_homography_fits(desired, current, &flat.h, sigma) {
-        return zero_parallax_estimate(desired, current, &flat.h, Some(sigma), refs).map(Ok);
+        let answer = zero_parallax_estimate(desired, current, &flat.h, Some(sigma), refs)?;
+        return Ok(Told::ZeroParallax(answer));
     }
-    Ok(Err(flat))
+    Ok(Told::Parallax { dlt: flat })
 }
 
 /// HL's answer at zero parallax: the best pure rotation or the all-points DLT `flat`

@@ -201,7 +201,7 @@ impl<const C: usize> NullSpace<C> {
         if floor_sq.is_finite() && diagonal_sq > floor_sq {
             let frobenius_sq: f64 = r.iter().flat_map(|row| row.iter()).map(|v| v * v).sum();
             let mu = floor_sq + 16.0 * C as f64 * f64::EPSILON * frobenius_sq;
-            let mut g = gram(&r);
+            let mut g = gram_plus(&r, |_, _| 0.0);
             for (i, row) in g.iter_mut().enumerate() {
                 row[i] -= mu;
             }
@@ -241,12 +241,17 @@ impl<const C: usize> NullSpace<C> {
     }
 }
 
-/// R^T R of an upper-triangular R: (R^T R)_ij = sum_k R_ki R_kj, k <= min(i, j).
-fn gram<const C: usize>(r: &[[f64; C]; C]) -> [[f64; C]; C] {
+/// `extra(i, j)` + (R^T R)_ij for an upper-triangular R, where (R^T R)_ij = sum_k R_ki R_kj
+/// over k <= min(i, j), summed in that order after `extra` (symmetric).
+#[inline(always)]
+fn gram_plus<const C: usize>(
+    r: &[[f64; C]; C],
+    extra: impl Fn(usize, usize) -> f64,
+) -> [[f64; C]; C] {
     let mut g = [[0.0f64; C]; C];
     for i in 0..C {
         for j in i..C {
-            let mut s = 0.0;
+            let mut s = extra(i, j);
             for row in r.iter().take(i + 1) {
                 s += row[i] * row[j];
             }
@@ -269,18 +274,9 @@ fn separated<const C: usize>(r: &[[f64; C]; C], ratio: f64) -> (SVector<f64, C>,
         let (x, converged) = inverse_iteration(r, &d, start(0.0), MAX_STEPS, STEP_TOL);
         if converged {
             let mu = ratio * ratio * frobenius_sq;
-            let mut g = [[0.0f64; C]; C];
-            for i in 0..C {
-                for j in i..C {
-                    // (R^T R)_ij = sum_k R_ki R_kj, k <= min(i, j) = i.
-                    let mut s = frobenius_sq * x[i] * x[j];
-                    for row in r.iter().take(i + 1) {
-                        s += row[i] * row[j];
-                    }
-                    g[i][j] = s;
-                    g[j][i] = s;
-                }
-                g[i][i] -= mu;
+            let mut g = gram_plus(r, |i, j| frobenius_sq * x[i] * x[j]);
+            for (i, row) in g.iter_mut().enumerate() {
+                row[i] -= mu;
             }
             if positive_definite(&mut g) {
                 return (canonical_sign(x), true);
