@@ -29,7 +29,7 @@ use crate::error::{GeometryError, Result};
 
 use normal_equations::gram_eigenvectors;
 pub use normal_equations::{refine_eigenvalue, symmetric3_eigenvalues, NormalEquations};
-pub use null_space::{NullSpace, NullVector, BLOCK};
+pub use null_space::{solve_separated_gram, NullSpace, NullVector, BLOCK};
 
 /// Where the rows of a homogeneous system go: the same row builder can fill the fast
 /// [`NormalEquations`] and, when those cannot certify their answer, the stable [`NullSpace`].

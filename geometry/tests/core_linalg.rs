@@ -6,8 +6,8 @@ use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use viservo_geometry::linalg::{
-    apply_similarity, hartley_normalization, invert_similarity, svd3, symmetric3_eigenvalues,
-    NormalEquations, NullSpace,
+    apply_similarity, hartley_normalization, invert_similarity, solve_separated_gram, svd3,
+    symmetric3_eigenvalues, NormalEquations, NullSpace,
 };
 use viservo_geometry::GeometryError;
 
@@ -154,6 +154,41 @@ fn null_space_of_unstructured_data_is_a_least_squares_answer() {
         );
         assert!(got.second >= sv[1] * (1.0 - 1e-9) && got.second <= sv[2] * (1.0 + 5e-2));
     }
+}
+
+/// The normal-matrix entry of `solve_separated_gram` against the QR of the same rows on
+/// planted spectra (sigma_1 = 1 down to sigma_6 = 1e-3, sigma_7 below): the same gap
+/// decision, and the null vector within the squared conditioning eps / sigma_6^2 (~1e-10).
+#[test]
+fn null_vector_from_the_normal_matrix_matches_the_qr() {
+    let mut rng = ChaCha8Rng::seed_from_u64(23);
+    for _ in 0..40 {
+        let rows = 7 + rng.gen_range(0..100);
+        let a = planted::<7>(&mut rng, rows);
+        let mut ns = NullSpace::<7>::new();
+        let mut g = [[0.0; 7]; 7];
+        for i in 0..a.nrows() {
+            ns.push_row(&SVector::<f64, 7>::from_fn(|j, _| a[(i, j)]));
+            for (j, gj) in g.iter_mut().enumerate() {
+                for (k, gjk) in gj.iter_mut().enumerate() {
+                    *gjk += a[(i, j)] * a[(i, k)];
+                }
+            }
+        }
+        for ratio in [1e-4, 1e-2] {
+            let (want, want_separated) = ns.solve_separated(ratio).unwrap();
+            let (got, got_separated) = solve_separated_gram(&g, ratio).unwrap();
+            assert_eq!(got_separated, want_separated, "ratio {ratio}");
+            let err = (got - want).norm().min((got + want).norm());
+            assert!(err < 1e-9, "{err:e}");
+        }
+    }
+    let mut bad = [[0.0; 7]; 7];
+    bad[3][3] = f64::NAN;
+    assert!(matches!(
+        solve_separated_gram(&bad, 1e-4),
+        Err(GeometryError::Numerical { .. })
+    ));
 }
 
 #[test]

@@ -6,11 +6,22 @@
 //! 1. Three reference points (given, or the largest triangle, Sec. 6.1) define the frame
 //!    M, M* in which the homography of their plane is diagonal (eq. 21-23, `hl/frame.rs`).
 //! 2. Each triple of epipolar lines l_j = m~_j x D m~*_j meets at the epipole, a cubic in
-//!    h = diag(D) with seven monomials (eq. 27, 30-31, `hl/cubic.rs`). The rows of a bounded
-//!    set of triples (`hl/triples.rs`, O(N) instead of the paper's O(N^3)) are folded into a
-//!    7-column QR (`linalg::NullSpace`; the normal equations C^T C lose too much: the singular
-//!    values of C are graded, ~1, 1e-1..1e-2, 1e-3..1e-4, 0 on generic scenes, so squaring
-//!    them costs up to 1e-8); the null vector x gives h by eq. 32 (corrected).
+//!    h = diag(D) with seven monomials (eq. 27, 30-31, `hl/cubic.rs`). From N = 10 on, the
+//!    system of every triple, as printed, is solved from its 7 x 7 normal matrix, which
+//!    `hl/gram.rs` forms in O(N) without forming a row (interpolation of the cubics at seven
+//!    points and Cauchy-Binet: the sum over all triples of products of 3 x 3 minors is one
+//!    3 x 3 determinant). Its null vector x gives h by eq. 32 (corrected). Squaring the
+//!    system costs accuracy (the singular values of C are graded, ~1, 1e-1..1e-2,
+//!    1e-3..1e-4, 0 on generic scenes, so the null vector carries up to ~1e-8 instead of
+//!    ~1e-12): the normal matrix is used only when its gap sigma_6 / sigma_1 is certified
+//!    above 1e-4, and on consistent (noise-free) data one Gauss-Newton step on the epipolar
+//!    constraints restores rounding level (`polish::restore_rounding`). Otherwise, and at
+//!    N = 8-9, the rows of a bounded set of triples (`hl/triples.rs`, O(N)) are folded into a
+//!    7-column QR (`linalg::NullSpace`), as until 2026-12-24. Measured (`hl_count`,
+//!    noise-free, HL + decomposition): N = 12 / 28 / 100 35.8k / 96.8k / 164.4k -> 26.8k /
+//!    45.1k / 104.6k instructions; `viservo compare-estimators --seed 1..6` at N = 10..30,
+//!    the refined HL's rotation medians by a geometric mean factor of ~0.999, the linear HL's
+//!    ~0.98 (all triples instead of a bounded set).
 //!    The 3-column systems (the zero-parallax fit of step 4, eq. 32, the epipole) go through
 //!    the normal equations and a trig-free 3x3 eigen-solve when their gap is certified large
 //!    enough for that to be exact to ~1e-12 (`linalg::NormalEquations`), the QR otherwise;
@@ -112,6 +123,8 @@
 
 mod cubic;
 pub(crate) mod frame;
+mod framed;
+mod gram;
 mod polish;
 mod reference;
 mod refine;
@@ -126,11 +139,12 @@ use crate::error::{GeometryError, Result, MAX_POINTS};
 use crate::homography::{
     dlt, normalize_euclidean, validate_correspondences, HomographyEstimate, Method,
 };
-use crate::linalg::{NormalEquations, NullSpace, NullVector, RowSink};
+use crate::linalg::{solve_separated_gram, NormalEquations, NullSpace, NullVector, RowSink};
 
 use cubic::{diagonal_from_monomials, point_products, triple_row_with, MONOMIALS};
 use frame::{validate_reference_points, ReferenceFrame};
 
+pub(crate) use framed::FramedPoints;
 pub use reference::choose_reference_points;
 
 #[cfg(test)]
@@ -301,83 +315,13 @@ pub(crate) fn resolve_reference_points(
     Ok(refs)
 }
 
-/// The non-reference points in the reference frame: current m~ and desired m~* (unit norm),
-/// and where the original points are, in matching order. (Indices rather than copies of the
-/// original points: writing the fixed-capacity arrays is a visible part of HL's cost.)
-/// `CAP` sizes the arrays: zeroing and moving 256 entries of each cost more than filling them
-/// at N = 12, so callers pick a capacity near N ([`with_framed_points`]). With more than CAP
-/// non-reference points, CAP of them evenly spread in input order are kept (the refined HL's
-/// linear stage, [`LINEAR_STAGE_POINTS`]).
-pub(crate) struct FramedPoints<'a, const CAP: usize> {
-    pub cur: [Vector3<f64>; CAP],
-    pub des: [Vector3<f64>; CAP],
-    index: [u16; CAP],
-    desired: &'a [Vector2<f64>],
-    current: &'a [Vector2<f64>],
-    pub len: usize,
-}
-
-impl<'a, const CAP: usize> FramedPoints<'a, CAP> {
-    /// The points of `desired`/`current` not in `skip` (distinct indices of those slices),
-    /// all of them up to `CAP`, else `CAP` evenly spread ones.
-    pub(crate) fn new(
-        frame: &ReferenceFrame,
-        desired: &'a [Vector2<f64>],
-        current: &'a [Vector2<f64>],
-        skip: &[usize],
-    ) -> Self {
-        let mut out = Self {
-            cur: [Vector3::zeros(); CAP],
-            des: [Vector3::zeros(); CAP],
-            index: [0; CAP],
-            desired,
-            current,
-            len: 0,
-        };
-        // Bresenham's spread: the k-th of the m candidates is kept when floor((k + 1) CAP / m)
-        // steps, i.e. all of them when m <= CAP and exactly CAP otherwise (without a
-        // division per point).
-        let m = desired.len().min(current.len()).saturating_sub(skip.len());
-        let mut carry = 0;
-        for (i, (d, c)) in desired.iter().zip(current).enumerate() {
-            if skip.contains(&i) {
-                continue;
-            }
-            carry += CAP;
-            if carry < m {
-                continue;
-            }
-            carry -= m;
-            if out.len == CAP {
-                break;
-            }
-            let n = out.len;
-            out.cur[n] = frame.current(c);
-            out.des[n] = frame.desired(d);
-            out.index[n] = i as u16; // i < MAX_POINTS = 256 (validated by the callers)
-            out.len += 1;
-        }
-        out
-    }
-
-    /// The original current point of non-reference point j.
-    #[inline]
-    pub(crate) fn cur_raw(&self, j: usize) -> Vector2<f64> {
-        self.current[self.index[j] as usize]
-    }
-
-    /// The original desired point of non-reference point j.
-    #[inline]
-    pub(crate) fn des_raw(&self, j: usize) -> Vector2<f64> {
-        self.desired[self.index[j] as usize]
-    }
-}
-
 /// Which solver runs the small null-vector problems of HL.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Solver {
     /// Normal equations when their answer is certified accurate (`linalg::NormalEquations`),
-    /// the QR of `linalg::NullSpace` otherwise.
+    /// the QR of `linalg::NullSpace` otherwise. For eq. 30 with [`TripleSet::Bounded`] from
+    /// N = 10 on: every triple through the normal matrix of `hl/gram.rs` when its gap is
+    /// certified, the bounded set's rows in the QR otherwise.
     Fast,
     /// Always the QR (the reference the fast path is tested against).
     #[cfg_attr(not(test), allow(dead_code))]
@@ -570,30 +514,52 @@ fn estimate_framed<const CAP: usize>(
     let homography_flat = noise.is_none().then(|| frame.homography(&h_flat));
 
     // HL: eq. 30 over the chosen triples, then eq. 32.
-    let schedule = TripleSchedule::<CAP>::new(n, |j| pts.des_raw(j), set);
+    // The triples' schedule, formed when the rows are (no Gram) or the polish needs it.
+    let mut schedule = None;
+    let new_schedule = || TripleSchedule::<CAP>::new(n, |j| pts.des_raw(j), set);
     // Always the QR: the gap sigma_6 / sigma_1 of this system is 1e-4..1e-2 on generic scenes
     // (`viservo bench geometry`), where the normal equations would lose up to 1e-8.
-    let mut cubic = NullSpace::<MONOMIALS>::new();
-    cubic_rows(&pts, &schedule, &mut cubic);
-    let (x, separated) = match solver {
-        Solver::Fast => cubic.solve_separated(POLISH_BELOW_GAP)?,
-        Solver::Stable => {
-            let null = cubic.solve()?;
-            (null.vector, null.second > POLISH_BELOW_GAP * null.largest)
+    let by_gram =
+        if set == TripleSet::Bounded && solver == Solver::Fast && choose3(n) >= POLISH_BELOW_ROWS {
+            let gram = gram::all_triples_gram(&pts);
+            let (x, separated) = solve_separated_gram(&gram, POLISH_BELOW_GAP)?;
+            separated.then_some(x)
+        } else {
+            None
+        };
+    let (x, separated, rows, squared) = match by_gram {
+        Some(x) => (x, true, choose3(n), true),
+        None => {
+            let mut cubic = NullSpace::<MONOMIALS>::new();
+            cubic_rows(&pts, schedule.insert(new_schedule()), &mut cubic);
+            let (x, separated) = match solver {
+                Solver::Fast => cubic.solve_separated(POLISH_BELOW_GAP)?,
+                Solver::Stable => {
+                    let null = cubic.solve()?;
+                    (null.vector, null.second > POLISH_BELOW_GAP * null.largest)
+                }
+            };
+            (x, separated, cubic.rows(), false)
         }
     };
     // Polish when rounding can matter (small gap: near zero parallax) or when few rows leave
     // the relaxed x far from any x(h) (N <= 9); otherwise the linear solution is the paper's.
-    let polish = cubic.rows() < POLISH_BELOW_ROWS || !separated;
+    let polish = rows < POLISH_BELOW_ROWS || !separated;
     let hl = diagonal_from_monomials(&x, solver).and_then(|h| {
         let h = if polish {
-            polish::polish(&pts, &schedule, &h)
+            polish::polish(&pts, schedule.get_or_insert_with(new_schedule), &h)
         } else {
             h
         };
-        let homography = frame.homography(&h);
-        let epipole = epipole_of(frame, &pts, &h, solver)?;
-        Ok((homography, epipole))
+        let e = frame_epipole(&pts, &h, solver)?;
+        // The normal equations of `gram.rs` leave up to ~1e-8 of rounding in h, which matters
+        // only on consistent (noise-free) data: restored there.
+        let (h, e) = if squared {
+            polish::restore_rounding(&pts, &h, &e)
+        } else {
+            (h, e)
+        };
+        Ok((frame.homography(&h), epipole_from_frame(frame, &e)?))
     });
 
     // The all-points DLT of the zero-parallax answer, formed at most once.
@@ -720,10 +686,9 @@ const POLISH_BELOW_GAP: f64 = 1e-4;
 /// Polish when the system has fewer rows than this (4 per unknown): N = 8 and 9.
 const POLISH_BELOW_ROWS: usize = 28;
 
-/// The epipole (current image, unit norm): the common point of the lines
-/// l_j = m~_j x D m~*_j (eq. 16-17), least squares over the unit lines, mapped back by M.
-fn epipole_of<const CAP: usize>(
-    frame: &ReferenceFrame,
+/// The epipole in the reference frame (unit norm): the common point of the lines
+/// l_j = m~_j x D m~*_j (eq. 16-17), least squares over the unit lines.
+fn frame_epipole<const CAP: usize>(
     pts: &FramedPoints<CAP>,
     h: &Vector3<f64>,
     solver: Solver,
@@ -744,7 +709,13 @@ fn epipole_of<const CAP: usize>(
             reason: "the epipolar lines do not meet at one point",
         });
     }
-    let e = frame.current_from_frame(&e);
+    Ok(e)
+}
+
+/// The epipole of the frame's [`frame_epipole`] in the current image (unit norm), mapped
+/// back by M.
+fn epipole_from_frame(frame: &ReferenceFrame, e: &Vector3<f64>) -> Result<Vector3<f64>> {
+    let e = frame.current_from_frame(e);
     let norm = e.norm();
     if !(norm > 0.0 && norm.is_finite()) {
         return Err(GeometryError::Numerical {
@@ -810,4 +781,8 @@ fn epipolar_residual<const CAP: usize>(
         sum += r * r;
     }
     sum
+}
+
+fn choose3(n: usize) -> usize {
+    n * n.saturating_sub(1) * n.saturating_sub(2) / 6
 }

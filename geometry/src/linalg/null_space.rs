@@ -765,3 +765,37 @@ fn jacobi_fallback<const C: usize>(r: &[[f64; C]; C]) -> Option<NullVector<C>> {
         largest: sv(C - 1),
     })
 }
+
+/// [`NullSpace::solve_separated`] for a system given by its normal matrix G = A^T A (full
+/// symmetric C x C) instead of its rows: R is G's Cholesky factor, a pivot at or below the
+/// rounding of G (C eps trace G) closing its row (G positive semi-definite of lower rank).
+/// The squaring is the caller's to judge: the null vector's error is ~eps sigma_1^2 / sigma_2^2
+/// rather than the QR's eps sigma_1 / sigma_2.
+///
+/// Errors: `Numerical` when G has a non-finite entry.
+pub fn solve_separated_gram<const C: usize>(
+    g: &[[f64; C]; C],
+    ratio: f64,
+) -> Result<(SVector<f64, C>, bool)> {
+    if g.iter().flatten().any(|v| !v.is_finite()) {
+        return Err(GeometryError::Numerical {
+            reason: "normal matrix is not finite",
+        });
+    }
+    let trace: f64 = (0..C).map(|i| g[i][i]).sum();
+    let tol = C as f64 * f64::EPSILON * trace;
+    let mut r = [[0.0f64; C]; C];
+    for i in 0..C {
+        let d = g[i][i] - (0..i).map(|k| r[k][i] * r[k][i]).sum::<f64>();
+        if !(d > tol) {
+            continue;
+        }
+        let rii = d.sqrt();
+        r[i][i] = rii;
+        for j in i + 1..C {
+            let s = g[i][j] - (0..i).map(|k| r[k][i] * r[k][j]).sum::<f64>();
+            r[i][j] = s / rii;
+        }
+    }
+    Ok(separated(&r, ratio))
+}

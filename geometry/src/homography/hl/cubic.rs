@@ -222,11 +222,12 @@ pub(crate) fn monomials(h: &Vector3<f64>) -> SVector<f64, MONOMIALS> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use nalgebra::Matrix3;
 
-    fn lcg(state: &mut u64) -> f64 {
+    /// A seeded uniform draw in [-1, 1) (a 64-bit LCG), for the unit tests of HL's modules.
+    pub(crate) fn lcg(state: &mut u64) -> f64 {
         *state = state
             .wrapping_mul(6364136223846793005)
             .wrapping_add(1442695040888963407);

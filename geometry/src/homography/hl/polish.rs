@@ -2,7 +2,7 @@
 //! triples of the concurrency cubic det[l_j l_k l_l]^2 (Malis eq. 27), now with x = x(h) of
 //! eq. 31 enforced and evaluated from the lines themselves.
 
-use nalgebra::{Matrix2, Vector2, Vector3};
+use nalgebra::{Matrix2, Matrix4, Vector2, Vector3, Vector4};
 
 use super::cubic::concurrency_with_gradient;
 use super::triples::TripleSchedule;
@@ -84,4 +84,93 @@ pub(super) fn tangent_basis(h: &Vector3<f64>) -> [Vector3<f64>; 2] {
     };
     let b1 = h.cross(&axis).normalize();
     [b1, h.cross(&b1)]
+}
+
+/// Below this RMS of the algebraic epipolar residuals e . l_j / |l_j| of HL's linear answer
+/// (~1e-4 px at f = 800 px) the data are consistent to far below any image noise, and
+/// [`restore_rounding`] brings h to rounding level; above it h is left as the linear
+/// algorithm gave it.
+const CONSISTENT_RMS: f64 = 1e-5;
+
+/// A basis of the tangent plane of a unit vector ([`tangent_basis`]).
+type Basis = [Vector3<f64>; 2];
+
+/// Over the points, with r_j = e . l_j, l_j = m~_j x D m~*_j (the epipolar constraint of
+/// Malis eq. 16-17 in the reference frame, bilinear in (h, e)): the sum of r_j^2, and of
+/// r_j^2 / |l_j|^2 (the residuals of unit lines) when `bases` are given, with the 4 x 4
+/// Gauss-Newton normal equations in the tangent planes of h and e (d r / d h = p o (e x m),
+/// d r / d e = l).
+fn epipolar_cost<const CAP: usize>(
+    pts: &FramedPoints<CAP>,
+    h: &Vector3<f64>,
+    e: &Vector3<f64>,
+    bases: Option<(&Basis, &Basis)>,
+) -> EpipolarCost {
+    let mut out = EpipolarCost {
+        cost: 0.0,
+        unit_cost: 0.0,
+        jtj: Matrix4::zeros(),
+        jtr: Vector4::zeros(),
+    };
+    for j in 0..pts.len {
+        let (m, p) = (&pts.cur[j], &pts.des[j]);
+        let l = m.cross(&p.component_mul(h));
+        let r = e.dot(&l);
+        out.cost += r * r;
+        if let Some((bh, be)) = bases {
+            let norm_sq = l.norm_squared();
+            if norm_sq > 0.0 {
+                out.unit_cost += r * r / norm_sq;
+            }
+            let dh = p.component_mul(&e.cross(m));
+            let jt = Vector4::new(dh.dot(&bh[0]), dh.dot(&bh[1]), l.dot(&be[0]), l.dot(&be[1]));
+            out.jtj += jt * jt.transpose();
+            out.jtr += jt * r;
+        }
+    }
+    out
+}
+
+/// What [`epipolar_cost`] sums.
+struct EpipolarCost {
+    cost: f64,
+    unit_cost: f64,
+    jtj: Matrix4<f64>,
+    jtr: Vector4<f64>,
+}
+
+/// HL's linear h and the epipole e of its lines (reference frame, unit norm) with the
+/// rounding of the squared normal equations removed, when the data are consistent
+/// (noise-free up to [`CONSISTENT_RMS`]); unchanged otherwise.
+///
+/// Why: the all-triples system is solved from its normal matrix (`hl/gram.rs`), whose null
+/// vector carries ~eps sigma_1^2 / sigma_6^2 (up to 1e-8 at the certified gap sigma_6 /
+/// sigma_1 > 1e-4) instead of the QR's eps sigma_1 / sigma_6: the epipolar residuals of
+/// noise-free data were up to 3e-6 RMS (`hl/tests.rs`, seed 249322, N = 19), far below any
+/// image noise (1 px is ~1e-3) but the whole error on exact data. The exact (h, e) is the
+/// common zero of the residuals r_j(h, e) of [`epipolar_cost`], first order in their errors,
+/// so one Gauss-Newton step from the linear answer converges quadratically (3e-6 RMS to
+/// 3e-16), in O(N), where the concurrency polish above costs a pass over the triples. A step
+/// that does not lower the cost is refused.
+pub(super) fn restore_rounding<const CAP: usize>(
+    pts: &FramedPoints<CAP>,
+    h: &Vector3<f64>,
+    e: &Vector3<f64>,
+) -> (Vector3<f64>, Vector3<f64>) {
+    let h = h.normalize();
+    let bases = (tangent_basis(&h), tangent_basis(e));
+    let at = epipolar_cost(pts, &h, e, Some((&bases.0, &bases.1)));
+    if !(at.unit_cost <= CONSISTENT_RMS * CONSISTENT_RMS * pts.len as f64) {
+        return (h, *e);
+    }
+    let Some(step) = at.jtj.cholesky().map(|c| -c.solve(&at.jtr)) else {
+        return (h, *e);
+    };
+    let h_next = (h + bases.0[0] * step[0] + bases.0[1] * step[1]).normalize();
+    let e_next = (e + bases.1[0] * step[2] + bases.1[1] * step[3]).normalize();
+    if epipolar_cost(pts, &h_next, &e_next, None).cost < at.cost {
+        (h_next, e_next)
+    } else {
+        (h, *e)
+    }
 }

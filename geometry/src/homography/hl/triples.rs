@@ -9,7 +9,9 @@
 //! turn away from it, (j, j + a, j + b) mod n for [`OFFSET_FRACTIONS`]: six per point up to
 //! 30 points, then fewer (down to three) as n grows (see [`MIN_PER_POINT`]), less the triples
 //! that rounding of the fractions repeats at small n (`distinct_starts`: 39 of 54 at N = 12).
-//! `viservo compare-estimators` compares this set with all triples under noise.
+//! `viservo compare-estimators` compares this set with all triples under noise. (Since
+//! 2026-12-24 HL's fast path solves every triple from its normal matrix, `hl/gram.rs`, and
+//! falls back on these rows where that matrix is not accurate enough.)
 
 use nalgebra::Vector2;
 
@@ -49,6 +51,8 @@ const MIN_PER_POINT: usize = 3;
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum TripleSet {
     /// O(N): three to six well-spread triples per point (all triples when that is fewer).
+    /// HL's fast solver uses these rows at N = 8-9 and where the all-triples normal matrix
+    /// (`hl/gram.rs`, also O(N)) cannot certify its gap; the polish of `hl/polish.rs` too.
     Bounded,
     /// All C(n, 3) triples, O(N^3), as in the paper (for comparisons only).
     All,
