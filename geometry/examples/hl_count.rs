@@ -8,7 +8,7 @@
 //! and divide the total (`callgrind_annotate`) by the number of calls (calls x 8 scenes).
 //! `what`: `hl`, `hl+decompose`, `hl-linear`, `hl-linear+decompose` (the paper's linear HL),
 //! `auto`, `auto+decompose` (`Method::Auto`, what the daemon runs by default: the DLT's
-//! planarity test, then HL).
+//! planarity test, then HL), `dlt` (the planar DLT alone, `Method::Dlt`).
 //! With a further argument `time` it prints the fastest per-call wall-clock time over batches
 //! of 800 calls instead; with `noise=P` the images carry Gaussian noise of P pixels (f = 800 px),
 //! where HL's refinement runs (on noise-free images it stops at its first check); `told` also
@@ -114,6 +114,8 @@ fn main() {
     let options = HomographyOptions {
         method: if what.starts_with("auto") {
             Method::Auto
+        } else if what.starts_with("dlt") {
+            Method::Dlt
         } else {
             Method::Hl
         },

@@ -15,7 +15,10 @@ use crate::error::{GeometryError, Result};
 use crate::homography::{
     normalize_euclidean, validate_correspondences, HomographyEstimate, Method,
 };
-use crate::linalg::{apply_similarity, hartley_normalization, invert_similarity, NullSpace};
+use crate::linalg::{
+    apply_similarity, hartley_normalization, invert_similarity, smallest_eigenvalue_above,
+    solve_separated_gram, NullSpace,
+};
 
 /// Fewest correspondences that determine a homography (8 equations, 8 degrees of freedom).
 pub const MIN_POINTS: usize = 4;
@@ -38,7 +41,7 @@ pub fn estimate(desired: &[Vector2<f64>], current: &[Vector2<f64>]) -> Result<Ho
 
 /// [`estimate`], or `None` when no homography maps every desired point to within `tolerance`
 /// (normalised units) of its current match, which the smallest singular value of the
-/// normalised system certifies without solving it (`NullSpace::solve_separated_unless_above`):
+/// normalised system certifies without solving it (`linalg::smallest_eigenvalue_above`):
 /// `homography::estimate`'s `Auto` asks whether the DLT fits within its planarity tolerance,
 /// and on a non-planar target the answer is no.
 ///
@@ -52,7 +55,8 @@ pub fn estimate(desired: &[Vector2<f64>], current: &[Vector2<f64>]) -> Result<Ho
 /// 40.0k / 51.4k / 242.7k instructions per `Auto` estimate + decomposition; with 1 px of noise
 /// 149.3k -> 152.6k at N = 12 (HL then needs the DLT more often and forms it itself), 592.9k
 /// -> 586.9k at N = 100; near the goal (`near`, 0.05 px, where the DLT fits) 23.3k -> 23.5k,
-/// the cost of the failed test (`NullSpace::solve_separated_unless_above`).
+/// the cost of the failed test (then on the QR's factor; on the normal matrix since the
+/// DLT is solved from it).
 pub(crate) fn estimate_within(
     desired: &[Vector2<f64>],
     current: &[Vector2<f64>],
@@ -60,6 +64,12 @@ pub(crate) fn estimate_within(
 ) -> Result<Option<HomographyEstimate>> {
     estimate_unless_farther(desired, current, Some(tolerance))
 }
+
+/// The normal matrix's answer is taken when the gap sigma_8 / sigma_1 of the normalised system
+/// is certified above this: its null vector's error, ~eps / gap^2, is then below ~1e-10
+/// (a few 1e-16 at the gaps of 0.05-0.3 of well-spread points), and the rank test of the QR
+/// path ([`RANK_TOL`], far below) would pass.
+const GRAM_GAP: f64 = 1e-2;
 
 #[inline(always)]
 fn estimate_unless_farther(
@@ -70,27 +80,47 @@ fn estimate_unless_farther(
     validate_correspondences(desired, current, MIN_POINTS)?;
     let t_des = hartley_normalization(desired)?;
     let t_cur = hartley_normalization(current)?;
-    let mut system = NullSpace::<9>::new();
-    let mut norms_sq = 0.0;
-    for (d, c) in desired.iter().zip(current) {
+    let normalised = desired.iter().zip(current).map(|(d, c)| {
         let m = apply_similarity(&t_des, d);
         let p = apply_similarity(&t_cur, c);
-        let (x, y, u, v) = (m.x, m.y, p.x, p.y);
+        (m.x, m.y, p.x, p.y)
+    });
+    // The normal matrix A^T A of the rows below, from four moments of m = (x, y, 1): the rows
+    // of a point are [-m, 0, u m] and [0, -m, v m], so A^T A has the blocks S, S on the
+    // diagonal, -S_u and -S_v beside them and S_uv below, with S = sum m m^T,
+    // S_u = sum u m m^T, S_v = sum v m m^T, S_uv = sum (u^2 + v^2) m m^T: 24 multiply-adds per
+    // point instead of the Householder fold of two 9-column rows: `hl_count dlt`, noise-free
+    // N = 12, 21.0k -> 12.7k instructions (planar 17.9k -> 9.7k), near the goal `Auto` +
+    // decomposition 23.6k -> 16.5k; `viservo compare-estimators` figures within 4e-12.
+    let mut moments = [[0.0f64; 6]; 4];
+    let mut norms_sq = 0.0;
+    for (x, y, u, v) in normalised.clone() {
         norms_sq += x * x + y * y + 1.0;
-        system.push([-x, -y, -1.0, 0.0, 0.0, 0.0, u * x, u * y, u]);
-        system.push([0.0, 0.0, 0.0, -x, -y, -1.0, v * x, v * y, v]);
-    }
-    // The rank test is certified without the spectrum estimates when the gap is clear (the
-    // usual case), which is most of the cost of a full `solve`.
-    let (hv, determined) = match tolerance {
-        None => system.solve_separated(RANK_TOL)?,
-        Some(tol) => {
-            let scaled = tol * t_cur[(0, 0)];
-            let floor_sq = scaled * scaled * norms_sq;
-            match system.solve_separated_unless_above(RANK_TOL, floor_sq)? {
-                Some(solved) => solved,
-                None => return Ok(None),
+        let mm = [x * x, x * y, x, y * y, y, 1.0];
+        let weights = [1.0, u, v, u * u + v * v];
+        for (moment, w) in moments.iter_mut().zip(weights) {
+            for (acc, &e) in moment.iter_mut().zip(&mm) {
+                *acc += w * e;
             }
+        }
+    }
+    let g = normal_matrix(&moments);
+    if let Some(tol) = tolerance {
+        let scaled = tol * t_cur[(0, 0)];
+        if smallest_eigenvalue_above(&g, scaled * scaled * norms_sq, 2 * desired.len()) {
+            return Ok(None);
+        }
+    }
+    let (hv, determined) = match solve_separated_gram(&g, GRAM_GAP)? {
+        (hv, true) => (hv, true),
+        // A small gap: the backward-stable QR of the rows themselves.
+        _ => {
+            let mut system = NullSpace::<9>::new();
+            for (x, y, u, v) in normalised {
+                system.push([-x, -y, -1.0, 0.0, 0.0, 0.0, u * x, u * y, u]);
+                system.push([0.0, 0.0, 0.0, -x, -y, -1.0, v * x, v * y, v]);
+            }
+            system.solve_separated(RANK_TOL)?
         }
     };
     if !determined {
@@ -109,6 +139,28 @@ fn estimate_unless_farther(
         reference_points: None,
         epipole: None,
     }))
+}
+
+/// The 9 x 9 normal matrix of the DLT rows from the moments S, S_u, S_v, S_uv (each the upper
+/// triangle of a symmetric 3 x 3, row-major) of [`estimate_unless_farther`].
+fn normal_matrix(moments: &[[f64; 6]; 4]) -> [[f64; 9]; 9] {
+    // Position of entry (a, b) in the upper triangle [00, 01, 02, 11, 12, 22].
+    const UPPER: [[usize; 3]; 3] = [[0, 1, 2], [1, 3, 4], [2, 4, 5]];
+    let sym = |m: &[f64; 6], a: usize, b: usize| m[UPPER[a][b]];
+    let [s, su, sv, suv] = moments;
+    let mut g = [[0.0f64; 9]; 9];
+    for a in 0..3 {
+        for b in 0..3 {
+            g[a][b] = sym(s, a, b);
+            g[3 + a][3 + b] = sym(s, a, b);
+            g[a][6 + b] = -sym(su, a, b);
+            g[6 + b][a] = -sym(su, a, b);
+            g[3 + a][6 + b] = -sym(sv, a, b);
+            g[6 + b][3 + a] = -sym(sv, a, b);
+            g[6 + a][6 + b] = sym(suv, a, b);
+        }
+    }
+    g
 }
 
 #[cfg(test)]

@@ -178,40 +178,6 @@ impl<const C: usize> NullSpace<C> {
         Ok(separated(&self.factor()?, ratio))
     }
 
-    /// [`NullSpace::solve_separated`], unless the smallest singular value of A is certified
-    /// above sqrt(`floor_sq`) (then `None`): for callers that only need to know that no unit x
-    /// makes ||A x|| that small, which one C x C product and Cholesky tell (the Cholesky of
-    /// R^T R - mu I succeeds only if sigma_min^2 > mu; mu is raised by the rounding of that
-    /// product, ~C eps ||R||_F^2), instead of the inverse iteration of the null vector.
-    ///
-    /// Errors: as [`NullSpace::solve`].
-    pub fn solve_separated_unless_above(
-        &self,
-        ratio: f64,
-        floor_sq: f64,
-    ) -> Result<Option<(SVector<f64, C>, bool)>> {
-        let r = self.factor()?;
-        // sigma_min <= |lambda| for every eigenvalue, and those of a triangular R are its
-        // diagonal: with some R_ii^2 <= floor_sq no certificate is possible (planar data, which
-        // the caller solves anyway), found in 2C operations instead of the product and
-        // Cholesky (~2k instructions at C = 9, `hl_count`).
-        let diagonal_sq = (0..C)
-            .map(|i| r[i][i] * r[i][i])
-            .fold(f64::INFINITY, f64::min);
-        if floor_sq.is_finite() && diagonal_sq > floor_sq {
-            let frobenius_sq: f64 = r.iter().flat_map(|row| row.iter()).map(|v| v * v).sum();
-            let mu = floor_sq + 16.0 * C as f64 * f64::EPSILON * frobenius_sq;
-            let mut g = gram_plus(&r, |_, _| 0.0);
-            for (i, row) in g.iter_mut().enumerate() {
-                row[i] -= mu;
-            }
-            if positive_definite(&mut g) {
-                return Ok(None);
-            }
-        }
-        Ok(Some(separated(&r, ratio)))
-    }
-
     /// R with the buffered rows folded in, after the checks of [`NullSpace::solve`].
     fn factor(&self) -> Result<[[f64; C]; C]> {
         let in_block =
@@ -798,4 +764,27 @@ pub fn solve_separated_gram<const C: usize>(
         }
     }
     Ok(separated(&r, ratio))
+}
+
+/// Whether the smallest eigenvalue of the symmetric positive semi-definite G (full C x C) is
+/// certified above `floor_sq`: for callers that only need to know that no unit x makes
+/// x^T G x = ||A x||^2 that small (G = A^T A, summed over `rows` rows), which one Cholesky
+/// tells without the null vector (that of G - mu I succeeds only if lambda_min > mu). mu is
+/// raised by the rounding of G's sums and of the Cholesky, below (C + rows) eps trace G, so
+/// the answer holds for the exact A^T A. False for a non-finite G or floor.
+pub fn smallest_eigenvalue_above<const C: usize>(
+    g: &[[f64; C]; C],
+    floor_sq: f64,
+    rows: usize,
+) -> bool {
+    let trace: f64 = (0..C).map(|i| g[i][i]).sum();
+    let mu = floor_sq + 16.0 * (C + rows) as f64 * f64::EPSILON * trace;
+    if !mu.is_finite() {
+        return false;
+    }
+    let mut shifted = *g;
+    for (i, row) in shifted.iter_mut().enumerate() {
+        row[i] -= mu;
+    }
+    positive_definite(&mut shifted)
 }
