@@ -18,8 +18,8 @@
 //!    constraints restores rounding level (`polish::restore_rounding`). Otherwise, and at
 //!    N = 8-9, the rows of a bounded set of triples (`hl/triples.rs`, O(N)) are folded into a
 //!    7-column QR (`linalg::NullSpace`), as until 2026-12-24. Measured (`hl_count`,
-//!    noise-free, HL + decomposition): N = 12 / 28 / 100 35.8k / 96.8k / 164.4k -> 26.8k /
-//!    45.1k / 104.6k instructions; `viservo compare-estimators --seed 1..6` at N = 10..30,
+//!    noise-free, HL + decomposition): N = 12 / 28 / 100 35.8k / 96.8k / 164.4k -> 26.1k /
+//!    44.3k / 103.4k instructions; `viservo compare-estimators --seed 1..6` at N = 10..30,
 //!    the refined HL's rotation medians by a geometric mean factor of ~0.999, the linear HL's
 //!    ~0.98 (all triples instead of a bounded set).
 //!    The 3-column systems (the zero-parallax fit of step 4, eq. 32, the epipole) go through
@@ -149,8 +149,8 @@ pub use reference::choose_reference_points;
 
 #[cfg(test)]
 mod tests;
-use triples::TripleSchedule;
 pub use triples::TripleSet;
+use triples::{choose3, TripleSchedule};
 
 /// HL needs three reference points and five points off their plane (Malis Sec. 2.2.5).
 pub const MIN_POINTS: usize = 8;
@@ -517,8 +517,9 @@ fn estimate_framed<const CAP: usize>(
     // The triples' schedule, formed when the rows are (no Gram) or the polish needs it.
     let mut schedule = None;
     let new_schedule = || TripleSchedule::<CAP>::new(n, |j| pts.des_raw(j), set);
-    // Always the QR: the gap sigma_6 / sigma_1 of this system is 1e-4..1e-2 on generic scenes
-    // (`viservo bench geometry`), where the normal equations would lose up to 1e-8.
+    // Every triple through the normal matrix when its gap is certified (sigma_6 / sigma_1 is
+    // 1e-4..1e-2 on generic scenes, `viservo bench geometry`, so it loses up to 1e-8, which
+    // `restore_rounding` takes back on exact data); the bounded rows' QR otherwise.
     let by_gram =
         if set == TripleSet::Bounded && solver == Solver::Fast && choose3(n) >= POLISH_BELOW_ROWS {
             let gram = gram::all_triples_gram(&pts);
@@ -681,6 +682,8 @@ fn zero_parallax_estimate(
 
 /// Polish when the gap of the 7-column system (second smallest over largest singular value)
 /// is below this: the rounding error of the linear solution, ~1e-16 / gap, could exceed 1e-12.
+/// Also the gap the all-triples normal matrix must certify to be used (`hl/gram.rs`): its
+/// error, ~1e-16 / gap^2, is then at most ~1e-8, which `polish::restore_rounding` removes.
 const POLISH_BELOW_GAP: f64 = 1e-4;
 
 /// Polish when the system has fewer rows than this (4 per unknown): N = 8 and 9.
@@ -781,8 +784,4 @@ fn epipolar_residual<const CAP: usize>(
         sum += r * r;
     }
     sum
-}
-
-fn choose3(n: usize) -> usize {
-    n * n.saturating_sub(1) * n.saturating_sub(2) / 6
 }

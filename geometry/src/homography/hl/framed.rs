@@ -8,9 +8,9 @@ use super::frame::ReferenceFrame;
 /// and where the original points are, in matching order. (Indices rather than copies of the
 /// original points: writing the fixed-capacity arrays is a visible part of HL's cost.)
 /// `CAP` sizes the arrays: zeroing and moving 256 entries of each cost more than filling them
-/// at N = 12, so callers pick a capacity near N ([`with_framed_points`]). With more than CAP
+/// at N = 12, so callers pick a capacity near N (`hl::estimate_configured`). With more than CAP
 /// non-reference points, CAP of them evenly spread in input order are kept (the refined HL's
-/// linear stage, [`LINEAR_STAGE_POINTS`]).
+/// linear stage, `hl::LINEAR_STAGE_POINTS`).
 pub(crate) struct FramedPoints<'a, const CAP: usize> {
     pub cur: [Vector3<f64>; CAP],
     pub des: [Vector3<f64>; CAP],

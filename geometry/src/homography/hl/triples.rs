@@ -59,7 +59,7 @@ pub enum TripleSet {
 }
 
 /// Number of triples of n points.
-fn choose3(n: usize) -> usize {
+pub(super) fn choose3(n: usize) -> usize {
     if n < 3 {
         0
     } else {
