@@ -33,7 +33,15 @@ fn every_estimator_is_timed_with_and_without_noise() {
         );
         let rows: Value = serde_json::from_slice(&out.stdout).expect("JSON on stdout");
         let rows = rows.as_array().expect("a list");
-        for name in ["dlt", "hl", "vp", "el", "decompose", "hl+decompose"] {
+        for name in [
+            "dlt",
+            "hl",
+            "vp",
+            "el",
+            "decompose",
+            "hl+decompose",
+            "auto+decompose",
+        ] {
             let row = rows
                 .iter()
                 .find(|r| r["estimator"] == name)
@@ -44,6 +52,13 @@ fn every_estimator_is_timed_with_and_without_noise() {
             assert!(median <= p99, "{row}");
         }
     }
+}
+
+#[test]
+fn an_unknown_estimator_is_refused() {
+    let out = bench(&["--only", "hl+decompse"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--only must be one of"));
 }
 
 #[test]

@@ -1,5 +1,6 @@
 //! `viservo bench geometry [--json]`: per-call median and p99 of each homography estimator and
-//! of the decomposition, for N = 8, 12, 28, 100 points.
+//! of the decomposition, and of `Auto` + decomposition (what the daemon runs by default), for
+//! N = 8, 12, 28, 100 points.
 //!
 //! Scenes (seeded, in normalised coordinates, noise-free unless `--noise`): the non-planar target is N points in
 //! a 20 cm cube 0.8 m in front of the desired camera, seen after a generic displacement
@@ -33,8 +34,8 @@ pub struct Args {
     /// Timed calls per estimator and point count (after the warm-up).
     #[arg(long, default_value_t = 20_000)]
     pub samples: usize,
-    /// Time only this estimator (dlt, hl, vp, el, decompose, hl+decompose, hl-linear,
-    /// hl-linear+decompose), e.g. for a profiler.
+    /// Time only this estimator (dlt, hl, vp, el, decompose, hl-linear, hl-linear+decompose,
+    /// hl+decompose, auto+decompose), e.g. for a profiler.
     #[arg(long)]
     pub only: Option<String>,
     /// Time only this point count (one of 8, 12, 28, 100), e.g. for a profiler.
@@ -179,6 +180,19 @@ fn estimate(s: &Scene, method: Method) -> Result<HomographyEstimate, GeometryErr
     )
 }
 
+/// The rows this benchmark times, in the order it prints them (`--only` takes one).
+const ESTIMATORS: [&str; 9] = [
+    "dlt",
+    "hl",
+    "vp",
+    "el",
+    "decompose",
+    "hl-linear",
+    "hl-linear+decompose",
+    "hl+decompose",
+    "auto+decompose",
+];
+
 pub fn run(args: Args) -> anyhow::Result<i32> {
     anyhow::ensure!(args.samples > 0, "--samples must be positive");
     anyhow::ensure!(
@@ -193,6 +207,12 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         anyhow::ensure!(
             POINT_COUNTS.contains(&n),
             "--n must be one of {POINT_COUNTS:?}"
+        );
+    }
+    if let Some(only) = args.only.as_deref() {
+        anyhow::ensure!(
+            ESTIMATORS.contains(&only),
+            "--only must be one of {ESTIMATORS:?}"
         );
     }
     for &n in POINT_COUNTS
@@ -262,15 +282,22 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
                 })?,
             );
         }
-        if wanted("hl+decompose") {
-            push(
-                "hl+decompose",
-                time(&cube, args.samples, |s| {
-                    let e = estimate(s, Method::Hl)?;
-                    let (d, c) = reference_points(s, &e);
-                    decompose(&e.h, &d, &c, None)
-                })?,
-            );
+        // HL + decomposition, and what the daemon runs by default (`Method::Auto`: the DLT's
+        // planarity test, which these non-planar scenes fail, then HL) + decomposition.
+        for (name, method) in [
+            ("hl+decompose", Method::Hl),
+            ("auto+decompose", Method::Auto),
+        ] {
+            if wanted(name) {
+                push(
+                    name,
+                    time(&cube, args.samples, |s| {
+                        let e = estimate(s, method)?;
+                        let (d, c) = reference_points(s, &e);
+                        decompose(&e.h, &d, &c, None)
+                    })?,
+                );
+            }
         }
     }
     let mut out = String::new();
