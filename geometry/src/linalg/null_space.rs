@@ -175,7 +175,7 @@ impl<const C: usize> NullSpace<C> {
     ///
     /// Errors: as [`NullSpace::solve`].
     pub fn solve_separated(&self, ratio: f64) -> Result<(SVector<f64, C>, bool)> {
-        Ok(separated(&self.factor()?, ratio))
+        Ok(separated(&self.factor()?, ratio, None))
     }
 
     /// R with the buffered rows folded in, after the checks of [`NullSpace::solve`].
@@ -229,7 +229,13 @@ fn gram_plus<const C: usize>(
 }
 
 /// The body of [`NullSpace::solve_separated`] on the factor R.
-fn separated<const C: usize>(r: &[[f64; C]; C], ratio: f64) -> (SVector<f64, C>, bool) {
+/// `gram`: R^T R when the caller has it (`solve_separated_gram`), instead of forming it
+/// again for the certificate.
+fn separated<const C: usize>(
+    r: &[[f64; C]; C],
+    ratio: f64,
+    gram: Option<&[[f64; C]; C]>,
+) -> (SVector<f64, C>, bool) {
     let frobenius_sq: f64 = r.iter().flat_map(|row| row.iter()).map(|v| v * v).sum();
     if frobenius_sq > 0.0 && frobenius_sq.is_finite() {
         let scale = r
@@ -240,7 +246,11 @@ fn separated<const C: usize>(r: &[[f64; C]; C], ratio: f64) -> (SVector<f64, C>,
         let (x, converged) = inverse_iteration(r, &d, start(0.0), MAX_STEPS, STEP_TOL);
         if converged {
             let mu = ratio * ratio * frobenius_sq;
-            let mut g = gram_plus(r, |i, j| frobenius_sq * x[i] * x[j]);
+            let plus = |i: usize, j: usize| frobenius_sq * x[i] * x[j];
+            let mut g = match gram {
+                Some(g) => std::array::from_fn(|i| std::array::from_fn(|j| g[i][j] + plus(i, j))),
+                None => gram_plus(r, plus),
+            };
             for (i, row) in g.iter_mut().enumerate() {
                 row[i] -= mu;
             }
@@ -763,7 +773,7 @@ pub fn solve_separated_gram<const C: usize>(
             r[i][j] = s / rii;
         }
     }
-    Ok(separated(&r, ratio))
+    Ok(separated(&r, ratio, Some(g)))
 }
 
 /// Whether the smallest eigenvalue of the symmetric positive semi-definite G (full C x C) is
