@@ -41,6 +41,7 @@ fn every_estimator_is_timed_with_and_without_noise() {
             "decompose",
             "hl+decompose",
             "auto+decompose",
+            "hl+decompose-near",
         ] {
             let row = rows
                 .iter()

@@ -14,7 +14,8 @@
 //! where HL's refinement runs (on noise-free images it stops at its first check); `told` also
 //! gives HL that noise (`HomographyOptions::image_noise`). `planar` puts the points on the plane
 //! z = 0.8, `rotation` makes the displacement a pure rotation (both zero parallax: HL answers
-//! with its fallback, the all-points DLT or the best rotation).
+//! with its fallback, the all-points DLT or the best rotation). `refs` chooses the reference
+//! points once per scene and gives them to every call, as the daemon does once per goal.
 
 use std::hint::black_box;
 
@@ -123,11 +124,22 @@ fn main() {
         image_noise: told.then_some(noise / 800.0),
         ..Default::default()
     };
+    // `refs`: the reference points are chosen once per scene, before the calls, as the daemon
+    // chooses them once per goal (`daemon/src/task.rs`), and passed to every call.
+    let given_refs = rest.iter().any(|a| a == "refs");
+    let per_scene: Vec<HomographyOptions> = scenes
+        .iter()
+        .map(|(d, _)| HomographyOptions {
+            reference_points: given_refs
+                .then(|| homography::hl::choose_reference_points(d).expect("a triangle")),
+            ..options
+        })
+        .collect();
     let mut checksum = 0.0;
     let mut run = |calls: usize| {
         for _ in 0..calls {
-            for (d, c) in &scenes {
-                let e = homography::estimate(black_box(d), black_box(c), &options).unwrap();
+            for ((d, c), options) in scenes.iter().zip(&per_scene) {
+                let e = homography::estimate(black_box(d), black_box(c), options).unwrap();
                 checksum += e.h[(0, 0)];
                 if what.ends_with("+decompose") {
                     let r = e.reference_points.unwrap_or([0, 1, 2]);

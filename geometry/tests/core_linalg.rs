@@ -6,8 +6,8 @@ use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use viservo_geometry::linalg::{
-    apply_similarity, hartley_normalization, invert_similarity, solve_separated_gram, svd3,
-    symmetric3_eigenvalues, NormalEquations, NullSpace,
+    apply_similarity, certified_null_vector_gram, hartley_normalization, invert_similarity,
+    solve_separated_gram, svd3, symmetric3_eigenvalues, GramNullVector, NormalEquations, NullSpace,
 };
 use viservo_geometry::GeometryError;
 
@@ -158,10 +158,12 @@ fn null_space_of_unstructured_data_is_a_least_squares_answer() {
 
 /// The normal-matrix entry of `solve_separated_gram` against the QR of the same rows on
 /// planted spectra (sigma_1 = 1 down to sigma_6 = 1e-3, sigma_7 below): the same gap
-/// decision, and the null vector within the squared conditioning eps / sigma_6^2 (~1e-10).
+/// decision, and the null vector within the squared conditioning eps / sigma_6^2 (~1e-10);
+/// `certified_null_vector_gram` gives that vector only where the QR separates.
 #[test]
 fn null_vector_from_the_normal_matrix_matches_the_qr() {
     let mut rng = ChaCha8Rng::seed_from_u64(23);
+    let (mut certified, mut refused) = (0, 0);
     for _ in 0..40 {
         let rows = 7 + rng.gen_range(0..100);
         let a = planted::<7>(&mut rng, rows);
@@ -181,12 +183,39 @@ fn null_vector_from_the_normal_matrix_matches_the_qr() {
             assert_eq!(got_separated, want_separated, "ratio {ratio}");
             let err = (got - want).norm().min((got + want).norm());
             assert!(err < 1e-9, "{err:e}");
+            // The certificate alone: never a vector the QR would not separate, the same one.
+            match certified_null_vector_gram(&g, ratio).unwrap() {
+                GramNullVector::Certified(v) => {
+                    assert!(want_separated, "ratio {ratio}: certified, not separated");
+                    assert!((v - got).norm() < 1e-15, "ratio {ratio}: another vector");
+                    certified += 1;
+                }
+                GramNullVector::Uncertified(v) => {
+                    // Still the best start at hand: the null vector to the squared conditioning.
+                    let v = v.expect("a non-zero G");
+                    let err = (v - want).norm().min((v + want).norm());
+                    assert!(
+                        err < 1e-9,
+                        "ratio {ratio}: uncertified start off by {err:e}"
+                    );
+                    refused += 1;
+                }
+            }
         }
     }
+    // The planted spectra put the gap on both sides of both ratios.
+    assert!(
+        certified >= 20 && refused >= 20,
+        "{certified} certified, {refused} refused"
+    );
     let mut bad = [[0.0; 7]; 7];
     bad[3][3] = f64::NAN;
     assert!(matches!(
         solve_separated_gram(&bad, 1e-4),
+        Err(GeometryError::Numerical { .. })
+    ));
+    assert!(matches!(
+        certified_null_vector_gram(&bad, 1e-4),
         Err(GeometryError::Numerical { .. })
     ));
 }

@@ -34,7 +34,17 @@
 //!    bring h back to rounding level. They are also taken when there are fewer than 28 rows,
 //!    because under noise the relaxation is then poor: at N = 8 (10 triples, 7 unknowns)
 //!    the relaxed linear x is far from any x(h) and the polish cuts the median rotation error
-//!    of the generic case of `viservo compare-estimators` from 51 to 12 deg.
+//!    of the generic case of `viservo compare-estimators` from 51 to 12 deg. Exact data need
+//!    neither the QR nor the polish there (`hl/linear.rs`, since 2026-12-24): the epipolar
+//!    residuals e . l_j(h) have a common zero, which Gauss-Newton steps on (h, e) reach in
+//!    O(N) each (`polish::restore_exact`), started from the all-triples null vector even
+//!    where its gap is not certified, else from the QR's when that system's residual says the
+//!    data may be exact; the answer is accepted only at rounding level (1e-10 RMS over unit
+//!    lines, ~1e-7 px) and away from the trivial roots h = e_a that every data set has.
+//!    Measured (`hl_count .. near`, noise-free, the displacement / 100): HL + decomposition at
+//!    N = 12 / 28 / 100 79.9k / 214.8k / 309.1k -> 39.5k / 60.2k / 142.2k instructions, at
+//!    N = 8 (generic) 28.0k -> 22.3k; noisy data keep the polish, their answers unchanged
+//!    (`viservo compare-estimators --seed 1..6`: every figure identical).
 //! 4. Zero parallax. With t = 0, or every point on the reference plane, all lines vanish at
 //!    the true h and the cubic system is degenerate (its null space is 6-dimensional: any
 //!    epipole is consistent), so eq. 30 alone cannot give h; near it (t -> 0) it loses
@@ -125,6 +135,7 @@ mod cubic;
 pub(crate) mod frame;
 mod framed;
 mod gram;
+mod linear;
 mod polish;
 mod reference;
 mod refine;
@@ -139,10 +150,15 @@ use crate::error::{GeometryError, Result, MAX_POINTS};
 use crate::homography::{
     dlt, normalize_euclidean, validate_correspondences, HomographyEstimate, Method,
 };
-use crate::linalg::{solve_separated_gram, NormalEquations, NullSpace, NullVector, RowSink};
+use crate::linalg::{
+    certified_null_vector_gram, GramNullVector, NormalEquations, NullSpace, NullVector, RowSink,
+};
 
-use cubic::{diagonal_from_monomials, point_products, triple_row_with, MONOMIALS};
 use frame::{validate_reference_points, ReferenceFrame};
+use linear::{
+    epipole_from_frame, exact_at_small_gap, linear_hl, POLISH_BELOW_GAP, POLISH_BELOW_ROWS,
+};
+use triples::choose3;
 
 pub(crate) use framed::FramedPoints;
 pub use reference::choose_reference_points;
@@ -150,7 +166,6 @@ pub use reference::choose_reference_points;
 #[cfg(test)]
 mod tests;
 pub use triples::TripleSet;
-use triples::{choose3, TripleSchedule};
 
 /// HL needs three reference points and five points off their plane (Malis Sec. 2.2.5).
 pub const MIN_POINTS: usize = 8;
@@ -337,6 +352,7 @@ const FAST_GAP: f64 = 1e-4;
 /// Null vector of a 3-column system whose rows `fill` writes: normal equations first, the QR
 /// when they cannot certify their answer (or `Solver::Stable`). With the QR, its spectrum is
 /// returned too.
+#[inline(always)]
 pub(crate) fn null_vector3(
     solver: Solver,
     fill: impl Fn(&mut dyn RowSink<3>),
@@ -362,29 +378,6 @@ fn flat_rows<const CAP: usize>(pts: &FramedPoints<CAP>, sink: &mut dyn RowSink<3
         sink.push([m.z * p.x, 0.0, -m.x * p.z]);
         sink.push([-m.y * p.x, m.x * p.y, 0.0]);
     }
-}
-
-/// The rows of C_h (eq. 30) over the scheduled triples.
-fn cubic_rows<const CAP: usize>(
-    pts: &FramedPoints<CAP>,
-    schedule: &TripleSchedule<CAP>,
-    sink: &mut NullSpace<MONOMIALS>,
-) {
-    let mut products = [[0.0; 6]; CAP];
-    for (u, (p, m)) in products
-        .iter_mut()
-        .zip(pts.des.iter().zip(&pts.cur))
-        .take(pts.len)
-    {
-        *u = point_products(p, m);
-    }
-    schedule.for_each(|j, k, l| {
-        sink.push(triple_row_with(
-            [&pts.cur[j], &pts.cur[k], &pts.cur[l]],
-            [&pts.des[j], &pts.des[k], &pts.des[l]],
-            [&products[j], &products[k], &products[l]],
-        ));
-    });
 }
 
 /// HL refined by `hl/refine.rs` (the default) with the given triple set and solver.
@@ -514,54 +507,31 @@ fn estimate_framed<const CAP: usize>(
     let homography_flat = noise.is_none().then(|| frame.homography(&h_flat));
 
     // HL: eq. 30 over the chosen triples, then eq. 32.
-    // The triples' schedule, formed when the rows are (no Gram) or the polish needs it.
-    let mut schedule = None;
-    let new_schedule = || TripleSchedule::<CAP>::new(n, |j| pts.des_raw(j), set);
     // Every triple through the normal matrix when its gap is certified (sigma_6 / sigma_1 is
     // 1e-4..1e-2 on generic scenes, `viservo bench geometry`, so it loses up to 1e-8, which
-    // `restore_rounding` takes back on exact data); the bounded rows' QR otherwise.
-    let by_gram =
+    // `restore_rounding` takes back on exact data). Below that gap (near zero parallax) its
+    // null vector still starts the restoration of exact data (`polish::restore_exact`);
+    // otherwise the bounded rows' QR answers.
+    let (by_gram, exact) =
         if set == TripleSet::Bounded && solver == Solver::Fast && choose3(n) >= POLISH_BELOW_ROWS {
             let gram = gram::all_triples_gram(&pts);
-            let (x, separated) = solve_separated_gram(&gram, POLISH_BELOW_GAP)?;
-            separated.then_some(x)
-        } else {
-            None
-        };
-    let (x, separated, rows, squared) = match by_gram {
-        Some(x) => (x, true, choose3(n), true),
-        None => {
-            let mut cubic = NullSpace::<MONOMIALS>::new();
-            cubic_rows(&pts, schedule.insert(new_schedule()), &mut cubic);
-            let (x, separated) = match solver {
-                Solver::Fast => cubic.solve_separated(POLISH_BELOW_GAP)?,
-                Solver::Stable => {
-                    let null = cubic.solve()?;
-                    (null.vector, null.second > POLISH_BELOW_GAP * null.largest)
+            match certified_null_vector_gram(&gram, POLISH_BELOW_GAP)? {
+                GramNullVector::Certified(x) => (Some(x), None),
+                GramNullVector::Uncertified(x) => {
+                    (None, x.and_then(|x| exact_at_small_gap(&pts, &x, solver)))
                 }
-            };
-            (x, separated, cubic.rows(), false)
-        }
+            }
+        } else {
+            (None, None)
+        };
+    let (hl, separated) = match exact {
+        // As the polish's answer would be: not separated, so no Sampson refinement below.
+        Some((h, e)) => (
+            epipole_from_frame(frame, &e).map(|e| (frame.homography(&h), e)),
+            false,
+        ),
+        None => linear_hl(&pts, frame, by_gram, set, solver)?,
     };
-    // Polish when rounding can matter (small gap: near zero parallax) or when few rows leave
-    // the relaxed x far from any x(h) (N <= 9); otherwise the linear solution is the paper's.
-    let polish = rows < POLISH_BELOW_ROWS || !separated;
-    let hl = diagonal_from_monomials(&x, solver).and_then(|h| {
-        let h = if polish {
-            polish::polish(&pts, schedule.get_or_insert_with(new_schedule), &h)
-        } else {
-            h
-        };
-        let e = frame_epipole(&pts, &h, solver)?;
-        // The normal equations of `gram.rs` leave up to ~1e-8 of rounding in h, which matters
-        // only on consistent (noise-free) data: restored there.
-        let (h, e) = if squared {
-            polish::restore_rounding(&pts, &h, &e)
-        } else {
-            (h, e)
-        };
-        Ok((frame.homography(&h), epipole_from_frame(frame, &e)?))
-    });
 
     // The all-points DLT of the zero-parallax answer, formed at most once.
     let mut flat_dlt = told_dlt.or(given_dlt);
@@ -680,55 +650,8 @@ fn zero_parallax_estimate(
     })
 }
 
-/// Polish when the gap of the 7-column system (second smallest over largest singular value)
-/// is below this: the rounding error of the linear solution, ~1e-16 / gap, could exceed 1e-12.
-/// Also the gap the all-triples normal matrix must certify to be used (`hl/gram.rs`): its
-/// error, ~1e-16 / gap^2, is then at most ~1e-8, which `polish::restore_rounding` removes.
-const POLISH_BELOW_GAP: f64 = 1e-4;
-
-/// Polish when the system has fewer rows than this (4 per unknown): N = 8 and 9.
-const POLISH_BELOW_ROWS: usize = 28;
-
-/// The epipole in the reference frame (unit norm): the common point of the lines
-/// l_j = m~_j x D m~*_j (eq. 16-17), least squares over the unit lines.
-fn frame_epipole<const CAP: usize>(
-    pts: &FramedPoints<CAP>,
-    h: &Vector3<f64>,
-    solver: Solver,
-) -> Result<Vector3<f64>> {
-    let d = Matrix3::from_diagonal(h);
-    let (e, spectrum) = null_vector3(solver, |sink: &mut dyn RowSink<3>| {
-        for j in 0..pts.len {
-            let l = pts.cur[j].cross(&(d * pts.des[j]));
-            let norm = l.norm();
-            if norm > 0.0 {
-                sink.push((l / norm).data.0[0]);
-            }
-        }
-    })?;
-    // A certified fast-path answer has its second eigenvalue far above this test's bound.
-    if spectrum.is_some_and(|null| !(null.second > 1e-9 * null.largest)) {
-        return Err(GeometryError::Degenerate {
-            reason: "the epipolar lines do not meet at one point",
-        });
-    }
-    Ok(e)
-}
-
-/// The epipole of the frame's [`frame_epipole`] in the current image (unit norm), mapped
-/// back by M.
-fn epipole_from_frame(frame: &ReferenceFrame, e: &Vector3<f64>) -> Result<Vector3<f64>> {
-    let e = frame.current_from_frame(e);
-    let norm = e.norm();
-    if !(norm > 0.0 && norm.is_finite()) {
-        return Err(GeometryError::Numerical {
-            reason: "epipole has no direction",
-        });
-    }
-    Ok(e / norm)
-}
-
 /// The transfer H m* in the current image, or None when it is at infinity.
+#[inline(always)]
 fn transfer(h: &Matrix3<f64>, p: &Vector2<f64>) -> Option<Vector3<f64>> {
     let q = h * Vector3::new(p.x, p.y, 1.0);
     if q.z.abs() > 1e-12 * (q.x.abs() + q.y.abs()) {

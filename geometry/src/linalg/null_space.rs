@@ -178,6 +178,27 @@ impl<const C: usize> NullSpace<C> {
         Ok(separated(&self.factor()?, ratio, None))
     }
 
+    /// [`NullSpace::solve_separated`] with the residual of the null vector relative to the
+    /// system, ||A x|| / ||A||_F (0 for an all-zero system): ~eps on exact data, whatever the
+    /// gap, which tells them from noisy data before any work that only exact data need.
+    ///
+    /// Errors: as [`NullSpace::solve`].
+    pub fn solve_separated_with_residual(
+        &self,
+        ratio: f64,
+    ) -> Result<(SVector<f64, C>, bool, f64)> {
+        let r = self.factor()?;
+        let (x, flag) = separated(&r, ratio, None);
+        let frobenius: f64 = r.iter().flatten().map(|v| v * v).sum::<f64>().sqrt();
+        let residual = norm_r(&r, &x.data.0[0]);
+        let relative = if frobenius > 0.0 {
+            residual / frobenius
+        } else {
+            0.0
+        };
+        Ok((x, flag, relative))
+    }
+
     /// R with the buffered rows folded in, after the checks of [`NullSpace::solve`].
     fn factor(&self) -> Result<[[f64; C]; C]> {
         let in_block =
@@ -236,31 +257,59 @@ fn separated<const C: usize>(
     ratio: f64,
     gram: Option<&[[f64; C]; C]>,
 ) -> (SVector<f64, C>, bool) {
-    let frobenius_sq: f64 = r.iter().flat_map(|row| row.iter()).map(|v| v * v).sum();
-    if frobenius_sq > 0.0 && frobenius_sq.is_finite() {
-        let scale = r
-            .iter()
-            .flat_map(|row| row.iter())
-            .fold(0.0f64, |a, v| a.max(v.abs()));
-        let d = pivots(r, scale);
-        let (x, converged) = inverse_iteration(r, &d, start(0.0), MAX_STEPS, STEP_TOL);
-        if converged {
-            let mu = ratio * ratio * frobenius_sq;
-            let plus = |i: usize, j: usize| frobenius_sq * x[i] * x[j];
-            let mut g = match gram {
-                Some(g) => std::array::from_fn(|i| std::array::from_fn(|j| g[i][j] + plus(i, j))),
-                None => gram_plus(r, plus),
-            };
-            for (i, row) in g.iter_mut().enumerate() {
-                row[i] -= mu;
-            }
-            if positive_definite(&mut g) {
-                return (canonical_sign(x), true);
-            }
-        }
+    if let GramNullVector::Certified(x) = certified(r, ratio, gram) {
+        return (x, true);
     }
     let null = smallest_singular_vector(r, true);
     (null.vector, null.second > ratio * null.largest)
+}
+
+/// The null vector of the factor R when the certificate of [`NullSpace::solve_separated`]
+/// (one Cholesky) shows the second smallest singular value above `ratio` times the largest;
+/// otherwise the last inverse-iteration iterate, uncertified (None for a zero or non-finite
+/// R), without the spectrum estimates that would decide then.
+fn certified<const C: usize>(
+    r: &[[f64; C]; C],
+    ratio: f64,
+    gram: Option<&[[f64; C]; C]>,
+) -> GramNullVector<C> {
+    let frobenius_sq: f64 = r.iter().flat_map(|row| row.iter()).map(|v| v * v).sum();
+    if !(frobenius_sq > 0.0 && frobenius_sq.is_finite()) {
+        return GramNullVector::Uncertified(None);
+    }
+    let scale = r
+        .iter()
+        .flat_map(|row| row.iter())
+        .fold(0.0f64, |a, v| a.max(v.abs()));
+    let d = pivots(r, scale);
+    let (x, converged) = inverse_iteration(r, &d, start(0.0), MAX_STEPS, STEP_TOL);
+    if !converged {
+        return GramNullVector::Uncertified(Some(canonical_sign(x)));
+    }
+    let mu = ratio * ratio * frobenius_sq;
+    let plus = |i: usize, j: usize| frobenius_sq * x[i] * x[j];
+    let mut g = match gram {
+        Some(g) => std::array::from_fn(|i| std::array::from_fn(|j| g[i][j] + plus(i, j))),
+        None => gram_plus(r, plus),
+    };
+    for (i, row) in g.iter_mut().enumerate() {
+        row[i] -= mu;
+    }
+    if positive_definite(&mut g) {
+        GramNullVector::Certified(canonical_sign(x))
+    } else {
+        GramNullVector::Uncertified(Some(canonical_sign(x)))
+    }
+}
+
+/// What [`certified_null_vector_gram`] found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum GramNullVector<const C: usize> {
+    /// The gap is certified above the ratio: the null vector (sign: largest entry > 0).
+    Certified(SVector<f64, C>),
+    /// Not certified: the last inverse-iteration iterate, a start for callers that can judge
+    /// it by other means (HL's restoration of exact data), None when G is zero.
+    Uncertified(Option<SVector<f64, C>>),
 }
 
 /// Folds the first L rows of `block` into R, on a copy of those rows alone (`factor` leaves
@@ -753,6 +802,26 @@ pub fn solve_separated_gram<const C: usize>(
     g: &[[f64; C]; C],
     ratio: f64,
 ) -> Result<(SVector<f64, C>, bool)> {
+    Ok(separated(&cholesky_factor(g)?, ratio, Some(g)))
+}
+
+/// [`solve_separated_gram`] for callers with another solver to fall back on: the null vector
+/// when the Cholesky certificate shows the gap above `ratio`, an uncertified one otherwise,
+/// without the spectrum estimates that [`solve_separated_gram`] then forms (near zero
+/// parallax, HL's eq. 30 spent ~9k instructions at N = 12 on them only to turn to its QR,
+/// `hl_count`).
+///
+/// Errors: `Numerical` when G has a non-finite entry.
+pub fn certified_null_vector_gram<const C: usize>(
+    g: &[[f64; C]; C],
+    ratio: f64,
+) -> Result<GramNullVector<C>> {
+    Ok(certified(&cholesky_factor(g)?, ratio, Some(g)))
+}
+
+/// G's Cholesky factor R (upper triangular), a pivot at or below the rounding of G
+/// (C eps trace G) closing its row.
+fn cholesky_factor<const C: usize>(g: &[[f64; C]; C]) -> Result<[[f64; C]; C]> {
     if g.iter().flatten().any(|v| !v.is_finite()) {
         return Err(GeometryError::Numerical {
             reason: "normal matrix is not finite",
@@ -773,7 +842,7 @@ pub fn solve_separated_gram<const C: usize>(
             r[i][j] = s / rii;
         }
     }
-    Ok(separated(&r, ratio, Some(g)))
+    Ok(r)
 }
 
 /// Whether the smallest eigenvalue of the symmetric positive semi-definite G (full C x C) is

@@ -5,6 +5,8 @@
 //! Scenes (seeded, in normalised coordinates, noise-free unless `--noise`): the non-planar target is N points in
 //! a 20 cm cube 0.8 m in front of the desired camera, seen after a generic displacement
 //! (rotation up to ~30 deg, translation 5-30 cm); DLT is timed on a planar target of N points.
+//! The row `hl+decompose-near` times HL + decomposition on the same target after that
+//! displacement divided by 100 (0.5-3 mm, 0.06-0.3 deg: the servo's last cycles).
 //! `--noise P` adds Gaussian noise of P pixels (f = 800 px) to both images: what a servo loop
 //! on real features sees, and where HL's Sampson refinement (`hl/refine.rs`) runs; on
 //! noise-free images it stops at its first check, so the default times the linear path.
@@ -35,7 +37,7 @@ pub struct Args {
     #[arg(long, default_value_t = 20_000)]
     pub samples: usize,
     /// Time only this estimator (dlt, hl, vp, el, decompose, hl-linear, hl-linear+decompose,
-    /// hl+decompose, auto+decompose), e.g. for a profiler.
+    /// hl+decompose, auto+decompose, hl+decompose-near), e.g. for a profiler.
     #[arg(long)]
     pub only: Option<String>,
     /// Time only this point count (one of 8, 12, 28, 100), e.g. for a profiler.
@@ -94,8 +96,25 @@ fn project(x: &[Vector3<f64>], r: &Matrix3<f64>, t: &Vector3<f64>) -> Option<Sce
     Some(Scene { desired, current })
 }
 
-fn scene(rng: &mut ChaCha8Rng, n: usize, planar: bool, noise: &Normal<f64>) -> Scene {
-    let mut s = noise_free_scene(rng, n, planar);
+/// The displacement of the scenes: generic, or divided by [`NEAR_GOAL_FACTOR`].
+#[derive(Clone, Copy, PartialEq)]
+enum Displacement {
+    Generic,
+    NearGoal,
+}
+
+/// The near-goal scenes' displacement is the generic one divided by this (0.5-3 mm,
+/// 0.06-0.3 deg: the servo's last cycles, where eq. 30's gap is small).
+const NEAR_GOAL_FACTOR: f64 = 100.0;
+
+fn scene(
+    rng: &mut ChaCha8Rng,
+    n: usize,
+    planar: bool,
+    displacement: Displacement,
+    noise: &Normal<f64>,
+) -> Scene {
+    let mut s = noise_free_scene(rng, n, planar, displacement);
     if noise.std_dev() > 0.0 {
         for p in s.desired.iter_mut().chain(s.current.iter_mut()) {
             *p += Vector2::new(noise.sample(rng), noise.sample(rng));
@@ -104,10 +123,19 @@ fn scene(rng: &mut ChaCha8Rng, n: usize, planar: bool, noise: &Normal<f64>) -> S
     s
 }
 
-fn noise_free_scene(rng: &mut ChaCha8Rng, n: usize, planar: bool) -> Scene {
+fn noise_free_scene(
+    rng: &mut ChaCha8Rng,
+    n: usize,
+    planar: bool,
+    displacement: Displacement,
+) -> Scene {
+    let scale = match displacement {
+        Displacement::Generic => 1.0,
+        Displacement::NearGoal => 1.0 / NEAR_GOAL_FACTOR,
+    };
     loop {
-        let r = so3::exp(&(random_unit(rng) * rng.gen_range(0.1..0.5)));
-        let t = random_unit(rng) * rng.gen_range(0.05..0.3);
+        let r = so3::exp(&(random_unit(rng) * rng.gen_range(0.1..0.5) * scale));
+        let t = random_unit(rng) * rng.gen_range(0.05..0.3) * scale;
         let x: Vec<Vector3<f64>> = (0..n)
             .map(|_| {
                 let (a, b) = (rng.gen_range(-0.1..0.1), rng.gen_range(-0.1..0.1));
@@ -181,7 +209,7 @@ fn estimate(s: &Scene, method: Method) -> Result<HomographyEstimate, GeometryErr
 }
 
 /// The rows this benchmark times, in the order it prints them (`--only` takes one).
-const ESTIMATORS: [&str; 9] = [
+const ESTIMATORS: [&str; 10] = [
     "dlt",
     "hl",
     "vp",
@@ -191,6 +219,7 @@ const ESTIMATORS: [&str; 9] = [
     "hl-linear+decompose",
     "hl+decompose",
     "auto+decompose",
+    "hl+decompose-near",
 ];
 
 pub fn run(args: Args) -> anyhow::Result<i32> {
@@ -220,10 +249,14 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         .filter(|&&n| args.n.is_none_or(|m| m == n))
     {
         let cube: Vec<Scene> = (0..SCENES)
-            .map(|_| scene(&mut rng, n, false, &noise))
+            .map(|_| scene(&mut rng, n, false, Displacement::Generic, &noise))
             .collect();
         let plane: Vec<Scene> = (0..SCENES)
-            .map(|_| scene(&mut rng, n, true, &noise))
+            .map(|_| scene(&mut rng, n, true, Displacement::Generic, &noise))
+            .collect();
+        // Drawn after the others, so that their scenes stay those of earlier releases.
+        let near: Vec<Scene> = (0..SCENES)
+            .map(|_| scene(&mut rng, n, false, Displacement::NearGoal, &noise))
             .collect();
         let wanted = |name: &str| args.only.as_deref().is_none_or(|o| o == name);
         let mut push = |name: &'static str, r: Option<(f64, f64)>| match r {
@@ -298,6 +331,18 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
                     })?,
                 );
             }
+        }
+        // HL + decomposition near the goal: eq. 30's gap is below what the normal matrix
+        // certifies there (`hl/linear.rs`), the servo's last cycles.
+        if wanted("hl+decompose-near") {
+            push(
+                "hl+decompose-near",
+                time(&near, args.samples, |s| {
+                    let e = estimate(s, Method::Hl)?;
+                    let (d, c) = reference_points(s, &e);
+                    decompose(&e.h, &d, &c, None)
+                })?,
+            );
         }
     }
     let mut out = String::new();

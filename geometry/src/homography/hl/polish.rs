@@ -99,7 +99,9 @@ type Basis = [Vector3<f64>; 2];
 /// Malis eq. 16-17 in the reference frame, bilinear in (h, e)): the sum of r_j^2, and of
 /// r_j^2 / |l_j|^2 (the residuals of unit lines) when `bases` are given, with the 4 x 4
 /// Gauss-Newton normal equations in the tangent planes of h and e (d r / d h = p o (e x m),
-/// d r / d e = l).
+/// d r / d e = l). Inlined: each caller's copy drops the Jacobian it does not ask for (out of
+/// line it cost HL + decomposition 0.1k instructions at N = 12, `hl_count`).
+#[inline(always)]
 fn epipolar_cost<const CAP: usize>(
     pts: &FramedPoints<CAP>,
     h: &Vector3<f64>,
@@ -173,4 +175,81 @@ pub(super) fn restore_rounding<const CAP: usize>(
     } else {
         (h, *e)
     }
+}
+
+/// Below this RMS of the unit-line epipolar residuals the data are exact to rounding for
+/// [`restore_exact`] (~1e-7 px at f = 800 px: far below any image noise, and above the
+/// rounding of the residuals, ~1e-16 / parallax, for a parallax above `RESIDUAL_FLOOR` of
+/// `hl.rs`, where one homography is taken anyway).
+const EXACT_RMS: f64 = 1e-10;
+
+/// [`restore_exact`] starts only from a unit-line RMS below this: the residuals of unit lines
+/// are relative to the parallax, and near the goal the QR's null vector, whose error is
+/// ~eps / gap with gap ~ parallax^2, leaves them large (1e-5 at 0.7 mm, 0.1 deg, 1 m away,
+/// `hl/tests.rs`), the normal matrix's (~eps / gap^2) larger still, though Gauss-Newton
+/// converges from most of them. Measured on the near-goal scenes of `hl_count` (N = 12, 28,
+/// 100): from the normal matrix, exact data started at 2e-8..0.29 (those at 0.18 at N = 12 did
+/// not converge), 0.05 px of noise at 0.18..0.54 (every one refused after its first step).
+const EXACT_START_RMS: f64 = 0.15;
+
+/// Each step of [`restore_exact`] must divide the unit-line RMS by at least this: exact data
+/// converge quadratically (2e-3 -> 2e-6 -> 2e-12 from the normal matrix's start), noisy data
+/// stall at their noise, and are refused after a step or two.
+const EXACT_CONVERGENCE: f64 = 10.0;
+
+/// [`restore_exact`] refuses an answer with |h_u h_v h_w| (|h| = 1) at or below this: the
+/// trivial roots h = e_a of its residuals (see there).
+const TRIVIAL_ROOT_DET: f64 = 1e-6;
+
+/// Gauss-Newton steps [`restore_exact`] takes at most (three reached rounding level from
+/// every start of the near-goal scenes that converged).
+const EXACT_STEPS: usize = 5;
+
+/// (h, e) of exact data from HL's linear answer where the polish would run (eq. 30's gap
+/// below 1e-4, near zero parallax: the servo's last cycles; or N = 8-9), by Gauss-Newton
+/// steps on the residuals of [`epipolar_cost`]; None unless they reach [`EXACT_RMS`]. Why:
+/// the polish takes passes over the triples (until 2026-12-24 it answered there: noise-free
+/// N = 12 near the goal, 80k instructions per HL + decomposition, `hl_count 12 hl+decompose
+/// .. near refs`); exact data have a common zero of these residuals, which the steps reach
+/// in O(N) each. Noisy data have none: they are refused and keep the polish (their answers
+/// unchanged).
+pub(super) fn restore_exact<const CAP: usize>(
+    pts: &FramedPoints<CAP>,
+    h: &Vector3<f64>,
+    e: &Vector3<f64>,
+) -> Option<(Vector3<f64>, Vector3<f64>)> {
+    let n = pts.len as f64;
+    let (mut h, mut e) = (h.normalize(), *e);
+    let mut bases = (tangent_basis(&h), tangent_basis(&e));
+    let mut at = epipolar_cost(pts, &h, &e, Some((&bases.0, &bases.1)));
+    if !(at.unit_cost <= EXACT_START_RMS * EXACT_START_RMS * n) {
+        return None;
+    }
+    // A root with h = e_a (and e = e_a) is exact for every data set: D m~* is then e_a for
+    // every point and all lines meet there (x(h) = 0, which eq. 30 excludes by |x| = 1). A
+    // start far off can converge to it (seed 282582 of `hl/tests.rs`, N = 28 from the normal
+    // matrix's start: h -> (1, 4e-16, 4e-16)), so it is refused: the true h is a homography's,
+    // det D = h_u h_v h_w well away from 0 (~0.19 near the goal, where H ~ I).
+    let accepted = |at: &EpipolarCost, h: &Vector3<f64>| {
+        at.unit_cost <= EXACT_RMS * EXACT_RMS * n && (h.x * h.y * h.z).abs() > TRIVIAL_ROOT_DET
+    };
+    for _ in 0..EXACT_STEPS {
+        if accepted(&at, &h) {
+            return Some((h, e));
+        }
+        let step = at.jtj.cholesky().map(|c| -c.solve(&at.jtr))?;
+        let h_next = (h + bases.0[0] * step[0] + bases.0[1] * step[1]).normalize();
+        let e_next = (e + bases.1[0] * step[2] + bases.1[1] * step[3]).normalize();
+        if !((h_next.x * h_next.y * h_next.z).abs() > TRIVIAL_ROOT_DET) {
+            return None;
+        }
+        let next_bases = (tangent_basis(&h_next), tangent_basis(&e_next));
+        let next = epipolar_cost(pts, &h_next, &e_next, Some((&next_bases.0, &next_bases.1)));
+        let converging = EXACT_CONVERGENCE * EXACT_CONVERGENCE;
+        if !(next.cost < at.cost && next.unit_cost * converging <= at.unit_cost) {
+            return None;
+        }
+        (h, e, bases, at) = (h_next, e_next, next_bases, next);
+    }
+    accepted(&at, &h).then_some((h, e))
 }

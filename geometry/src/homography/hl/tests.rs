@@ -162,3 +162,53 @@ proptest! {
         prop_assert!(d < 1e-9, "{:?} n = {}: H error {:e}", kind, n, d);
     }
 }
+
+/// `polish::restore_exact` (the small-gap path of exact data, `hl/linear.rs`) takes a start
+/// 1e-9 off the exact (h, e) of sub-millimetre displacements (the QR's null vector left
+/// 3e-9..1e-6 of unit-line residual on the near-goal scenes of `hl_count`) back to the true
+/// homography, to rounding; it refuses the trivial root h = e_1 that every data set has, and
+/// the same data with 0.01 px of noise (which keep the polish).
+#[test]
+fn exact_restoration_near_the_goal() {
+    use super::frame::ReferenceFrame;
+    use super::linear::frame_epipole;
+    use super::polish::restore_exact;
+    use super::FramedPoints;
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    for trial in 0..40 {
+        let (r, t, _) = displacement(&mut rng, Kind::SubMillimetre);
+        let n = 10 + trial % 30;
+        let (des, mut cur) = scene(&mut rng, n, false, &r, &t);
+        let truth = r + t * Vector3::z().transpose();
+        let refs = [0, 1, 2];
+        let frame = ReferenceFrame::new(&des, &cur, refs).unwrap();
+        // The frame's exact diagonal: H(h) is linear in h, fitted to the truth.
+        let basis = [Vector3::x(), Vector3::y(), Vector3::z()].map(|e| frame.homography(&e));
+        let a = nalgebra::SMatrix::<f64, 9, 3>::from_fn(|k, i| basis[i][k]);
+        let b = nalgebra::SVector::<f64, 9>::from_fn(|k, _| truth[k]);
+        let h = (a.transpose() * a).try_inverse().unwrap() * (a.transpose() * b);
+        let pts = FramedPoints::<64>::new(&frame, &des, &cur, &refs);
+        let e = frame_epipole(&pts, &h, Solver::Stable).unwrap();
+        let off = |v: &Vector3<f64>, rng: &mut ChaCha8Rng| {
+            (v.normalize() + random_unit(rng) * 1e-9).normalize()
+        };
+        let (h0, e0) = (off(&h, &mut rng), off(&e, &mut rng));
+        let (h1, _) = restore_exact(&pts, &h0, &e0).expect("exact data are restored");
+        let d = distance(&frame.homography(&h1), &truth);
+        assert!(d < 1e-10, "trial {trial}, n = {n}: H error {d:e}");
+        // Near the trivial root h = e = e_1, which every data set has, it refuses to go on.
+        let trivial = Vector3::new(1.0, 3e-3, -2e-3).normalize();
+        assert!(
+            restore_exact(&pts, &trivial, &Vector3::x()).is_none(),
+            "trial {trial}: the trivial root taken"
+        );
+        for c in cur.iter_mut().skip(3) {
+            *c += Vector2::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)) * 1.25e-5;
+        }
+        let noisy = FramedPoints::<64>::new(&frame, &des, &cur, &refs);
+        assert!(
+            restore_exact(&noisy, &h0, &e0).is_none(),
+            "trial {trial}: noisy data taken for exact"
+        );
+    }
+}
