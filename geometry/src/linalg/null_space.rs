@@ -144,7 +144,7 @@ impl<const C: usize> NullSpace<C> {
     /// Errors: fewer than C - 1 rows (`TooFewPoints`, counted in rows), a non-finite row
     /// (`NotFinite`, index of the row).
     pub fn solve(&self) -> Result<NullVector<C>> {
-        Ok(smallest_singular_vector(&self.factor()?, true))
+        Ok(smallest_singular_vector(&self.factor()?, true, None))
     }
 
     /// The null vector alone, as [`NullSpace::solve`] but without the spectrum estimates
@@ -153,7 +153,7 @@ impl<const C: usize> NullSpace<C> {
     ///
     /// Errors: as [`NullSpace::solve`].
     pub fn solve_vector(&self) -> Result<SVector<f64, C>> {
-        let v = smallest_singular_vector(&self.factor()?, false).vector;
+        let v = smallest_singular_vector(&self.factor()?, false, None).vector;
         // Rows near f64::MAX overflow inside the factorisation: say so rather than hand a
         // non-finite vector on.
         if v.iter().all(|x| x.is_finite()) {
@@ -257,25 +257,37 @@ fn separated<const C: usize>(
     ratio: f64,
     gram: Option<&[[f64; C]; C]>,
 ) -> (SVector<f64, C>, bool) {
-    if let GramNullVector::Certified(x) = certified(r, ratio, gram) {
-        return (x, true);
-    }
-    let null = smallest_singular_vector(r, true);
+    let iterated = match certify(r, ratio, gram) {
+        Certificate::Certified(x) => return (canonical_sign(x), true),
+        Certificate::Uncertified(x, converged) => Some((x, converged)),
+        Certificate::NoIteration => None,
+    };
+    let null = smallest_singular_vector(r, true, iterated);
     (null.vector, null.second > ratio * null.largest)
 }
 
-/// The null vector of the factor R when the certificate of [`NullSpace::solve_separated`]
-/// (one Cholesky) shows the second smallest singular value above `ratio` times the largest;
-/// otherwise the last inverse-iteration iterate, uncertified (None for a zero or non-finite
-/// R), without the spectrum estimates that would decide then.
-fn certified<const C: usize>(
+/// What [`certify`] found.
+enum Certificate<const C: usize> {
+    /// The second smallest singular value is certified above the ratio: the null vector.
+    Certified([f64; C]),
+    /// Not certified: the inverse-iteration iterate and whether it converged, which
+    /// [`smallest_singular_vector`] takes instead of iterating again from the same start.
+    Uncertified([f64; C], bool),
+    /// R is zero or not finite: nothing was iterated.
+    NoIteration,
+}
+
+/// The certificate of [`NullSpace::solve_separated`] on the factor R (one Cholesky): whether
+/// the second smallest singular value is above `ratio` times the largest, with the null
+/// vector by inverse iteration, without the spectrum estimates that would decide otherwise.
+fn certify<const C: usize>(
     r: &[[f64; C]; C],
     ratio: f64,
     gram: Option<&[[f64; C]; C]>,
-) -> GramNullVector<C> {
+) -> Certificate<C> {
     let frobenius_sq: f64 = r.iter().flat_map(|row| row.iter()).map(|v| v * v).sum();
     if !(frobenius_sq > 0.0 && frobenius_sq.is_finite()) {
-        return GramNullVector::Uncertified(None);
+        return Certificate::NoIteration;
     }
     let scale = r
         .iter()
@@ -284,7 +296,7 @@ fn certified<const C: usize>(
     let d = pivots(r, scale);
     let (x, converged) = inverse_iteration(r, &d, start(0.0), MAX_STEPS, STEP_TOL);
     if !converged {
-        return GramNullVector::Uncertified(Some(canonical_sign(x)));
+        return Certificate::Uncertified(x, false);
     }
     let mu = ratio * ratio * frobenius_sq;
     let plus = |i: usize, j: usize| frobenius_sq * x[i] * x[j];
@@ -296,9 +308,9 @@ fn certified<const C: usize>(
         row[i] -= mu;
     }
     if positive_definite(&mut g) {
-        GramNullVector::Certified(canonical_sign(x))
+        Certificate::Certified(x)
     } else {
-        GramNullVector::Uncertified(Some(canonical_sign(x)))
+        Certificate::Uncertified(x, true)
     }
 }
 
@@ -661,7 +673,14 @@ fn deflate<const C: usize>(r: &[[f64; C]; C], x: &[f64; C], big: f64) -> [[f64; 
 }
 
 /// With `spectrum` false, `second` and `largest` are not estimated (returned as 0).
-fn smallest_singular_vector<const C: usize>(r: &[[f64; C]; C], spectrum: bool) -> NullVector<C> {
+/// `iterated`: the inverse iteration of `certify` on the same R (the same pivots, start and
+/// steps, so the same iterate), instead of running it again (near zero parallax HL's QR
+/// spent ~3k instructions at N = 12 on the repeat, `hl_count 12 hl+decompose .. near`).
+fn smallest_singular_vector<const C: usize>(
+    r: &[[f64; C]; C],
+    spectrum: bool,
+    iterated: Option<([f64; C], bool)>,
+) -> NullVector<C> {
     let scale = r
         .iter()
         .flat_map(|row| row.iter())
@@ -677,8 +696,10 @@ fn smallest_singular_vector<const C: usize>(r: &[[f64; C]; C], spectrum: bool) -
             largest: 0.0,
         };
     }
-    let d = pivots(r, scale);
-    let (x, converged) = inverse_iteration(r, &d, start(0.0), MAX_STEPS, STEP_TOL);
+    let (x, converged) = match iterated {
+        Some(it) => it,
+        None => inverse_iteration(r, &pivots(r, scale), start(0.0), MAX_STEPS, STEP_TOL),
+    };
     if !converged {
         if let Some(exact) = jacobi_fallback(r) {
             return exact;
@@ -816,7 +837,11 @@ pub fn certified_null_vector_gram<const C: usize>(
     g: &[[f64; C]; C],
     ratio: f64,
 ) -> Result<GramNullVector<C>> {
-    Ok(certified(&cholesky_factor(g)?, ratio, Some(g)))
+    Ok(match certify(&cholesky_factor(g)?, ratio, Some(g)) {
+        Certificate::Certified(x) => GramNullVector::Certified(canonical_sign(x)),
+        Certificate::Uncertified(x, _) => GramNullVector::Uncertified(Some(canonical_sign(x))),
+        Certificate::NoIteration => GramNullVector::Uncertified(None),
+    })
 }
 
 /// G's Cholesky factor R (upper triangular), a pivot at or below the rounding of G

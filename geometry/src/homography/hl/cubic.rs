@@ -178,26 +178,28 @@ pub(crate) fn diagonal_from_monomials(
     Ok(h)
 }
 
-/// Value and gradient in h of the concurrency cubic f(h) = det[l_j l_k l_l] (eq. 27),
-/// evaluated from the lines themselves, so that near zero parallax (lines of size eps) it
-/// keeps its relative accuracy instead of cancelling O(1) monomial terms down to O(eps^2).
+/// The epipolar line l = m~ x D m~* of eq. 27 in the reference frame (D = diag(h)).
+#[inline(always)]
+pub(crate) fn frame_line(m: &Vector3<f64>, p: &Vector3<f64>, h: &Vector3<f64>) -> Vector3<f64> {
+    m.cross(&p.component_mul(h))
+}
+
+/// Value and gradient in h of the concurrency cubic f(h) = det[l_j l_k l_l] (eq. 27) of the
+/// lines `l` ([`frame_line`] of the points `m`, `p` at h), evaluated from the lines
+/// themselves, so that near zero parallax (lines of size eps) it keeps its relative accuracy
+/// instead of cancelling O(1) monomial terms down to O(eps^2).
 /// d f / d h_a = sum over the three lines of p_a ((l_k x l_l) x m)_a.
-///
-/// (The lines are written out, not `[0, 1, 2].map(..)`: whether the map is inlined depends on
-/// the size of the caller, and when it was not, this function cost 2x, ~3k instructions of
-/// HL at N = 8, `hl_count`.)
+/// The lines are the caller's: each point is in several triples, and forming its line once
+/// per pass instead of once per triple, with the same bits, cut HL + decomposition near the
+/// goal under 0.05 px of noise (where the polish answers) from 88.2k to 85.2k instructions at
+/// N = 12 and from 229.3k to 212.7k at N = 28 (`hl_count N hl+decompose .. noise=0.05 near`).
 #[inline]
 pub(crate) fn concurrency_with_gradient(
+    l: [&Vector3<f64>; 3],
     m: [&Vector3<f64>; 3],
     p: [&Vector3<f64>; 3],
-    h: &Vector3<f64>,
 ) -> (f64, Vector3<f64>) {
-    let l = [
-        m[0].cross(&p[0].component_mul(h)),
-        m[1].cross(&p[1].component_mul(h)),
-        m[2].cross(&p[2].component_mul(h)),
-    ];
-    let c = [l[1].cross(&l[2]), l[2].cross(&l[0]), l[0].cross(&l[1])];
+    let c = [l[1].cross(l[2]), l[2].cross(l[0]), l[0].cross(l[1])];
     let value = l[0].dot(&c[0]);
     let mut grad = Vector3::zeros();
     for i in 0..3 {
@@ -283,8 +285,15 @@ pub(crate) mod tests {
             let m = [random_vec(&mut s), random_vec(&mut s), random_vec(&mut s)];
             let p = [random_vec(&mut s), random_vec(&mut s), random_vec(&mut s)];
             let h = random_vec(&mut s);
-            let (f, g) =
-                concurrency_with_gradient([&m[0], &m[1], &m[2]], [&p[0], &p[1], &p[2]], &h);
+            let at = |h: &Vector3<f64>| {
+                let l = [0, 1, 2].map(|i| frame_line(&m[i], &p[i], h));
+                concurrency_with_gradient(
+                    [&l[0], &l[1], &l[2]],
+                    [&m[0], &m[1], &m[2]],
+                    [&p[0], &p[1], &p[2]],
+                )
+            };
+            let (f, g) = at(&h);
             let row = triple_row([&m[0], &m[1], &m[2]], [&p[0], &p[1], &p[2]]);
             let by_row: f64 = row
                 .iter()
@@ -296,12 +305,10 @@ pub(crate) mod tests {
                 let mut hp = h;
                 let step = 1e-6;
                 hp[a] += step;
-                let (fp, _) =
-                    concurrency_with_gradient([&m[0], &m[1], &m[2]], [&p[0], &p[1], &p[2]], &hp);
+                let (fp, _) = at(&hp);
                 let mut hm = h;
                 hm[a] -= step;
-                let (fm, _) =
-                    concurrency_with_gradient([&m[0], &m[1], &m[2]], [&p[0], &p[1], &p[2]], &hm);
+                let (fm, _) = at(&hm);
                 assert!(((fp - fm) / (2.0 * step) - g[a]).abs() < 1e-7);
             }
         }

@@ -4,7 +4,7 @@
 
 use nalgebra::{Matrix2, Matrix4, Vector2, Vector3, Vector4};
 
-use super::cubic::concurrency_with_gradient;
+use super::cubic::{concurrency_with_gradient, frame_line};
 use super::triples::TripleSchedule;
 use super::FramedPoints;
 
@@ -17,11 +17,15 @@ fn concurrency_cost<const CAP: usize>(
     basis: Option<&[Vector3<f64>; 2]>,
 ) -> (f64, Matrix2<f64>, Vector2<f64>) {
     let (mut cost, mut jtj, mut jtf) = (0.0, Matrix2::zeros(), Vector2::zeros());
+    let mut lines = [Vector3::zeros(); CAP];
+    for ((line, m), p) in lines.iter_mut().zip(&pts.cur).zip(&pts.des).take(pts.len) {
+        *line = frame_line(m, p, h);
+    }
     schedule.for_each(|j, k, l| {
         let (f, g) = concurrency_with_gradient(
+            [&lines[j], &lines[k], &lines[l]],
             [&pts.cur[j], &pts.cur[k], &pts.cur[l]],
             [&pts.des[j], &pts.des[k], &pts.des[l]],
-            h,
         );
         cost += f * f;
         if let Some([b1, b2]) = basis {
