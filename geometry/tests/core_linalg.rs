@@ -156,6 +156,39 @@ fn null_space_of_unstructured_data_is_a_least_squares_answer() {
     }
 }
 
+/// `solve_separated_with_residual`: the residual ||A x|| / ||A||_F is the smallest singular
+/// value over the Frobenius norm (planted spectra, against nalgebra's SVD), ~eps when the
+/// null vector is exact (a fifth of the draws), and the vector and flag are
+/// `solve_separated`'s.
+#[test]
+fn null_vector_residual_is_the_smallest_singular_value() {
+    let mut rng = ChaCha8Rng::seed_from_u64(29);
+    let mut exact = 0;
+    for _ in 0..40 {
+        let rows = 7 + rng.gen_range(0..60);
+        let a = planted::<7>(&mut rng, rows);
+        let mut ns = NullSpace::<7>::new();
+        for i in 0..a.nrows() {
+            ns.push_row(&SVector::<f64, 7>::from_fn(|j, _| a[(i, j)]));
+        }
+        let (x, separated, residual) = ns.solve_separated_with_residual(1e-4).unwrap();
+        assert_eq!((x, separated), ns.solve_separated(1e-4).unwrap());
+        let sv = a.clone().svd(false, false).singular_values;
+        let smin = sv.iter().copied().fold(f64::INFINITY, f64::min);
+        let want = smin / a.norm();
+        if smin < 1e-14 * a.norm() {
+            assert!(residual < 1e-14, "exact null vector, residual {residual:e}");
+            exact += 1;
+        } else {
+            assert!(
+                (residual - want).abs() <= 1e-6 * want,
+                "{residual:e} vs {want:e}"
+            );
+        }
+    }
+    assert!(exact > 0, "no exact draw");
+}
+
 /// The normal-matrix entry of `solve_separated_gram` against the QR of the same rows on
 /// planted spectra (sigma_1 = 1 down to sigma_6 = 1e-3, sigma_7 below): the same gap
 /// decision, and the null vector within the squared conditioning eps / sigma_6^2 (~1e-10);
