@@ -42,8 +42,8 @@
 //!    data may be exact; the answer is accepted only at rounding level (1e-10 RMS over unit
 //!    lines, ~1e-7 px) and away from the trivial roots h = e_a that every data set has.
 //!    Measured (`hl_count .. near`, noise-free, the displacement / 100): HL + decomposition at
-//!    N = 12 / 28 / 100 79.9k / 214.8k / 309.1k -> 39.5k / 60.2k / 142.2k instructions, at
-//!    N = 8 (generic) 28.0k -> 22.3k; noisy data keep the polish, their answers unchanged
+//!    N = 12 / 28 / 100 79.9k / 214.8k / 309.1k -> 39.8k / 61.9k / 146.7k instructions, at
+//!    N = 8 (generic) 28.0k -> 22.4k; noisy data keep the polish, their answers unchanged
 //!    (`viservo compare-estimators --seed 1..6`: every figure identical).
 //! 4. Zero parallax. With t = 0, or every point on the reference plane, all lines vanish at
 //!    the true h and the cubic system is degenerate (its null space is 6-dimensional: any
