@@ -351,7 +351,8 @@ const FAST_GAP: f64 = 1e-4;
 
 /// Null vector of a 3-column system whose rows `fill` writes: normal equations first, the QR
 /// when they cannot certify their answer (or `Solver::Stable`). With the QR, its spectrum is
-/// returned too.
+/// returned too. Inlined at each call: when a third caller (`hl/linear.rs`) left it out of
+/// line, HL + decomposition took 0.6k more instructions at N = 12 (`hl_count`).
 #[inline(always)]
 pub(crate) fn null_vector3(
     solver: Solver,
@@ -650,7 +651,8 @@ fn zero_parallax_estimate(
     })
 }
 
-/// The transfer H m* in the current image, or None when it is at infinity.
+/// The transfer H m* in the current image, or None when it is at infinity. (Inlined: out of
+/// line after the split of `hl/linear.rs` it cost 0.2k instructions at N = 12, `hl_count`.)
 #[inline(always)]
 fn transfer(h: &Matrix3<f64>, p: &Vector2<f64>) -> Option<Vector3<f64>> {
     let q = h * Vector3::new(p.x, p.y, 1.0);

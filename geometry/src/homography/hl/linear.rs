@@ -108,7 +108,8 @@ pub(super) fn linear_hl<const CAP: usize>(
 /// certify, when the data are exact (`polish::restore_exact`); None otherwise, and the QR
 /// answers. Near the goal x is far off (its error ~eps / gap^2 reaches 1e-2..1 in unit-line
 /// residuals, `hl_count .. near`), but Gauss-Newton mostly converges from it all the same:
-/// 6 of those 8 scenes at N = 12.
+/// 6 of those 8 scenes at N = 12. (Kept out of line: it runs only near zero parallax, and
+/// the generic path's code should not grow with it.)
 #[inline(never)]
 pub(super) fn exact_at_small_gap<const CAP: usize>(
     pts: &FramedPoints<CAP>,
