@@ -110,6 +110,26 @@ fn known_non_planar_scene_round_trips() {
 }
 
 #[test]
+fn the_normal_prior_is_a_direction_at_any_scale() {
+    // Its norm over- or underflows at these scales; the answer is that of the unit prior.
+    let r = rotation(Vector3::new(0.1, -0.2, 0.3));
+    let (des, cur) = scene(false, &r, &Vector3::new(0.05, -0.03, 0.1));
+    let with_prior = |prior: [f64; 3]| {
+        let input = json!({
+            "K": K, "points_desired": des, "points_current": cur, "normal_prior": prior,
+        });
+        let (code, out) = run(&["--method", "hl"], &input.to_string());
+        assert_eq!(code, 0, "{prior:?}: {out}");
+        out
+    };
+    let unit = with_prior([0.0, 0.0, 1.0]);
+    assert!(unit["chosen"].is_u64(), "{unit}");
+    for prior in [[0.0, 0.0, 1e308], [0.0, 0.0, 1e-300], [1e-320, 0.0, 1e300]] {
+        assert_eq!(with_prior(prior), unit, "{prior:?}");
+    }
+}
+
+#[test]
 fn planar_scene_and_pure_rotation() {
     let r = rotation(Vector3::new(-0.2, 0.1, 0.4));
     let t = Vector3::new(-0.04, 0.02, 0.05);

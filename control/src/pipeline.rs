@@ -12,6 +12,7 @@ use viservo_geometry::decompose::{decompose_estimate, depth_ratio, PartialPose};
 use viservo_geometry::homography::{
     estimate, validate_correspondences, HomographyOptions, Method, MIN_POINTS_NON_PLANAR,
 };
+use viservo_geometry::linalg::unit_vector;
 use viservo_geometry::{so3, CameraIntrinsics, MAX_POINTS};
 
 use crate::error::ControlError;
@@ -131,7 +132,7 @@ pub fn validate_goal(goal: &[Vector2<f64>], cfg: &PipelineConfig) -> Result<(), 
         });
     }
     if let Some(p) = cfg.normal_prior {
-        if !p.iter().all(|v| v.is_finite()) || p.norm() <= 0.0 {
+        if unit_vector(&p).is_none() {
             return Err(ControlError::InvalidParameter {
                 name: "normal_prior",
                 reason: "must be finite and non-zero",
@@ -213,7 +214,7 @@ impl Pipeline25d {
         self.normal = self
             .cfg
             .normal_prior
-            .map(|p| p.normalize())
+            .and_then(|p| unit_vector(&p))
             .unwrap_or_else(Vector3::z);
         self.locked_method = None;
     }

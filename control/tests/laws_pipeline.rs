@@ -120,6 +120,21 @@ fn pure_rotation_keeps_the_tracked_normal() {
     assert!(
         (so3::log(&step.pose.rotation.transpose()) - Vector3::new(0.1, -0.05, 0.3)).norm() < 1e-9
     );
+    // A configured prior is a direction: at 1e-300 or 1e300 (its norm under- or overflows)
+    // the pure rotation keeps the unit prior as its normal.
+    let tilted = Vector3::new(0.1, -0.2, 1.0);
+    for scale in [1e-300, 1.0, 1e300] {
+        let mut cfg = config(Method::Dlt, true);
+        cfg.normal_prior = Some(tilted * scale);
+        let mut p = Pipeline25d::new(cfg, &project(&cdmo, &pts)).unwrap();
+        let step = p.step(&project(&cmo, &pts)).unwrap();
+        assert!(step.pure_rotation, "scale {scale:e}");
+        let normal = step.pose.normal;
+        assert!(
+            (normal - tilted.normalize()).norm() < 1e-12,
+            "scale {scale:e}: {normal}"
+        );
+    }
 }
 
 #[test]
@@ -199,6 +214,17 @@ fn goal_validation_names_the_problem() {
             ..
         })
     ));
+    for bad in [Vector3::zeros(), Vector3::new(0.0, f64::NAN, 1.0)] {
+        let mut cfg = config(Method::Dlt, true);
+        cfg.normal_prior = Some(bad);
+        assert!(matches!(
+            validate_goal(&g, &cfg),
+            Err(ControlError::InvalidParameter {
+                name: "normal_prior",
+                ..
+            })
+        ));
+    }
     let mut cfg = config(Method::Dlt, true);
     cfg.gain = -1.0;
     assert!(validate_goal(&g, &cfg).is_err());

@@ -35,7 +35,7 @@ use nalgebra::{Matrix3, Vector2, Vector3};
 use crate::error::{GeometryError, Result, MAX_POINTS};
 use crate::fundamental::sampson_error;
 use crate::homography::HomographyEstimate;
-use crate::linalg::svd3;
+use crate::linalg::{svd3, unit_vector};
 
 /// Below this gap d1 - d3 between the extreme singular values of the normalised H, the
 /// displacement is reported as a pure rotation. At the gap g, n* carries an error ~eps / g, so
@@ -198,13 +198,13 @@ pub fn decompose(
             if !p.iter().all(|v| v.is_finite()) {
                 return Err(GeometryError::NotFinite { index: 0 });
             }
-            let norm = p.norm();
-            if !(norm > 0.0) {
+            // Any finite non-zero scale, 1e-300 or 1e300 alike (`unit_vector`).
+            let Some(unit) = unit_vector(p) else {
                 return Err(GeometryError::Degenerate {
                     reason: "normal prior is zero",
                 });
-            }
-            Some(p / norm)
+            };
+            Some(unit)
         }
     };
     // One SVD serves both the normalisation (as in `normalize_euclidean`) and the
@@ -424,7 +424,10 @@ fn overruled_by_epipolar_fit(
 /// The prior tells the visible candidates apart: the angle from it to the nearest candidate's
 /// normal is below [`PRIOR_DECIDES`] times the angle to every other's.
 fn prior_is_decisive(out: &Decomposition, prior: &Vector3<f64>) -> bool {
-    let p = prior.normalize();
+    // `decompose` has accepted the prior, so it has a direction.
+    let Some(p) = unit_vector(prior) else {
+        return false;
+    };
     let mut angles = [f64::INFINITY; 4];
     for i in (0..out.count).filter(|&i| out.in_front[i]) {
         angles[i] = out.candidates[i].normal.dot(&p).clamp(-1.0, 1.0).acos();

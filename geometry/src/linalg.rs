@@ -54,6 +54,23 @@ impl<const C: usize> RowSink<C> for NormalEquations<C> {
     }
 }
 
+/// The unit vector along `v`, None when v is zero or has a non-finite entry. v is divided by
+/// its largest absolute entry first, so that no finite non-zero v over- or underflows on the
+/// way: nalgebra's `normalize` turns (1e308, 1e308, 1e308) into zero (its norm is infinite)
+/// and (1e-200, 0, 0) into NaN (its norm squared underflows). For user-given directions (the
+/// normal prior of the decomposition), whose scale carries no meaning.
+pub fn unit_vector(v: &Vector3<f64>) -> Option<Vector3<f64>> {
+    if !v.iter().all(|x| x.is_finite()) {
+        return None;
+    }
+    let scale = v.amax();
+    if !(scale > 0.0) {
+        return None;
+    }
+    let w = v / scale;
+    Some(w / w.norm())
+}
+
 /// Hartley's normalising similarity T: moves the centroid of `points` to the origin and scales
 /// them so that their mean distance to it is sqrt(2) (Hartley 1997, "In defense of the
 /// eight-point algorithm"). Returns T such that T (x, y, 1)^T are the normalised points.

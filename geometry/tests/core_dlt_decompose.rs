@@ -59,7 +59,16 @@ fn dlt_and_decomposition_recover_generic_poses() {
             "trial {trial}: H error {}",
             (est.h - h_true).norm()
         );
-        // With the true normal as prior: the chosen candidate is the truth.
+        // With the true normal as prior, at any scale: the chosen candidate is the truth.
+        for scale in [1e-300, 1e300] {
+            let prior = s.normal * scale;
+            let dec = decompose(&est.h, &s.desired, &s.current, Some(&prior)).unwrap();
+            let c = dec.chosen_pose().unwrap();
+            assert!(
+                rotation_error_deg(&c.rotation, &s.rotation) < 1e-6,
+                "trial {trial}"
+            );
+        }
         let dec = decompose(&est.h, &s.desired, &s.current, Some(&s.normal)).unwrap();
         check_candidates_are_exact_decompositions(&dec);
         assert_eq!(dec.count, 4);
@@ -118,8 +127,17 @@ fn pure_rotation_is_reported_with_exact_rotation_and_no_normal() {
         assert!((dec.det_h - 1.0).abs() < 1e-12);
         // With a prior the normal is the prior's (any plane is consistent with t = 0), and rho
         // is that of the prior's plane.
+        // Its scale carries no meaning, down to 1e-300 and up to 1e300 (where the norm
+        // under- and overflows).
+        for scale in [1e-300, 3.0, 1e300] {
+            let prior = s.normal * scale;
+            let dec = decompose(&est.h, &s.desired, &s.current, Some(&prior)).unwrap();
+            assert!(
+                (dec.candidates[0].normal - s.normal).norm() < 1e-15,
+                "scale {scale:e}"
+            );
+        }
         let dec = decompose(&est.h, &s.desired, &s.current, Some(&(s.normal * 3.0))).unwrap();
-        assert!((dec.candidates[0].normal - s.normal).norm() < 1e-15);
         let rho = dec.candidates[0].rho(dec.det_h, &s.current[0]).unwrap();
         let m = Vector3::new(s.desired[0].x, s.desired[0].y, 1.0);
         let z = (rotation * m * (s.distance / s.normal.dot(&m))).z;

@@ -1,13 +1,14 @@
 //! Hartley normalisation, the Givens/Jacobi null-space solver and the 3x3 Jacobi SVD,
 //! against nalgebra's dynamic SVD of the stacked matrix and against known null vectors.
 
-use nalgebra::{DMatrix, Matrix3, SVector, Vector2};
+use nalgebra::{DMatrix, Matrix3, SVector, Vector2, Vector3};
 use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use viservo_geometry::linalg::{
     apply_similarity, certified_null_vector_gram, hartley_normalization, invert_similarity,
-    solve_separated_gram, svd3, symmetric3_eigenvalues, GramNullVector, NormalEquations, NullSpace,
+    solve_separated_gram, svd3, symmetric3_eigenvalues, unit_vector, GramNullVector,
+    NormalEquations, NullSpace,
 };
 use viservo_geometry::GeometryError;
 
@@ -561,4 +562,38 @@ fn null_space_is_scale_invariant_up_to_overflowing_squares() {
             ),
         }
     }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(500))]
+    /// A direction at any finite scale, 1e-300 to 1e300, gives the same unit vector (where
+    /// nalgebra's `normalize` returns zero or NaN: the norm over- or underflows).
+    #[test]
+    fn unit_vector_does_not_depend_on_the_scale(
+        v in prop::array::uniform3(-1.0f64..1.0),
+        exponent in -300i32..=300,
+    ) {
+        let v = Vector3::from(v);
+        prop_assume!(v.amax() > 1e-3);
+        let unit = unit_vector(&v).unwrap();
+        prop_assert!((unit.norm() - 1.0).abs() < 1e-15);
+        prop_assert!((unit - v / v.norm()).norm() < 1e-15);
+        let scaled = unit_vector(&(v * 10f64.powi(exponent))).unwrap();
+        prop_assert!((scaled - unit).norm() < 1e-15, "10^{}: {} vs {}", exponent, scaled, unit);
+    }
+}
+
+#[test]
+fn unit_vector_of_zero_or_non_finite_is_none() {
+    for v in [
+        Vector3::zeros(),
+        Vector3::new(0.0, f64::NAN, 1.0),
+        Vector3::new(f64::INFINITY, 0.0, 0.0),
+        Vector3::new(1.0, f64::NEG_INFINITY, 0.0),
+    ] {
+        assert_eq!(unit_vector(&v), None, "{v}");
+    }
+    // Subnormal entries still have a direction.
+    let tiny = unit_vector(&Vector3::new(0.0, 5e-324, 0.0)).unwrap();
+    assert_eq!(tiny, Vector3::y());
 }

@@ -18,6 +18,7 @@ use nalgebra::{Matrix3, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 use viservo_geometry::decompose::decompose_estimate;
 use viservo_geometry::homography::{self, HomographyOptions, Method};
+use viservo_geometry::linalg::unit_vector;
 use viservo_geometry::CameraIntrinsics;
 
 #[derive(clap::Args)]
@@ -107,11 +108,9 @@ fn compute(args: &Args, text: &str) -> Result<Output, String> {
     };
     let desired = to_points(&input.points_desired);
     let current = to_points(&input.points_current);
-    let prior = match input.normal_prior {
-        Some(p) if p.iter().all(|v| v.is_finite()) && Vector3::from(p).norm() > 0.0 => {
-            Some(Vector3::from(p).normalize())
-        }
-        Some(_) => return Err("normal_prior must be a finite non-zero vector".into()),
+    let prior = match input.normal_prior.map(|p| unit_vector(&Vector3::from(p))) {
+        Some(Some(unit)) => Some(unit),
+        Some(None) => return Err("normal_prior must be a finite non-zero vector".into()),
         None => None,
     };
     let options = HomographyOptions {
