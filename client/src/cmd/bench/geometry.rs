@@ -353,8 +353,11 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         }
     } else {
         out += &format!(
-            "per-call time ({} samples each, after warm-up; {SCENES} scenes per N; {} px noise)\n",
-            args.samples, args.noise
+            "per-call time ({} samples each, after warm-up; {SCENES} scenes per N; {} px noise; \
+             built for {})\n",
+            args.samples,
+            args.noise,
+            build_target()
         );
         out += &format!(
             "{:<20} {:>4} {:>12} {:>12}\n",
@@ -376,5 +379,26 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             Err(e).context("writing the results")
         }
         _ => Ok(0),
+    }
+}
+
+/// The architecture and SIMD features this binary was compiled for. A build with
+/// `RUSTFLAGS="-C target-cpu=native"` (AVX2 and FMA on this machine) ran HL + decomposition
+/// 7-12% faster here with bit-identical answers (README, "Deployment build"), so figures of
+/// the two builds are not comparable.
+fn build_target() -> String {
+    let features: Vec<&str> = [
+        ("avx512f", cfg!(target_feature = "avx512f")),
+        ("avx2", cfg!(target_feature = "avx2")),
+        ("fma", cfg!(target_feature = "fma")),
+        ("sse4.2", cfg!(target_feature = "sse4.2")),
+    ]
+    .into_iter()
+    .filter_map(|(name, on)| on.then_some(name))
+    .collect();
+    if features.is_empty() {
+        format!("{}, baseline features", std::env::consts::ARCH)
+    } else {
+        format!("{}, {}", std::env::consts::ARCH, features.join("+"))
     }
 }
