@@ -153,7 +153,11 @@ fn planar_scene_and_pure_rotation() {
 fn bad_input_exits_2_with_an_error() {
     let r = rotation(Vector3::new(0.1, 0.0, 0.0));
     let (des, cur) = scene(false, &r, &Vector3::new(0.05, 0.0, 0.0));
+    // A point 1e12 px out: beyond homography::MAX_COORDINATE once normalised.
+    let mut far = des.clone();
+    far[3] = [1e12, 240.0];
     let cases = [
+        (json!({"K": K, "points_desired": far, "points_current": cur}).to_string(), vec![]),
         ("not json".to_string(), vec![]),
         (json!({"K": K, "points_desired": des, "points_current": cur, "extra": 1}).to_string(), vec![]),
         (json!({"K": K, "points_desired": des[..5], "points_current": cur[..5]}).to_string(), vec!["--method", "hl"]),

@@ -27,13 +27,14 @@ pub enum GeometryError {
     /// Two points of the same image coincide.
     #[error("points {first} and {second} coincide")]
     DuplicatePoints { first: usize, second: usize },
-    /// The three reference points are (nearly) collinear, or an index is out of range or repeated.
+    /// The stated image noise is not a finite positive standard deviation.
     #[error("invalid image noise: {reason}")]
     InvalidNoise { reason: &'static str },
-
+    /// The three reference points are (nearly) collinear, or an index is out of range or repeated.
     #[error("invalid reference points: {reason}")]
     InvalidReferencePoints { reason: &'static str },
-    /// A homogeneous point has a (near) zero last coordinate where a finite point is needed.
+    /// A homogeneous point has a (near) zero last coordinate where a finite point is needed,
+    /// or an image point lies beyond `homography::MAX_COORDINATE` (normalised units).
     #[error("point {index} is at infinity")]
     PointAtInfinity { index: usize },
     /// The configuration does not determine the model (all points collinear, rank too low, ...).

@@ -10,7 +10,7 @@ use proptest::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use viservo_geometry::decompose::{decompose, depth_ratio};
-use viservo_geometry::homography::{self, dlt, HomographyOptions, Method};
+use viservo_geometry::homography::{self, dlt, HomographyOptions, Method, MAX_COORDINATE};
 use viservo_geometry::{GeometryError, MAX_POINTS};
 
 fn scene(n: usize) -> PlanarScene {
@@ -199,18 +199,32 @@ fn duplicates_and_collinear_points_are_rejected() {
 #[test]
 fn points_near_infinity_and_behind_the_cameras_are_typed_errors() {
     let s = scene(12);
-    // A point at 1e200 (a direction, practically at infinity): never a NaN homography.
+    // A point at 1e200 or just beyond MAX_COORDINATE (a direction, practically at
+    // infinity), in either image: every estimator names it, none answers.
+    for far in [1e200, MAX_COORDINATE * (1.0 + 1e-15), f64::MAX] {
+        let mut d = s.desired.clone();
+        d[4] = Vector2::new(far, -1.0);
+        let mut c = s.current.clone();
+        c[7] = Vector2::new(0.5, -far);
+        for (d, c, index) in [(&d, &s.current, 4), (&s.desired, &c, 7)] {
+            for (method, r) in METHODS.iter().zip(all_estimates(d, c)) {
+                assert_eq!(
+                    r.unwrap_err(),
+                    GeometryError::PointAtInfinity { index },
+                    "{method:?} at {far:e}"
+                );
+            }
+        }
+    }
+    // At the bound itself the point is accepted (whatever the estimators then make of it).
     let mut d = s.desired.clone();
-    d[4] = Vector2::new(1e200, -1e200);
-    match dlt::estimate(&d, &s.current) {
-        Ok(est) => assert!(est.h.iter().all(|v| v.is_finite())),
-        Err(e) => assert!(
-            matches!(
-                e,
-                GeometryError::Degenerate { .. } | GeometryError::Numerical { .. }
-            ),
-            "{e:?}"
-        ),
+    d[4] = Vector2::new(MAX_COORDINATE, -MAX_COORDINATE);
+    assert_eq!(
+        homography::validate_correspondences(&d, &s.current, 4),
+        Ok(())
+    );
+    for r in all_estimates(&d, &s.current) {
+        assert!(finite_or_error(&r, |e| e.h.iter().all(|v| v.is_finite())));
     }
     // A homography that sends a desired point to infinity (plane through the current centre
     // is singular; a point on the vanishing line maps to z = 0).
@@ -311,11 +325,12 @@ proptest! {
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(200))]
     /// Pairs closer than the tolerance in any direction, anywhere (straddling multiples of
-    /// 1e-6 and 1e-3, on a grid of equal coordinates, at magnitudes up to 1e12), are found
+    /// 1e-6 and 1e-3, on a grid of equal coordinates, at magnitudes up to MAX_COORDINATE and,
+    /// beyond it, refused as points at infinity), are found
     /// exactly as the all-pairs definition finds them, and pairs just beyond it are not.
     #[test]
     fn duplicates_are_found_wherever_the_points_lie(
-        seed in 0u64..u64::MAX, n in 9usize..200, scale_exp in -3i32..12, grid in proptest::bool::ANY,
+        seed in 0u64..u64::MAX, n in 9usize..200, scale_exp in -3i32..9, grid in proptest::bool::ANY,
         pairs in proptest::collection::vec((0usize..200, 0usize..200, 0.0f64..std::f64::consts::TAU, 0.0f64..2.0), 0..4),
     ) {
         use rand::Rng;
@@ -341,6 +356,12 @@ proptest! {
                 d[b] = d[a] + Vector2::new(angle.cos(), angle.sin()) * (r * 1e-12);
             }
         }
-        prop_assert_eq!(homography::validate_correspondences(&d, &c, 1), all_pairs_verdict(&d, &c));
+        // Beyond MAX_COORDINATE (scales from 1e6 on) the first such point is refused first.
+        let far = d.iter().zip(&c).position(|(d, c)| d.amax().max(c.amax()) > MAX_COORDINATE);
+        let verdict = match far {
+            Some(index) => Err(GeometryError::PointAtInfinity { index }),
+            None => all_pairs_verdict(&d, &c),
+        };
+        prop_assert_eq!(homography::validate_correspondences(&d, &c, 1), verdict);
     }
 }

@@ -254,7 +254,8 @@ pub struct HomographyEstimate {
 }
 
 /// Checks a correspondence set: equal lengths, at least `needed`, at most [`MAX_POINTS`],
-/// all finite, no duplicate point within either image.
+/// all finite and within [`MAX_COORDINATE`] (`PointAtInfinity` beyond), no duplicate point
+/// within either image.
 pub fn validate_correspondences(
     desired: &[Vector2<f64>],
     current: &[Vector2<f64>],
@@ -277,8 +278,15 @@ pub fn validate_correspondences(
         return Err(GeometryError::TooFewPoints { needed, got: n });
     }
     for (i, (d, c)) in desired.iter().zip(current).enumerate() {
-        if !(d.x.is_finite() && d.y.is_finite() && c.x.is_finite() && c.y.is_finite()) {
-            return Err(GeometryError::NotFinite { index: i });
+        // One comparison per coordinate, false for NaN and infinities too, combined without
+        // branches; which of the two failed is told apart only then.
+        let beyond = |v: f64| !(v.abs() <= MAX_COORDINATE);
+        if beyond(d.x) | beyond(d.y) | beyond(c.x) | beyond(c.y) {
+            return Err(if [d.x, d.y, c.x, c.y].iter().all(|v| v.is_finite()) {
+                GeometryError::PointAtInfinity { index: i }
+            } else {
+                GeometryError::NotFinite { index: i }
+            });
         }
     }
     let dup = if n <= SMALL_SET {
@@ -298,6 +306,13 @@ pub fn validate_correspondences(
 
 /// Two points closer than this (normalised units, ~1e-9 px) are the same point.
 const DUP_TOL: f64 = 1e-12;
+
+/// Normalised coordinates beyond this are refused as points at infinity: a ray 1e-6 rad from
+/// the image plane (89.99994 deg off the optical axis; 8e8 px from the centre at f = 800 px),
+/// which no pinhole camera images. Up to it every solver's sums stay far from overflow and
+/// the duplicate search's cells exact (they need below ~2e9). Before this bound a point at
+/// 1e200 was answered as "degenerate" or, chosen as a reference point, "collinear".
+pub const MAX_COORDINATE: f64 = 1e6;
 /// Up to this many points the all-pairs test (28 pairs at 8) is cheaper than the hash grid
 /// of [`first_duplicate`] (by ~200 instructions at N = 8, `hl_count`; equal at N = 12).
 const SMALL_SET: usize = 8;
