@@ -57,7 +57,7 @@ impl<const C: usize> RowSink<C> for NormalEquations<C> {
 /// The unit vector along `v`, None when v is zero or has a non-finite entry. v is divided by
 /// its largest absolute entry first, so that no finite non-zero v over- or underflows on the
 /// way: nalgebra's `normalize` turns (1e308, 1e308, 1e308) into zero (its norm is infinite)
-/// and (1e-200, 0, 0) into NaN (its norm squared underflows). For user-given directions (the
+/// and (1e-200, 0, 0) into (inf, NaN, NaN) (its norm squared underflows). For user-given directions (the
 /// normal prior of the decomposition), whose scale carries no meaning.
 pub fn unit_vector(v: &Vector3<f64>) -> Option<Vector3<f64>> {
     if !v.iter().all(|x| x.is_finite()) {

@@ -253,6 +253,13 @@ pub struct HomographyEstimate {
     pub epipole: Option<Vector3<f64>>,
 }
 
+/// Normalised coordinates beyond this are refused as points at infinity: a ray 1e-6 rad from
+/// the image plane (89.99994 deg off the optical axis; 8e8 px from the centre at f = 800 px),
+/// which no pinhole camera images. Up to it every solver's sums stay far from overflow and
+/// the duplicate search's cells exact (they need below ~2e9). Before this bound a point at
+/// 1e200 was answered as "degenerate" or, chosen as a reference point, "collinear".
+pub const MAX_COORDINATE: f64 = 1e6;
+
 /// Checks a correspondence set: equal lengths, at least `needed`, at most [`MAX_POINTS`],
 /// all finite and within [`MAX_COORDINATE`] (`PointAtInfinity` beyond), no duplicate point
 /// within either image.
@@ -307,12 +314,6 @@ pub fn validate_correspondences(
 /// Two points closer than this (normalised units, ~1e-9 px) are the same point.
 const DUP_TOL: f64 = 1e-12;
 
-/// Normalised coordinates beyond this are refused as points at infinity: a ray 1e-6 rad from
-/// the image plane (89.99994 deg off the optical axis; 8e8 px from the centre at f = 800 px),
-/// which no pinhole camera images. Up to it every solver's sums stay far from overflow and
-/// the duplicate search's cells exact (they need below ~2e9). Before this bound a point at
-/// 1e200 was answered as "degenerate" or, chosen as a reference point, "collinear".
-pub const MAX_COORDINATE: f64 = 1e6;
 /// Up to this many points the all-pairs test (28 pairs at 8) is cheaper than the hash grid
 /// of [`first_duplicate`] (by ~200 instructions at N = 8, `hl_count`; equal at N = 12).
 const SMALL_SET: usize = 8;

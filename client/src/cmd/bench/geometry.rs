@@ -384,8 +384,8 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
 
 /// The architecture and SIMD features this binary was compiled for. A build with
 /// `RUSTFLAGS="-C target-cpu=native"` (AVX2 and FMA on this machine) ran HL + decomposition
-/// 7-12% faster here with bit-identical answers (README, "Deployment build"), so figures of
-/// the two builds are not comparable.
+/// 8-9% faster in this benchmark (7-12% in `hl_count`'s fastest batches) with bit-identical
+/// answers (README, "Deployment build"), so figures of the two builds are not comparable.
 fn build_target() -> String {
     let features: Vec<&str> = [
         ("avx512f", cfg!(target_feature = "avx512f")),
