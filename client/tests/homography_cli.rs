@@ -178,6 +178,10 @@ fn bad_input_exits_2_with_an_error() {
         );
         assert_eq!(out.as_object().unwrap().len(), 1);
     }
+    // The far point is named as such (before MAX_COORDINATE it was "all points are collinear").
+    let input = json!({"K": K, "points_desired": far, "points_current": cur}).to_string();
+    let (_, out) = run(&[], &input);
+    assert_eq!(out["error"], "point 3 is at infinity", "{out}");
 }
 
 #[test]
