@@ -236,8 +236,22 @@ fn robot_follows_screws_and_the_watchdog_stops_it_when_they_stop() {
         publisher.publish(s).unwrap();
         std::thread::sleep(Duration::from_millis(4));
     }
-    let moving = latest_pose(&sim, monotonic_ns());
-    assert_eq!(moving.applied_screw[2], 0.1, "the fresh screw is applied");
+    // The fresh screw is applied, read at the sim's first tick after a publish. A tick that
+    // comes later than the 50 ms watchdog after the last screw applies zero (this 2-core VM
+    // can hold the sim back that long while the other tests run: CI of 39257e7), so such a
+    // tick is retried with a new screw, up to 20 times; a sim that ignores screws fails all.
+    let mut applied = None;
+    for _ in 0..20 {
+        s.sequence += 1;
+        s.publish_ns = monotonic_ns();
+        publisher.publish(s).unwrap();
+        let pose = latest_pose(&sim, s.publish_ns);
+        if pose.applied_screw[2] == 0.1 {
+            applied = Some(pose);
+            break;
+        }
+    }
+    let moving = applied.expect("the fresh screw is applied");
     let dz = start_pose.pose.translation[2] - moving.pose.translation[2];
     assert!(dz > 0.02 && dz < 0.08, "moved {dz} m in ~0.5 s at 0.1 m/s");
     // No more screws: after the 50 ms watchdog the robot stands still.
