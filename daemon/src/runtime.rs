@@ -374,6 +374,9 @@ fn servo_thread(
             }
         };
 
+        // Peers that came or went are connected here, outside the counted region (opening a
+        // connection allocates; see `ServoIo::maintain_connections`).
+        io.maintain_connections();
         alloc_count::set_in_region(true);
         // The stereo rig's other camera is read by stereo tasks only.
         let received = io.receive_newest(camera_id, &mut frame, |other| {

@@ -7,9 +7,18 @@
 //! iceoryx2 0.10 allocates one `Rc` per loaned sample; its entry handle, taken and dropped in
 //! each publish (so a SIGKILL does not leak the slot), only clones the writer's `Rc`;
 //! `Notifier::notify` writes into shared memory.
+//!
+//! Except when a peer comes or goes: iceoryx2 updates a port's connections inside `receive`
+//! and `notify` when the service's publisher or listener list changed, and opening or closing
+//! a connection allocates (it maps the peer's segment; the notifier also builds a `Vec`). So
+//! the runtime calls [`ServoIo::maintain_connections`] just before each counted region: the
+//! change is taken there, and `receive`/`notify` then find their lists unchanged (one atomic
+//! load each). A peer that arrives in the few hundred nanoseconds between the two is still
+//! taken inside the cycle, and counted by the daemon's allocator.
 
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::ipc;
 use viservo_protocol::services::{self, ScrewWriter};
 use viservo_protocol::{FeatureFrame, ProtocolError, ServiceNames, VelocityScrew};
@@ -56,6 +65,16 @@ impl ServoIo {
             screws,
             screw_wake,
         })
+    }
+
+    /// Takes the frame publishers and screw listeners that came or went since the last call
+    /// (opening a connection allocates; an unchanged list costs one atomic load per port).
+    /// Call it between cycles, outside the counted region. A connection that cannot be
+    /// opened is iceoryx2's to log, as it would be from `receive` or `notify`.
+    #[inline]
+    pub fn maintain_connections(&self) {
+        let _ = self.frames.update_connections();
+        let _ = self.screw_wake.update_connections();
     }
 
     /// Drains the subscriber; `frame` becomes the newest frame of `camera_id`, and every

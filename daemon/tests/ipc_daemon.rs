@@ -72,8 +72,6 @@ fn daemon_servos_over_ipc_stops_on_stale_frames_and_exits_cleanly_on_sigterm() {
     );
     let names = ServiceNames::new(&prefix).unwrap();
     let node = services::create_node::<ipc::Service>(&names, "test").unwrap();
-    let frames = services::frames(&node, &names).unwrap();
-    let frame_pub = frames.publisher_builder().create().unwrap();
     let mut screws = ScrewReader::new(&services::screw_board(&node, &names).unwrap()).unwrap();
     let status = services::status(&node, &names).unwrap();
     let status_sub = status.subscriber_builder().create().unwrap();
@@ -85,6 +83,15 @@ fn daemon_servos_over_ipc_stops_on_stale_frames_and_exits_cleanly_on_sigterm() {
     });
     assert_eq!(s.status(), Some(ScrewStatus::NoGoal));
     assert!(s.is_zero());
+    // The frame publisher and a screw listener join the running loop (its cycles must not
+    // pay for connecting them).
+    let frames = services::frames(&node, &names).unwrap();
+    let frame_pub = frames.publisher_builder().create().unwrap();
+    let screw_listener = services::wake_event(&node, &names.screw())
+        .unwrap()
+        .listener_builder()
+        .create()
+        .unwrap();
 
     let goal_service = wait_for("the goal service", Duration::from_secs(10), || {
         services::goal_client_side(&node, &names).ok()
@@ -146,17 +153,12 @@ fn daemon_servos_over_ipc_stops_on_stale_frames_and_exits_cleanly_on_sigterm() {
     );
     assert!(st.stats.cycles > 0 && st.stats.frames_received > 0 && st.stats.stale_cycles > 0);
     assert_eq!(st.goal_id, ack.goal_id);
-    // The cycle's own work allocates nothing (tests/no_alloc.rs); what the binary's counting
-    // allocator sees inside cycles is iceoryx2 0.10's publisher, whose `loan_uninit` creates
-    // one `Rc` per sample: at most one allocation per cycle.
-    eprintln!(
-        "cycles {} allocations in cycles {}",
-        st.stats.cycles, st.stats.allocations_in_cycles
-    );
+    // The cycles allocated nothing, the ones that followed the peers' arrival included
+    // (the binary's counting allocator; the daemon connects peers between cycles).
+    assert_eq!(st.stats.allocations_in_cycles, 0, "{:?}", st.stats);
     assert!(
-        st.stats.allocations_in_cycles <= st.stats.cycles,
-        "{:?}",
-        st.stats
+        screw_listener.try_wait(|_| {}).unwrap_or(0) > 0,
+        "the late listener is woken by the screws"
     );
 
     // SIGTERM: exit 0, and the last screw published is zero (ShuttingDown).

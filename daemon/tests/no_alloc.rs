@@ -287,3 +287,75 @@ fn cycles_with_the_ipc_receive_and_publish_allocate_nothing() {
         "the law ran on the received frames: {moving}"
     );
 }
+
+/// Cycles over real ports while peers come and go: a second frame publisher and a screw
+/// listener join and leave mid-run, as a client or the sim starting late does. Returns the
+/// allocations counted inside the cycles' regions (receive and publish only; the law is
+/// covered above).
+fn allocations_in_cycles_with_peer_churn(maintain_between_cycles: bool) -> u64 {
+    use iceoryx2::prelude::ipc;
+    use viservo_daemon::servo_io::ServoIo;
+    use viservo_protocol::services;
+    use viservo_protocol::{monotonic_ns, FeatureFrame, ServiceNames};
+
+    iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Error);
+    let names =
+        ServiceNames::new(&format!("churn{}-{}", std::process::id(), monotonic_ns())).unwrap();
+    let node = services::create_node::<ipc::Service>(&names, "test").unwrap();
+    let frames = services::frames(&node, &names).unwrap();
+    let first_pub = frames.publisher_builder().create().unwrap();
+    let wake = services::wake_event(&node, &names.screw()).unwrap();
+    let io = ServoIo::new(&node, &names).unwrap();
+    let (mut held, screw) = (
+        FeatureFrame::EMPTY,
+        VelocityScrew::zero(ScrewStatus::NoGoal),
+    );
+    let (mut late_pub, mut listener) = (None, None);
+    let (mut received, mut notified) = (0, 0);
+    let before = on_this_thread();
+    for k in 1..=500u64 {
+        // Outside the regions: the peers' own side.
+        match k {
+            100 => late_pub = Some(frames.publisher_builder().create().unwrap()),
+            200 => listener = Some(wake.listener_builder().create().unwrap()),
+            300 => late_pub = None,
+            400 => listener = None,
+            _ => {}
+        }
+        let mut frame = FeatureFrame::EMPTY;
+        frame.sequence = k;
+        match &late_pub {
+            Some(p) => p.send_copy(frame).unwrap(),
+            None => first_pub.send_copy(frame).unwrap(),
+        };
+        if maintain_between_cycles {
+            io.maintain_connections();
+        }
+        counted(|| {
+            received += io.receive_newest(0, &mut held, |_| {}).new_frames;
+            io.publish(&screw);
+        });
+        if let Some(l) = &listener {
+            notified += l.try_wait(|_| {}).unwrap_or(0);
+        }
+    }
+    // Frames from both publishers arrived (a new publisher's first frame may precede the
+    // subscriber's connection to it and be lost; none other is).
+    assert!(received >= 495, "{received} of 500 frames received");
+    assert!(notified > 0, "the late listener was woken by the screws");
+    on_this_thread() - before
+}
+
+/// Peers coming and going cost the servo cycle no allocation: the runtime connects them in
+/// `ServoIo::maintain_connections` between cycles. Without that call the same churn is
+/// connected inside `receive` and `notify`, and allocates there (CI of 6ac14b7: 124
+/// allocations counted in a clock-mode bench whose frame source started late).
+#[test]
+fn peers_joining_and_leaving_mid_run_allocate_nothing_in_the_cycle() {
+    assert_eq!(allocations_in_cycles_with_peer_churn(true), 0);
+    let unmaintained = allocations_in_cycles_with_peer_churn(false);
+    assert!(
+        unmaintained > 0,
+        "the churn reaches the ports' connection updates"
+    );
+}
