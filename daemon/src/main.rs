@@ -245,6 +245,13 @@ fn main() -> ExitCode {
     });
     match result {
         Ok(()) => {
+            let connecting = viservo_daemon::alloc_count::allocations_connecting_peers();
+            if connecting > 0 {
+                tracing::info!(
+                    "screw listeners that joined mid-cycle were connected inside their cycles: \
+                     {connecting} allocations by iceoryx2 (not in allocations_in_cycles)"
+                );
+            }
             tracing::info!("viservo-daemon: stopped cleanly");
             ExitCode::SUCCESS
         }

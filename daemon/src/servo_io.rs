@@ -13,8 +13,12 @@
 //! a connection allocates (it maps the peer's segment; the notifier also builds a `Vec`). So
 //! the runtime calls [`ServoIo::maintain_connections`] just before each counted region: the
 //! change is taken there, and `receive`/`notify` then find their lists unchanged (one atomic
-//! load each). A peer that arrives in the few hundred nanoseconds between the two is still
-//! taken inside the cycle, and counted by the daemon's allocator.
+//! load each). A frame publisher that arrives in the few hundred nanoseconds between that
+//! call and `receive` is still connected inside the cycle, and counted. A screw listener that
+//! arrives while the cycle computes (the whole cycle: `notify` comes last) cannot wait for the
+//! next cycle, since `notify` always updates first; [`ServoIo::publish`] connects it just
+//! before, counted apart as connection setup ([`crate::alloc_count::connecting`], logged at
+//! the daemon's stop), and its time stays in that cycle's latency.
 
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::subscriber::Subscriber;
@@ -111,6 +115,9 @@ impl ServoIo {
     #[inline]
     pub fn publish(&self, screw: &VelocityScrew) {
         let _ = self.screws.publish(*screw);
+        crate::alloc_count::connecting(|| {
+            let _ = self.screw_wake.update_connections();
+        });
         let _ = self.screw_wake.notify();
     }
 }

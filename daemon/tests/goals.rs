@@ -303,6 +303,9 @@ fn planner_goals_are_planned_from_the_current_view_or_rejected_with_a_reason() {
         planned(PlannerKind::Potential),
         relay_spec,
     ] {
+        // A view fresh for each plan (the view timeout is 100 ms; a debug-build plan on a
+        // loaded machine can take longer than that).
+        h.observe_frame(&view, monotonic_ns());
         let r = h.handle(&GoalRequest::set_goal(spec));
         assert!(r.is_accepted(), "{}", r.reason());
         assert!(r.reason().contains("plan"), "{}", r.reason());
@@ -340,6 +343,7 @@ fn planner_goals_are_planned_from_the_current_view_or_rejected_with_a_reason() {
         ),
     ];
     for (spec, code, needle) in cases {
+        h.observe_frame(&view, monotonic_ns());
         let r = h.handle(&GoalRequest::set_goal(spec));
         assert_eq!(r.reject_code(), Some(code), "{needle}: {}", r.reason());
         assert!(

@@ -218,8 +218,14 @@ fn frame_mode_answers_each_notified_frame() {
     )
     .unwrap();
     assert!(ack.is_accepted(), "{}", ack.reason());
-    // Let the daemon take the task (it is swapped in between cycles).
-    std::thread::sleep(Duration::from_millis(100));
+    // The servo thread has taken the task (it is swapped in between cycles), and its frame
+    // subscriber exists, once a screw carries the goal's id: frames sent before would be lost.
+    wait_for("a screw of the new task", Duration::from_secs(10), || {
+        screws
+            .latest()
+            .map(|(_, s)| s)
+            .filter(|s| s.goal_id == ack.goal_id)
+    });
     let mut answered = 0;
     for seq in 1000..1040u64 {
         let mut f = render(&cam, &start_pose(), seq, monotonic_ns());

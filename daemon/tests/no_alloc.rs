@@ -288,10 +288,10 @@ fn cycles_with_the_ipc_receive_and_publish_allocate_nothing() {
     );
 }
 
-/// Cycles over real ports while peers come and go: a second frame publisher and a screw
-/// listener join and leave mid-run, as a client or the sim starting late does. Returns the
-/// allocations counted inside the cycles' regions (receive and publish only; the law is
-/// covered above).
+/// Cycles over real ports while peers come and go: a second frame publisher joins between
+/// cycles and a screw listener in the middle of one (between its receive and its publish),
+/// as a client or the sim starting late does, and both leave later. Returns the allocations
+/// counted inside the cycles' regions (receive and publish only; the law is covered above).
 fn allocations_in_cycles_with_peer_churn(maintain_between_cycles: bool) -> u64 {
     use iceoryx2::prelude::ipc;
     use viservo_daemon::servo_io::ServoIo;
@@ -317,7 +317,6 @@ fn allocations_in_cycles_with_peer_churn(maintain_between_cycles: bool) -> u64 {
         // Outside the regions: the peers' own side.
         match k {
             100 => late_pub = Some(frames.publisher_builder().create().unwrap()),
-            200 => listener = Some(wake.listener_builder().create().unwrap()),
             300 => late_pub = None,
             400 => listener = None,
             _ => {}
@@ -331,10 +330,11 @@ fn allocations_in_cycles_with_peer_churn(maintain_between_cycles: bool) -> u64 {
         if maintain_between_cycles {
             io.maintain_connections();
         }
-        counted(|| {
-            received += io.receive_newest(0, &mut held, |_| {}).new_frames;
-            io.publish(&screw);
-        });
+        received += counted(|| io.receive_newest(0, &mut held, |_| {}).new_frames);
+        if k == 200 {
+            listener = Some(wake.listener_builder().create().unwrap());
+        }
+        counted(|| io.publish(&screw));
         if let Some(l) = &listener {
             notified += l.try_wait(|_| {}).unwrap_or(0);
         }
@@ -347,12 +347,18 @@ fn allocations_in_cycles_with_peer_churn(maintain_between_cycles: bool) -> u64 {
 }
 
 /// Peers coming and going cost the servo cycle no allocation: the runtime connects them in
-/// `ServoIo::maintain_connections` between cycles. Without that call the same churn is
-/// connected inside `receive` and `notify`, and allocates there (CI of 6ac14b7: 124
-/// allocations counted in a clock-mode bench whose frame source started late).
+/// `ServoIo::maintain_connections` between cycles, and a listener that joined mid-cycle in
+/// `ServoIo::publish`, counted apart. Without the first the same churn is connected inside
+/// `receive` and `notify`, and allocates there (CI of 6ac14b7: 124 allocations counted in a
+/// clock-mode bench whose frame source started late).
 #[test]
 fn peers_joining_and_leaving_mid_run_allocate_nothing_in_the_cycle() {
+    let connecting_before = viservo_daemon::alloc_count::allocations_connecting_peers();
     assert_eq!(allocations_in_cycles_with_peer_churn(true), 0);
+    assert!(
+        viservo_daemon::alloc_count::allocations_connecting_peers() > connecting_before,
+        "the listener that joined mid-cycle was connected as connection setup"
+    );
     let unmaintained = allocations_in_cycles_with_peer_churn(false);
     assert!(
         unmaintained > 0,

@@ -225,17 +225,25 @@ fn robot_follows_screws_and_the_watchdog_stops_it_when_they_stop() {
     let publisher =
         ScrewWriter::new(&services::screw_board(&sim.node, &sim.names).unwrap()).unwrap();
     let start_pose = latest_pose(&sim, 0);
-    // 0.1 m/s towards the target, for about half a second.
+    // 0.1 m/s towards the target until the robot has moved 3 cm (0.3 s of screws applied).
+    // Not a fixed half second: this test or the sim can be held back longer than the 50 ms
+    // watchdog while the other tests load the 2 cores, and that motion is rightly lost.
     let mut s = VelocityScrew::zero(ScrewStatus::Ok);
     s.screw = [0.0, 0.0, 0.1, 0.0, 0.0, 0.0];
+    let start_z = start_pose.pose.translation[2];
     let t0 = Instant::now();
-    while t0.elapsed() < Duration::from_millis(500) {
-        // Each screw is new: the next sequence, a fresh stamp.
-        s.sequence += 1;
-        s.publish_ns = monotonic_ns();
-        publisher.publish(s).unwrap();
-        std::thread::sleep(Duration::from_millis(4));
+    let mut dz = 0.0;
+    while dz < 0.03 && t0.elapsed() < Duration::from_secs(10) {
+        for _ in 0..10 {
+            // Each screw is new: the next sequence, a fresh stamp.
+            s.sequence += 1;
+            s.publish_ns = monotonic_ns();
+            publisher.publish(s).unwrap();
+            std::thread::sleep(Duration::from_millis(4));
+        }
+        dz = start_z - latest_pose(&sim, 0).pose.translation[2];
     }
+    assert!(dz >= 0.03, "moved {dz} m in 10 s at 0.1 m/s");
     // The fresh screw is applied, read at the sim's first tick after a publish. A tick that
     // comes later than the 50 ms watchdog after the last screw applies zero (this 2-core VM
     // can hold the sim back that long while the other tests run: CI of 39257e7), so such a
@@ -252,8 +260,13 @@ fn robot_follows_screws_and_the_watchdog_stops_it_when_they_stop() {
         }
     }
     let moving = applied.expect("the fresh screw is applied");
-    let dz = start_pose.pose.translation[2] - moving.pose.translation[2];
-    assert!(dz > 0.02 && dz < 0.08, "moved {dz} m in ~0.5 s at 0.1 m/s");
+    // Never faster than commanded (a tick's step is capped at 50 ms of motion).
+    let dz = start_z - moving.pose.translation[2];
+    let bound = 0.1 * t0.elapsed().as_secs_f64() + 0.01;
+    assert!(
+        dz < bound,
+        "moved {dz} m, more than 0.1 m/s allows ({bound} m)"
+    );
     // No more screws: after the 50 ms watchdog the robot stands still.
     std::thread::sleep(Duration::from_millis(300));
     let a = latest_pose(&sim, monotonic_ns());

@@ -461,6 +461,36 @@ pub fn sim_pose_after(bus: &Bus, after_ns: u64, timeout: Duration) -> Option<Sim
     })
 }
 
+/// The first sim true pose newer than `after_ns` that satisfies `pred`, waiting up to
+/// `timeout` (every pose published meanwhile is examined, not only the latest). For checks
+/// of motion: one pose read after a fixed sleep may fall in a stall of the daemon longer than
+/// the sim's watchdog, where the sim rightly applies zero.
+pub fn sim_pose_where(
+    bus: &Bus,
+    after_ns: u64,
+    timeout: Duration,
+    pred: impl Fn(&SimTruePose) -> bool,
+) -> Option<SimTruePose> {
+    let svc = services::sim_pose(&bus.node, &bus.names).ok()?;
+    let sub = svc.subscriber_builder().create().ok()?;
+    wait_for(timeout, || {
+        let mut hit = None;
+        while let Ok(Some(s)) = sub.receive() {
+            if hit.is_none() && s.stamp_ns > after_ns && pred(&s) {
+                hit = Some(*s);
+            }
+        }
+        hit
+    })
+}
+
+/// The newest screw on the board, read now (a dead daemon's last screw stays there): exact
+/// where a [`ScrewLog`], whose thread may have been descheduled, can miss the last ones.
+pub fn latest_screw(bus: &Bus) -> Option<VelocityScrew> {
+    let board = services::screw_board(&bus.node, &bus.names).ok()?;
+    ScrewReader::new(&board).ok()?.latest().map(|(_, s)| s)
+}
+
 /// One request to the sim's control service (None when it does not answer in 5 s).
 pub fn sim_request(
     bus: &Bus,

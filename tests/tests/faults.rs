@@ -122,9 +122,14 @@ fn sigkilled_daemon_stops_the_robot_and_a_new_daemon_takes_over() {
     assert!(screws
         .wait_until(Duration::from_secs(20), servoing)
         .is_some());
-    let moving = sim_pose_after(&bus, monotonic_ns(), Duration::from_secs(5)).unwrap();
     assert!(
-        moving.applied_screw.iter().any(|&v| v != 0.0),
+        sim_pose_where(
+            &bus,
+            monotonic_ns(),
+            Duration::from_secs(5),
+            applies_a_screw
+        )
+        .is_some(),
         "the robot is not moving"
     );
 
@@ -143,8 +148,10 @@ fn sigkilled_daemon_stops_the_robot_and_a_new_daemon_takes_over() {
         }
         std::thread::sleep(Duration::from_millis(2));
     }
-    screws.poll();
-    let last_screw_ns = screws.all.iter().map(|s| s.publish_ns).max().unwrap();
+    // The board keeps the dead daemon's last screw (the log's thread may have missed it).
+    let last_screw_ns = latest_screw(&bus)
+        .expect("the board's last screw")
+        .publish_ns;
     // The sim's watchdog is 50 ms: it stops applying the last screw 50 ms after receiving it
     // (the exact logic is unit-tested in sim/); here, a generous functional bound.
     let moved_for = last_moving_ns.saturating_sub(last_screw_ns) as f64 * 1e-6;
@@ -182,9 +189,17 @@ fn sigkilled_daemon_stops_the_robot_and_a_new_daemon_takes_over() {
         daemon2.log_text()
     );
     let c = sim_pose_after(&bus, monotonic_ns(), Duration::from_secs(5)).unwrap();
-    std::thread::sleep(Duration::from_millis(300));
-    let d = sim_pose_after(&bus, monotonic_ns(), Duration::from_secs(5)).unwrap();
-    assert_ne!(c.pose, d.pose, "the new daemon does not move the robot");
+    assert!(
+        sim_pose_where(&bus, c.stamp_ns, Duration::from_secs(5), |d| d.pose
+            != c.pose)
+        .is_some(),
+        "the new daemon does not move the robot"
+    );
+}
+
+/// The sim applies a nonzero screw.
+fn applies_a_screw(p: &viservo_protocol::SimTruePose) -> bool {
+    p.applied_screw.iter().any(|&v| v != 0.0)
 }
 
 /// A long-running service survives any number of SIGKILL takeovers with the screw readers
@@ -235,16 +250,15 @@ fn twenty_sigkill_takeovers_in_a_row_each_new_daemon_drives_the_sim() {
             "round {round}: no moving screw from the new daemon; log:\n{}",
             daemon.log_text()
         );
+        // A later pose, moved by a screw the sim applies (any one: a single pose read after
+        // a sleep may fall in a stall of the daemon longer than the sim's 50 ms watchdog).
         let a = sim_pose_after(&bus, monotonic_ns(), Duration::from_secs(5)).unwrap();
-        std::thread::sleep(Duration::from_millis(100));
-        let b = sim_pose_after(&bus, monotonic_ns(), Duration::from_secs(5)).unwrap();
-        assert_ne!(
-            a.pose, b.pose,
-            "round {round}: the new daemon does not move the robot"
-        );
+        let b = sim_pose_where(&bus, a.stamp_ns, Duration::from_secs(5), |b| {
+            b.pose != a.pose && applies_a_screw(b)
+        });
         assert!(
-            b.applied_screw.iter().any(|&v| v != 0.0),
-            "round {round}: the sim applies no screw"
+            b.is_some(),
+            "round {round}: the new daemon does not move the robot"
         );
     }
 }

@@ -92,14 +92,8 @@ fn sigterm_to_the_daemon_makes_the_last_screw_zero_and_exits_0() {
         .wait_exit(Duration::from_secs(15))
         .expect("the daemon ignored SIGTERM");
     assert_eq!(status.code(), Some(0), "log:\n{}", daemon.log_text());
-    std::thread::sleep(Duration::from_millis(50));
-    screws.poll();
-    let last = screws
-        .all
-        .iter()
-        .max_by_key(|s| s.sequence)
-        .copied()
-        .unwrap();
+    // The board keeps the exited daemon's last screw (the log's thread may have missed it).
+    let last = latest_screw(&bus).expect("the board's last screw");
     assert!(last.is_zero(), "last screw {:?}", last.screw);
     assert_eq!(last.status(), Some(ScrewStatus::ShuttingDown));
 }
