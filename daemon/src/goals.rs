@@ -40,6 +40,41 @@ pub struct GoalHandler {
     relay_min_shared: usize,
     /// The planning end of the active stereo task, if any.
     stereo_planner: Option<crate::stereo::StereoPlanner>,
+    /// The latest answers to requests that carried an id, for their repeated copies.
+    answered: Box<AnsweredRequests>,
+}
+
+/// How many answered requests are remembered: a client re-sends within a quarter second, so
+/// a copy finds its answer here unless more than this many other clients' requests came in
+/// between.
+const ANSWERED_REQUESTS: usize = 8;
+
+/// A ring of the latest (request id, op, response) answered.
+struct AnsweredRequests {
+    entries: [Option<(u32, u32, GoalResponse)>; ANSWERED_REQUESTS],
+    next: usize,
+}
+
+impl AnsweredRequests {
+    fn new() -> Self {
+        Self {
+            entries: [None; ANSWERED_REQUESTS],
+            next: 0,
+        }
+    }
+
+    fn find(&self, req: &GoalRequest) -> Option<GoalResponse> {
+        self.entries.iter().flatten().find_map(|(id, op, r)| {
+            (req.request_id != 0 && *id == req.request_id && *op == req.op).then_some(*r)
+        })
+    }
+
+    fn remember(&mut self, req: &GoalRequest, response: GoalResponse) {
+        if req.request_id != 0 {
+            self.entries[self.next] = Some((req.request_id, req.op, response));
+            self.next = (self.next + 1) % ANSWERED_REQUESTS;
+        }
+    }
 }
 
 fn unix_ns() -> u64 {
@@ -77,6 +112,7 @@ impl GoalHandler {
             joint_timeout_ns: 500_000_000,
             relay_min_shared: 8,
             stereo_planner: None,
+            answered: Box::new(AnsweredRequests::new()),
         }
     }
 
@@ -138,13 +174,18 @@ impl GoalHandler {
         self.retired.try_iter().count()
     }
 
-    /// Answers one request.
+    /// Answers one request; a repeated copy of one answered recently (same nonzero
+    /// `request_id` and op) gets the same response and is not executed again.
     pub fn handle(&mut self, req: &GoalRequest) -> GoalResponse {
+        if let Some(r) = self.answered.find(req) {
+            return r;
+        }
         let mut response = match self.dispatch(req) {
             Ok(r) => r,
             Err(rej) => GoalResponse::reject(req.op, rej.code, &rej.reason),
         };
         response.name = req.name;
+        self.answered.remember(req, response);
         response
     }
 

@@ -53,6 +53,37 @@ fn a_valid_goal_is_accepted_and_handed_to_the_servo_thread() {
     assert!(matches!(rx.try_recv(), Ok(Command::Stop)));
 }
 
+/// A copy of a request re-sent because its answer was late (`services::call`) carries the
+/// same id: it gets the first copy's answer and is not executed again; without an id, or
+/// with another one, the same request is executed anew.
+#[test]
+fn a_repeated_request_id_gets_the_same_answer_without_a_second_execution() {
+    let (mut h, rx) = handler(Library::in_memory().unwrap());
+    let goal = GoalRequest::set_goal(good_spec()).with_request_id(41);
+    let first = h.handle(&goal);
+    assert!(first.is_accepted(), "{}", first.reason());
+    assert!(matches!(rx.try_recv(), Ok(Command::SetTask(_))));
+    assert_eq!(h.handle(&goal), first, "the copy gets the first answer");
+    assert!(rx.try_recv().is_err(), "the copy started no second goal");
+    let again = h.handle(&goal.with_request_id(42));
+    assert!(again.is_accepted() && again.goal_id != first.goal_id);
+    assert!(matches!(rx.try_recv(), Ok(Command::SetTask(_))));
+
+    let mut add = GoalRequest::library(GoalOp::LibraryAdd, "home").unwrap();
+    add.spec = good_spec();
+    let add = add.with_request_id(7);
+    assert!(h.handle(&add).is_accepted());
+    // Its copy is accepted as the first was (executed again, it would be a duplicate name).
+    assert!(h.handle(&add).is_accepted());
+    let duplicate = h.handle(&add.with_request_id(0));
+    assert_eq!(duplicate.reject_code(), Some(RejectCode::InvalidName));
+    // The same id with another op is another request.
+    let remove = GoalRequest::library(GoalOp::LibraryRemove, "home")
+        .unwrap()
+        .with_request_id(7);
+    assert!(h.handle(&remove).is_accepted());
+}
+
 #[test]
 fn malformed_and_impossible_goals_are_rejected_with_a_reason() {
     let (mut h, rx) = handler(Library::in_memory().unwrap());

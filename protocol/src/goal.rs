@@ -508,7 +508,11 @@ pub struct GoalRequest {
     pub name: [u8; NAME_LEN],
     /// First name of the page (LibraryList).
     pub list_offset: u32,
-    pub _reserved: u32,
+    /// The client's id of this request, nonzero (0: none). [`crate::services::call`] sends a
+    /// request again when its answer is late, each copy with the same id, and the daemon
+    /// answers a copy whose id and op it answered recently with that same response, without
+    /// executing it again (a second SetGoal would start a second goal).
+    pub request_id: u32,
     /// The goal (SetGoal, LibraryAdd).
     pub spec: GoalSpec,
 }
@@ -521,9 +525,15 @@ impl GoalRequest {
             op: op as u32,
             name: [0; NAME_LEN],
             list_offset: 0,
-            _reserved: 0,
+            request_id: 0,
             spec: GoalSpec::EMPTY,
         }
+    }
+
+    /// This request with `id` as its [`GoalRequest::request_id`].
+    pub const fn with_request_id(mut self, id: u32) -> Self {
+        self.request_id = id;
+        self
     }
 
     /// `SetGoal` with `spec`.

@@ -571,13 +571,54 @@ pub fn create_node_with_signals<S: Service>(
         .map_err(|e| failed(&node_name, e))
 }
 
+/// A request [`call`] may deliver more than once.
+pub trait Request: core::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy {
+    /// This request marked with `id`, the same in every copy one call sends, so that the
+    /// server answers a repeated copy without executing it again. A request that already has
+    /// an id keeps it.
+    fn with_call_id(self, id: u32) -> Self;
+}
+
+impl Request for crate::GoalRequest {
+    fn with_call_id(self, id: u32) -> Self {
+        if self.request_id == 0 {
+            self.with_request_id(id)
+        } else {
+            self
+        }
+    }
+}
+
+impl Request for crate::SimControlRequest {
+    /// Every op of the sim's control service is safe to repeat (get, render, set a pose).
+    fn with_call_id(self, _id: u32) -> Self {
+        self
+    }
+}
+
+/// A fresh nonzero request id: the process id, the clock and a counter, mixed (splitmix64's
+/// finaliser), so that ids of different clients and calls almost never meet.
+pub fn fresh_request_id() -> u32 {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static CALLS: AtomicU64 = AtomicU64::new(0);
+    let n = CALLS.fetch_add(1, Ordering::Relaxed);
+    let mut z = (u64::from(std::process::id()) << 40)
+        ^ crate::monotonic_ns()
+        ^ n.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^= z >> 31;
+    ((z >> 32) as u32).max(1)
+}
+
 /// Sends `request` on `client` and waits up to `timeout` for its answer. A request sent
 /// before the server port is connected is never delivered (the server's service may exist a
 /// moment before its port), and after a server was SIGKILLed the client may still count its
 /// dead connection; so the request is re-sent every 250 ms without an answer (every 5 ms
-/// while no server is connected). A request can therefore arrive twice when an answer is
-/// lost: the daemon's requests are safe to repeat (a repeated library add is rejected as a
-/// duplicate name). Not for hot paths (it sleeps).
+/// while no server is connected). A copy can therefore arrive after an earlier one was
+/// executed but answered late: every copy carries the call's id ([`Request`],
+/// [`fresh_request_id`]), and the daemon answers a repeated goal request with the response it
+/// gave, without executing it again. Not for hot paths (it sleeps).
 pub fn call<S, Req, Resp>(
     client: &iceoryx2::port::client::Client<S, Req, (), Resp, ()>,
     request: Req,
@@ -585,10 +626,11 @@ pub fn call<S, Req, Resp>(
 ) -> Result<Resp, ProtocolError>
 where
     S: Service,
-    Req: core::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy,
+    Req: Request,
     Resp: core::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy,
 {
     use std::time::Instant;
+    let request = request.with_call_id(fresh_request_id());
     let end = Instant::now() + timeout;
     let attempt = core::time::Duration::from_millis(250);
     let fail = |reason: String| ProtocolError::Service {

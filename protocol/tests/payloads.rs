@@ -305,6 +305,21 @@ fn goal_client_side_fails_without_a_server() {
 }
 
 #[test]
+fn request_ids_are_nonzero_and_change_from_call_to_call() {
+    let ids: Vec<u32> = (0..1000).map(|_| services::fresh_request_id()).collect();
+    assert!(ids.iter().all(|&id| id != 0));
+    assert!(
+        ids.windows(2).all(|w| w[0] != w[1]),
+        "two calls in a row share an id"
+    );
+    // `call` keeps an id its request already has.
+    use services::Request;
+    let r = GoalRequest::new(GoalOp::Stop).with_request_id(5);
+    assert_eq!(r.with_call_id(9).request_id, 5);
+    assert_eq!(GoalRequest::new(GoalOp::Stop).with_call_id(9).request_id, 9);
+}
+
+#[test]
 fn call_reports_a_missing_server_after_its_timeout() {
     let names = ServiceNames::new("protocol-test-call").unwrap();
     let node = services::create_node::<local::Service>(&names, "test").unwrap();
