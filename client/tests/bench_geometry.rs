@@ -42,6 +42,7 @@ fn every_estimator_is_timed_with_and_without_noise() {
             "hl+decompose",
             "auto+decompose",
             "hl+decompose-near",
+            "servo-step",
         ] {
             let row = rows
                 .iter()

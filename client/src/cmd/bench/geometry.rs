@@ -7,6 +7,10 @@
 //! (rotation up to ~30 deg, translation 5-30 cm); DLT is timed on a planar target of N points.
 //! The row `hl+decompose-near` times HL + decomposition on the same target after that
 //! displacement divided by 100 (0.5-3 mm, 0.06-0.3 deg: the servo's last cycles).
+//! The row `servo-step` times what the daemon's 2.5D task computes each cycle
+//! (`viservo_control::pipeline::Pipeline25d::step`): the estimator locked by the first cycle's `Auto` (HL
+//! on these scenes), the reference points chosen once per goal (so not per call, unlike
+//! `hl+decompose`), the decomposition with the tracked normal as prior, and the 2.5D law.
 //! `--noise P` adds Gaussian noise of P pixels (f = 800 px) to both images: what a servo loop
 //! on real features sees, and where HL's Sampson refinement (`hl/refine.rs`) runs; on
 //! noise-free images it stops at its first check, so the default times the linear path.
@@ -24,9 +28,10 @@ use nalgebra::{Matrix3, Vector2, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
+use viservo_control::pipeline::{Pipeline25d, PipelineConfig};
 use viservo_geometry::decompose::decompose;
 use viservo_geometry::homography::{self, hl, HomographyEstimate, HomographyOptions, Method};
-use viservo_geometry::{so3, GeometryError};
+use viservo_geometry::{so3, CameraIntrinsics, GeometryError};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -155,18 +160,20 @@ fn noise_free_scene(
 }
 
 /// Times `f` on every scene in turn; `Ok(None)` if the estimator is not built.
-fn time<S, T>(
+fn time<S, T, E: Into<anyhow::Error>>(
     scenes: &[S],
     samples: usize,
-    mut f: impl FnMut(&S) -> Result<T, GeometryError>,
+    mut f: impl FnMut(&S) -> Result<T, E>,
 ) -> anyhow::Result<Option<(f64, f64)>> {
     for s in scenes {
-        match f(s) {
-            Err(GeometryError::ModelMismatch { reason }) if reason.contains("not built") => {
-                return Ok(None)
+        if let Err(e) = f(s) {
+            let e: anyhow::Error = e.into();
+            if let Some(GeometryError::ModelMismatch { reason }) = e.downcast_ref() {
+                if reason.contains("not built") {
+                    return Ok(None);
+                }
             }
-            Err(e) => anyhow::bail!("solver failed on a benchmark scene: {e}"),
-            Ok(_) => {}
+            anyhow::bail!("solver failed on a benchmark scene: {e}");
         }
     }
     let warmup = (samples / 10).max(100);
@@ -209,7 +216,7 @@ fn estimate(s: &Scene, method: Method) -> Result<HomographyEstimate, GeometryErr
 }
 
 /// The rows this benchmark times, in the order it prints them (`--only` takes one).
-const ESTIMATORS: [&str; 10] = [
+const ESTIMATORS: [&str; 11] = [
     "dlt",
     "hl",
     "vp",
@@ -220,6 +227,7 @@ const ESTIMATORS: [&str; 10] = [
     "hl+decompose",
     "auto+decompose",
     "hl+decompose-near",
+    "servo-step",
 ];
 
 pub fn run(args: Args) -> anyhow::Result<i32> {
@@ -344,6 +352,19 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
                 })?,
             );
         }
+        if wanted("servo-step") {
+            let mut pipelines = cube
+                .iter()
+                .map(servo_pipeline)
+                .collect::<anyhow::Result<Vec<_>>>()?;
+            let scenes: Vec<usize> = (0..cube.len()).collect();
+            push(
+                "servo-step",
+                time(&scenes, args.samples, |&i| {
+                    pipelines[i].step(&cube[i].current)
+                })?,
+            );
+        }
     }
     let mut out = String::new();
     if args.json {
@@ -380,6 +401,28 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         }
         _ => Ok(0),
     }
+}
+
+/// The 2.5D pipeline of a goal at `s.desired`, as the daemon builds it when a goal arrives
+/// (reference points: the largest triangle, the control point the first of them), after one
+/// step, in which `Auto` locks the estimator.
+fn servo_pipeline(s: &Scene) -> anyhow::Result<Pipeline25d> {
+    let reference_points = hl::choose_reference_points(&s.desired)?;
+    let cfg = PipelineConfig {
+        camera: CameraIntrinsics::new(FOCAL_PX, FOCAL_PX, 320.0, 240.0, 0.0)?,
+        reference_points,
+        control_point: reference_points[0],
+        d_hat_star: 0.8,
+        gain: 0.5,
+        method: Method::Auto,
+        planar: None,
+        image_noise: None,
+        saturation: None,
+        normal_prior: None,
+    };
+    let mut pipeline = Pipeline25d::new(cfg, &s.desired)?;
+    pipeline.step(&s.current)?;
+    Ok(pipeline)
 }
 
 /// The architecture and SIMD features this binary was compiled for. A build with
