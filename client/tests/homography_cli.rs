@@ -157,19 +157,19 @@ fn bad_input_exits_2_with_an_error() {
     let mut far = des.clone();
     far[3] = [1e12, 240.0];
     let cases = [
-        (json!({"K": K, "points_desired": far, "points_current": cur}).to_string(), vec![]),
-        ("not json".to_string(), vec![]),
-        (json!({"K": K, "points_desired": des, "points_current": cur, "extra": 1}).to_string(), vec![]),
-        (json!({"K": K, "points_desired": des[..5], "points_current": cur[..5]}).to_string(), vec!["--method", "hl"]),
-        (json!({"K": K, "points_desired": des, "points_current": cur[..11]}).to_string(), vec![]),
-        (json!({"K": [[0, 0, 320], [0, 800, 240], [0, 0, 1]], "points_desired": des, "points_current": cur}).to_string(), vec![]),
-        (json!({"K": K, "points_desired": des, "points_current": cur, "reference_points": [0, 0, 1]}).to_string(), vec!["--method", "hl"]),
-        (json!({"K": K, "points_desired": des, "points_current": cur}).to_string(), vec!["--method", "bogus"]),
-        (json!({"K": K, "points_desired": des, "points_current": cur, "normal_prior": [0, 0, 0]}).to_string(), vec![]),
-        (json!({"K": K, "points_desired": des, "points_current": cur, "planar": "yes"}).to_string(), vec![]),
-        (json!({"K": K, "points_desired": des, "points_current": cur, "image_noise_px": -1.0}).to_string(), vec!["--method", "hl"]),
+        (json!({"K": K, "points_desired": far, "points_current": cur}).to_string(), vec![], Some("point 3 is at infinity")),
+        ("not json".to_string(), vec![], None),
+        (json!({"K": K, "points_desired": des, "points_current": cur, "extra": 1}).to_string(), vec![], None),
+        (json!({"K": K, "points_desired": des[..5], "points_current": cur[..5]}).to_string(), vec!["--method", "hl"], None),
+        (json!({"K": K, "points_desired": des, "points_current": cur[..11]}).to_string(), vec![], None),
+        (json!({"K": [[0, 0, 320], [0, 800, 240], [0, 0, 1]], "points_desired": des, "points_current": cur}).to_string(), vec![], None),
+        (json!({"K": K, "points_desired": des, "points_current": cur, "reference_points": [0, 0, 1]}).to_string(), vec!["--method", "hl"], None),
+        (json!({"K": K, "points_desired": des, "points_current": cur}).to_string(), vec!["--method", "bogus"], None),
+        (json!({"K": K, "points_desired": des, "points_current": cur, "normal_prior": [0, 0, 0]}).to_string(), vec![], None),
+        (json!({"K": K, "points_desired": des, "points_current": cur, "planar": "yes"}).to_string(), vec![], None),
+        (json!({"K": K, "points_desired": des, "points_current": cur, "image_noise_px": -1.0}).to_string(), vec!["--method", "hl"], None),
     ];
-    for (input, args) in cases {
+    for (input, args, expected) in cases {
         let (code, out) = run(&args, &input);
         assert_eq!(code, 2, "{input}: {out}");
         assert!(
@@ -177,11 +177,12 @@ fn bad_input_exits_2_with_an_error() {
             "{out}"
         );
         assert_eq!(out.as_object().unwrap().len(), 1);
+        // The far point is named as such (before MAX_COORDINATE it was "all points are
+        // collinear").
+        if let Some(error) = expected {
+            assert_eq!(out["error"], error, "{out}");
+        }
     }
-    // The far point is named as such (before MAX_COORDINATE it was "all points are collinear").
-    let input = json!({"K": K, "points_desired": far, "points_current": cur}).to_string();
-    let (_, out) = run(&[], &input);
-    assert_eq!(out["error"], "point 3 is at infinity", "{out}");
 }
 
 #[test]
