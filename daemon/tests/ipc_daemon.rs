@@ -12,8 +12,8 @@ use iceoryx2::prelude::*;
 use viservo_daemon::config::Config;
 use viservo_protocol::services;
 use viservo_protocol::{
-    monotonic_ns, DaemonState, GoalOp, GoalRequest, ScheduleMode, ScrewReader, ScrewStatus,
-    ServiceNames,
+    monotonic_ns, DaemonState, DaemonStatus, GoalOp, GoalRequest, ScheduleMode, ScrewReader,
+    ScrewStatus, ServiceNames,
 };
 
 struct Daemon(Child);
@@ -304,16 +304,19 @@ fn frame_mode_counts_stream_gaps_apart_from_misses() {
                 .filter(|s| s.frame_sequence == seq)
         })
     };
-    // The newest status published after `after_ns`.
-    let status_after = |after_ns: u64| {
-        wait_for("a fresh status", Duration::from_secs(5), || {
+    // The newest status published after `after_ns` that satisfies `pred`. A status stamped
+    // after a screw may still carry the counters from before that screw's cycle was counted
+    // (the cycle publishes its screw first), so a condition on a counter is waited for.
+    let status_where = |after_ns: u64, what: &str, pred: &dyn Fn(&DaemonStatus) -> bool| {
+        wait_for(what, Duration::from_secs(5), || {
             let mut last = None;
             while let Ok(Some(s)) = status_sub.receive() {
                 last = Some(*s);
             }
-            last.filter(|s| s.publish_ns > after_ns)
+            last.filter(|s| s.publish_ns > after_ns && pred(s))
         })
     };
+    let status_after = |after_ns: u64| status_where(after_ns, "a fresh status", &|_| true);
     let first = send(1, 0);
     let start = status_after(first.publish_ns);
     // A 200 ms pause (50 periods at 250 Hz): the daemon's 6 ms waits time out, ~33 times.
@@ -329,12 +332,11 @@ fn frame_mode_counts_stream_gaps_apart_from_misses() {
     // A frame published 20 ms before it arrives cannot be answered within 0.5 ms of it.
     let late = send(3, 20_000_000);
     assert!(late.publish_ns > late.frame_publish_ns + before.budget_ns);
-    let after = status_after(late.publish_ns);
-    assert!(
-        after.stats.deadline_misses > before.stats.deadline_misses,
-        "the late answer was not a miss: {} -> {}",
-        before.stats.deadline_misses,
-        after.stats.deadline_misses
+    // Its miss is counted: a status shows it within 5 s, else the wait fails.
+    status_where(
+        late.publish_ns,
+        "a status that counts the late answer as a deadline miss",
+        &|s| s.stats.deadline_misses > before.stats.deadline_misses,
     );
     // SAFETY: plain kill(2) on our child's pid.
     unsafe { libc::kill(daemon.0.id() as i32, libc::SIGTERM) };
