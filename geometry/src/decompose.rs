@@ -29,13 +29,16 @@
 //! Pure rotation (d1 - d3 below [`PURE_ROTATION_GAP`]): H = R, every plane induces the same
 //! homography and n* is undefined. One candidate is returned, t = 0, `pure_rotation = true`,
 //! and its normal is the caller's prior when given, zero otherwise (never a made-up vector).
+//! [`decompose_estimate`] answers the same way for a small gap whose candidates all fail the
+//! in-front test: a translation the (noisy) homography does not resolve
+//! ([`UNRESOLVED_TRANSLATION_GAP`]).
 
 use nalgebra::{Matrix3, Vector2, Vector3};
 
 use crate::error::{GeometryError, Result, MAX_POINTS};
 use crate::fundamental::sampson_error;
 use crate::homography::HomographyEstimate;
-use crate::linalg::{svd3, unit_vector};
+use crate::linalg::{svd3, unit_vector, Svd3};
 
 /// Below this gap d1 - d3 between the extreme singular values of the normalised H, the
 /// displacement is reported as a pure rotation. At the gap g, n* carries an error ~eps / g, so
@@ -133,7 +136,9 @@ pub struct Decomposition {
     /// The candidate retained: the one in front closest to the normal prior, or the only one
     /// in front; `None` when two different candidates remain and no prior was given.
     pub chosen: Option<usize>,
-    /// t = 0: the normal is unobservable (see the module documentation).
+    /// t = 0: the normal is unobservable (see the module documentation). Also set by
+    /// [`decompose_estimate`] for a translation the homography does not resolve
+    /// ([`UNRESOLVED_TRANSLATION_GAP`]).
     pub pure_rotation: bool,
     /// det of the normalised H_e = r = d/d* (Malis eq. 37).
     pub det_h: f64,
@@ -207,58 +212,14 @@ pub fn decompose(
             Some(unit)
         }
     };
-    // One SVD serves both the normalisation (as in `normalize_euclidean`) and the
-    // decomposition: scaling H by k = sign(det H) / s2 scales the singular values by 1/s2 and,
-    // when the sign flips, U by -1.
-    let raw = svd3(h_e)?;
-    let sigma = raw.singular_values;
-    if !(sigma[2] > 1e-12 * sigma[0]) {
-        return Err(GeometryError::Degenerate {
-            reason: "homography is singular",
-        });
-    }
-    let sign = if h_e.determinant() > 0.0 { 1.0 } else { -1.0 };
-    let h = h_e * (sign / sigma[1]);
-    let svd = crate::linalg::Svd3 {
-        u: raw.u * sign,
-        singular_values: sigma / sigma[1],
-        v: raw.v,
-    };
+    let (mut out, svd) = normalized(h_e)?;
     let (d1, d2, d3) = (
         svd.singular_values[0],
         svd.singular_values[1],
         svd.singular_values[2],
     );
-    let mut out = Decomposition {
-        candidates: [PartialPose::identity(); 4],
-        count: 0,
-        in_front: [false; 4],
-        chosen: None,
-        pure_rotation: false,
-        det_h: h.determinant(),
-        h_normalized: h,
-    };
-
     if d1 - d3 <= PURE_ROTATION_GAP * d2 {
-        // H = R (all singular values 1): the polar factor U V^T is the rotation.
-        let rotation = svd.u * svd.v.transpose();
-        out.pure_rotation = true;
-        out.count = 1;
-        out.candidates[0] = PartialPose {
-            rotation,
-            t_over_d: Vector3::zeros(),
-            normal: prior.unwrap_or_else(Vector3::zeros),
-        };
-        // In front of both cameras: Z/Z* = m^T R m* / |m|^2 > 0 for every point.
-        out.in_front[0] = desired.iter().zip(current).all(|(d, c)| {
-            let q = rotation * Vector3::new(d.x, d.y, 1.0);
-            q.x * c.x + q.y * c.y + q.z > 0.0
-        });
-        if !out.in_front[0] {
-            return Err(GeometryError::NoValidDecomposition);
-        }
-        out.chosen = Some(0);
-        return Ok(out);
+        return pure_rotation(out, &svd, prior, desired, current);
     }
 
     // Gaps as products (d1 - d2)(d1 + d2): no cancellation when the singular values are close.
@@ -302,6 +263,80 @@ pub fn decompose(
     Ok(out)
 }
 
+/// The decomposition of `h_e` before its candidates (H normalised: middle singular value 1,
+/// det > 0) and the SVD of that H. One SVD serves both the normalisation (as in
+/// `normalize_euclidean`) and the decomposition: scaling H by k = sign(det H) / s2 scales the
+/// singular values by 1/s2 and, when the sign flips, U by -1.
+fn normalized(h_e: &Matrix3<f64>) -> Result<(Decomposition, Svd3)> {
+    let raw = svd3(h_e)?;
+    let sigma = raw.singular_values;
+    if !(sigma[2] > 1e-12 * sigma[0]) {
+        return Err(GeometryError::Degenerate {
+            reason: "homography is singular",
+        });
+    }
+    let sign = if h_e.determinant() > 0.0 { 1.0 } else { -1.0 };
+    let h = h_e * (sign / sigma[1]);
+    let svd = Svd3 {
+        u: raw.u * sign,
+        singular_values: sigma / sigma[1],
+        v: raw.v,
+    };
+    let out = Decomposition {
+        candidates: [PartialPose::identity(); 4],
+        count: 0,
+        in_front: [false; 4],
+        chosen: None,
+        pure_rotation: false,
+        det_h: h.determinant(),
+        h_normalized: h,
+    };
+    Ok((out, svd))
+}
+
+/// The pure-rotation answer for the H of `out` (its SVD `svd`): H = R, the polar factor
+/// U V^T, with t = 0 and n* the prior (zero without one). `NoValidDecomposition` unless it puts
+/// every point in front of both cameras.
+fn pure_rotation(
+    mut out: Decomposition,
+    svd: &Svd3,
+    prior: Option<Vector3<f64>>,
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+) -> Result<Decomposition> {
+    let rotation = svd.u * svd.v.transpose();
+    out.pure_rotation = true;
+    out.count = 1;
+    out.candidates[0] = PartialPose {
+        rotation,
+        t_over_d: Vector3::zeros(),
+        normal: prior.unwrap_or_else(Vector3::zeros),
+    };
+    // In front of both cameras: Z/Z* = m^T R m* / |m|^2 > 0 for every point.
+    out.in_front[0] = desired.iter().zip(current).all(|(d, c)| {
+        let q = rotation * Vector3::new(d.x, d.y, 1.0);
+        q.x * c.x + q.y * c.y + q.z > 0.0
+    });
+    if !out.in_front[0] {
+        return Err(GeometryError::NoValidDecomposition);
+    }
+    out.chosen = Some(0);
+    Ok(out)
+}
+
+/// Below this gap d1 - d3 of the normalised H (|t|/d* below ~5%), a homography none of whose
+/// candidates puts the points in front is taken for a translation the images do not resolve,
+/// and [`decompose_estimate`] answers with the pure rotation (when that puts them in front).
+///
+/// Why: as t -> 0 the normal n* becomes unobservable (its error grows as the noise of H over the
+/// gap), so near the goal under pixel noise every candidate's plane can miss a ray: with 1 px of
+/// noise on the 6-point planar target of `daemon/tests/cycle_safety.rs` held 0.2 mm from the goal
+/// (|t|/d* = 3e-4), 6 of 5000 DLT homographies had no candidate in front, at gaps of 0.006-0.015,
+/// and the daemon sent a zero screw with `EstimationFailed` for each. Beyond this gap the normal
+/// is resolved well enough that the true candidate passes the test (a translation of 5% of d* and
+/// H noisy to 1% tilt it by ~10 deg), so a homography without one stays an error.
+pub const UNRESOLVED_TRANSLATION_GAP: f64 = 0.05;
+
 /// [`decompose`] of a [`HomographyEstimate`], and when the estimator found parallax (it reports
 /// an epipole: HL or VP on a non-planar target) the candidates in front told apart by the
 /// points off the plane: the one whose E = [t]x R explains all the points clearly better
@@ -324,7 +359,12 @@ pub fn decompose(
 /// far better than every other ([`EPIPOLAR_OVERRULES`]) but fails the in-front test on a
 /// point off the plane is chosen (`overruled_by_epipolar_fit`).
 ///
-/// Errors: those of [`decompose`].
+/// Last, a homography with no candidate in front (and none overruled) whose gap is below
+/// [`UNRESOLVED_TRANSLATION_GAP`] is answered with its pure rotation (`pure_rotation = true`):
+/// near the goal the noise of H can tilt every candidate's plane away from a ray.
+///
+/// Errors: those of [`decompose`], `NoValidDecomposition` only above that gap (or when even
+/// the pure rotation leaves a point behind a camera).
 pub fn decompose_estimate(
     estimate: &HomographyEstimate,
     desired: &[Vector2<f64>],
@@ -335,7 +375,12 @@ pub fn decompose_estimate(
     if let Some(dec) = overruled_by_epipolar_fit(estimate, &all, desired, current, normal_prior) {
         return Ok(dec);
     }
-    let mut dec = all?;
+    let mut dec = match all {
+        Err(GeometryError::NoValidDecomposition) => {
+            unresolved_translation(&estimate.h, desired, current, normal_prior)?
+        }
+        other => other?,
+    };
     let prior_decides = normal_prior.is_some_and(|p| prior_is_decisive(&dec, p));
     if estimate.epipole.is_some() && !dec.pure_rotation && !prior_decides {
         let visible = dec.in_front;
@@ -351,6 +396,24 @@ pub fn decompose_estimate(
         }
     }
     Ok(dec)
+}
+
+/// The pure rotation of `h_e` when its gap is below [`UNRESOLVED_TRANSLATION_GAP`]
+/// (`NoValidDecomposition` otherwise): for [`decompose_estimate`], once [`decompose`] found no
+/// candidate in front and no epipolar fit overruled it.
+fn unresolved_translation(
+    h_e: &Matrix3<f64>,
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+    normal_prior: Option<&Vector3<f64>>,
+) -> Result<Decomposition> {
+    let (out, svd) = normalized(h_e)?;
+    let d = svd.singular_values;
+    if !(d[0] - d[2] <= UNRESOLVED_TRANSLATION_GAP * d[1]) {
+        return Err(GeometryError::NoValidDecomposition);
+    }
+    let prior = normal_prior.and_then(unit_vector);
+    pure_rotation(out, &svd, prior, desired, current)
 }
 
 /// With parallax, the decomposition tested on the reference points alone (the rays of the

@@ -174,3 +174,59 @@ fn epipolar_fit_overrules_points_whose_rays_miss_the_plane() {
     // The scene does what it is for: most trials have a point whose ray misses the plane.
     assert!(overruled * 2 > trials, "{overruled} of {trials}");
 }
+
+/// Near the goal under pixel noise the normal of a planar target is unobservable, and now and
+/// then every candidate's plane misses a ray (`decompose` finds none in front). Then
+/// `decompose_estimate` answers with the pure rotation (`UNRESOLVED_TRANSLATION_GAP`), which is
+/// as close to the true rotation as the noisy H allows (18 of the 4000 samples here take that
+/// path); a large displacement with the points behind the cameras stays an error.
+#[test]
+fn an_unresolved_translation_near_the_goal_is_answered_with_the_rotation() {
+    use rand_distr::{Distribution, Normal};
+    use viservo_geometry::homography::dlt;
+    use viservo_geometry::GeometryError;
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let noise = Normal::new(0.0, 1.0 / 800.0).unwrap(); // 1 px at f = 800 px
+    let mut unresolved = 0;
+    for _ in 0..4000 {
+        let r = random_rotation(&mut rng, 0.002);
+        let t = random_translation(&mut rng, 1.0) * 2e-4;
+        let s = scene(&mut rng, 6, Shape::Planar, r, t);
+        let mut jitter = |p: &nalgebra::Vector2<f64>| {
+            p + nalgebra::Vector2::new(noise.sample(&mut rng), noise.sample(&mut rng))
+        };
+        let desired: Vec<_> = s.desired.iter().map(&mut jitter).collect();
+        let current: Vec<_> = s.current.iter().map(&mut jitter).collect();
+        let est = dlt::estimate(&desired, &current).unwrap();
+        let prior = Vector3::new(0.0, 0.0, 1.0);
+        let plain = decompose(&est.h, &desired, &current, Some(&prior));
+        let dec = decompose_estimate(&est, &desired, &current, Some(&prior)).unwrap();
+        if matches!(plain, Err(GeometryError::NoValidDecomposition)) {
+            unresolved += 1;
+            assert!(dec.pure_rotation);
+            let pose = dec.chosen_pose().unwrap();
+            assert_eq!(pose.t_over_d, Vector3::zeros());
+            let err = so3::distance(&pose.rotation, &s.rotation).to_degrees();
+            assert!(err < 1.0, "rotation off by {err} deg");
+        } else {
+            assert!(!dec.pure_rotation, "a decomposition in front is kept");
+        }
+    }
+    assert!(unresolved > 0, "no sample exercised the fallback");
+    // Far from the goal (gap ~0.3) with every point behind the cameras: still an error.
+    let rotation = random_rotation(&mut rng, 0.3);
+    let s = scene(
+        &mut rng,
+        8,
+        Shape::Planar,
+        rotation,
+        Vector3::new(0.3, 0.0, 0.0),
+    );
+    let est = dlt::estimate(&s.desired, &s.current).unwrap();
+    let flipped: Vec<_> = s.current.iter().map(|p| -p * 50.0).collect();
+    let r = decompose_estimate(&est, &s.desired, &flipped, None);
+    assert!(
+        matches!(r, Err(GeometryError::NoValidDecomposition)),
+        "{r:?}"
+    );
+}
