@@ -118,6 +118,9 @@ pub struct ControlSection {
     pub depth_estimate: f64,
     pub estimator: Estimator,
     pub convergence_px: f64,
+    /// Time constant, seconds, of the low-pass on each goal point's image error that
+    /// `convergence_px` is tested against (`crate::convergence`); 0 = as measured.
+    pub convergence_filter_s: f64,
     pub planar_target: Option<bool>,
     /// Standard deviation of the feature noise, pixels, when known (HL's tests use it).
     pub image_noise_px: Option<f64>,
@@ -256,6 +259,7 @@ impl Default for ControlSection {
             depth_estimate: 1.0,
             estimator: Estimator::Auto,
             convergence_px: 0.5,
+            convergence_filter_s: 0.1,
             planar_target: None,
             image_noise_px: None,
             planner_duration_s: 10.0,
@@ -422,6 +426,9 @@ impl Config {
         if !positive(k.convergence_px) {
             return bad("control.convergence_px", "must be finite and > 0");
         }
+        if !(k.convergence_filter_s.is_finite() && k.convergence_filter_s >= 0.0) {
+            return bad("control.convergence_filter_s", "must be finite and >= 0 s");
+        }
         if k.image_noise_px.is_some_and(|px| !positive(px)) {
             return bad(
                 "control.image_noise_px",
@@ -539,6 +546,10 @@ mod tests {
             ("[realtime]\npriority = 100\n", "realtime.priority"),
             ("[camera]\nfx = -1\n", "camera.fx"),
             ("[control]\nimage_noise_px = 0\n", "control.image_noise_px"),
+            (
+                "[control]\nconvergence_filter_s = -0.1\n",
+                "control.convergence_filter_s",
+            ),
             (
                 "[control]\nimage_noise_px = -0.5\n",
                 "control.image_noise_px",

@@ -15,6 +15,7 @@ use viservo_protocol::{
 };
 use viservo_telemetry::TelemetryRecord;
 
+use crate::convergence::ImageErrorFilter;
 use crate::task::{LawOutput, Task};
 
 /// What the runtime tells the cycle.
@@ -39,6 +40,10 @@ pub struct CycleSettings {
     pub frame_timeout_ns: u64,
     /// The camera whose frames are used; frames of other cameras are ignored.
     pub camera_id: u32,
+    /// Time constant (s) of the low-pass on each goal point's image error that the
+    /// convergence test and the screw's `image_error_px` read (`crate::convergence`); 0 = the
+    /// errors as measured.
+    pub convergence_filter_s: f64,
 }
 
 /// Why the cycle's frame is unusable, before any law runs.
@@ -75,6 +80,12 @@ pub struct ServoCycle {
     held_second: FeatureFrame,
     held_second_receive_ns: u64,
     current_second: [Vector2<f64>; MAX_FRAME_POINTS],
+    /// This cycle's image error of each goal point (measured - goal, pixels), per camera.
+    errors_px: [[[f64; 2]; MAX_FRAME_POINTS]; 2],
+    /// Those errors low-passed: what the convergence test reads.
+    image_error: ImageErrorFilter,
+    /// Its largest error this cycle (0 when no law ran): the screw's `image_error_px`.
+    image_error_px: f64,
 }
 
 impl ServoCycle {
@@ -92,6 +103,9 @@ impl ServoCycle {
             held_second: FeatureFrame::EMPTY,
             held_second_receive_ns: 0,
             current_second: [Vector2::zeros(); MAX_FRAME_POINTS],
+            errors_px: [[[0.0; 2]; MAX_FRAME_POINTS]; 2],
+            image_error: ImageErrorFilter::new(settings.convergence_filter_s),
+            image_error_px: 0.0,
         }
     }
 
@@ -108,12 +122,14 @@ impl ServoCycle {
     /// the servo thread.
     pub fn set_task(&mut self, task: Box<Task>) -> Option<Box<Task>> {
         self.stopped = false;
+        self.image_error.reset();
         self.task.replace(task)
     }
 
     /// Drops the goal: zero screws with `Stopped` until a new task arrives.
     pub fn stop(&mut self) -> Option<Box<Task>> {
         self.stopped = true;
+        self.image_error.reset();
         self.task.take()
     }
 
@@ -159,7 +175,7 @@ impl ServoCycle {
         } else {
             screw.screw = self.law_out.screw;
             screw.error_norm = self.law_out.error_norm;
-            screw.image_error_px = self.law_out.image_error_px;
+            screw.image_error_px = self.image_error_px;
             if self.law_out.saturated {
                 screw.flags |= SCREW_FLAG_SATURATED;
             }
@@ -177,6 +193,7 @@ impl ServoCycle {
     fn run(&mut self, input: &CycleInput<'_>) -> ScrewStatus {
         self.law_out = LawOutput::default();
         self.estimation_done_ns = 0;
+        self.image_error_px = 0.0;
         if input.shutting_down {
             return ScrewStatus::ShuttingDown;
         }
@@ -197,16 +214,20 @@ impl ServoCycle {
             return status;
         }
         let points = self.held.points();
-        for (slot, &id) in self.current.iter_mut().zip(task.ids()) {
+        for (i, &id) in task.ids().iter().enumerate() {
             let Some(p) = points.iter().find(|p| p.id == id) else {
                 return ScrewStatus::UnknownIds;
             };
             if !p.is_valid() {
                 return ScrewStatus::TooFewPoints;
             }
-            *slot = task.camera.pixel_to_normalized(&Vector2::new(p.u, p.v));
+            self.current[i] = task.camera.pixel_to_normalized(&Vector2::new(p.u, p.v));
+            let goal = task.goal_px[i];
+            self.errors_px[0][i] = [p.u - goal[0], p.v - goal[1]];
         }
         let n = task.n;
+        self.image_error
+            .update(0, self.held_receive_ns, &self.errors_px[0][..n]);
         let result = match task.second {
             None => task.step(input.cycle_start_ns, &self.current[..n], &mut self.law_out),
             Some((second_id, second_camera)) => {
@@ -224,15 +245,20 @@ impl ServoCycle {
                     return status;
                 }
                 let points = self.held_second.points();
-                for (slot, &id) in self.current_second.iter_mut().zip(task.ids()) {
+                for (i, &id) in task.ids().iter().enumerate() {
                     let Some(p) = points.iter().find(|p| p.id == id) else {
                         return ScrewStatus::UnknownIds;
                     };
                     if !p.is_valid() {
                         return ScrewStatus::TooFewPoints;
                     }
-                    *slot = second_camera.pixel_to_normalized(&Vector2::new(p.u, p.v));
+                    self.current_second[i] =
+                        second_camera.pixel_to_normalized(&Vector2::new(p.u, p.v));
+                    let goal = task.goal_second_px[i];
+                    self.errors_px[1][i] = [p.u - goal[0], p.v - goal[1]];
                 }
+                self.image_error
+                    .update(1, self.held_second_receive_ns, &self.errors_px[1][..n]);
                 task.step_stereo(
                     input.cycle_start_ns,
                     self.held.sequence,
@@ -256,10 +282,12 @@ impl ServoCycle {
             // A law must never make the robot move on a NaN.
             return ScrewStatus::ControlFailed;
         }
+        let cameras = if task.second.is_some() { 2 } else { 1 };
+        self.image_error_px = self.image_error.max_px(cameras);
         if let Some(status) = out.status {
             return status;
         }
-        if out.image_error_px.is_finite() && out.image_error_px < task.convergence_px {
+        if self.image_error_px.is_finite() && self.image_error_px < task.convergence_px {
             ScrewStatus::Converged
         } else {
             ScrewStatus::Ok

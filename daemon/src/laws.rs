@@ -8,41 +8,17 @@ use viservo_control::law::ibvs::Ibvs;
 use viservo_control::law::pbvs::Pbvs;
 use viservo_control::law::saturation::Saturation;
 use viservo_control::law::tracking::Tracking;
-use viservo_control::pipeline::{self, Pipeline25d};
+use viservo_control::pipeline::Pipeline25d;
 use viservo_control::planner::{Plan, PlannedSample};
 use viservo_control::ControlError;
-use viservo_geometry::{CameraIntrinsics, Pose};
-use viservo_protocol::MAX_FRAME_POINTS;
+use viservo_geometry::Pose;
 
 use crate::task::{LawOutput, ServoLaw};
-
-/// The goal points (normalised with K-hat) every law reports its pixel error against.
-#[derive(Clone, Copy)]
-pub struct GoalImage {
-    pub camera: CameraIntrinsics,
-    pub points: [Vector2<f64>; MAX_FRAME_POINTS],
-    pub n: usize,
-}
-
-impl GoalImage {
-    pub fn new(camera: CameraIntrinsics, goal: &[Vector2<f64>]) -> Self {
-        let mut points = [Vector2::zeros(); MAX_FRAME_POINTS];
-        let n = goal.len().min(MAX_FRAME_POINTS);
-        points[..n].copy_from_slice(&goal[..n]);
-        Self { camera, points, n }
-    }
-
-    /// Largest goal-to-current distance in pixels (through K-hat).
-    fn error_px(&self, current: &[Vector2<f64>]) -> f64 {
-        pipeline::pixel_errors(&self.camera, &self.points[..self.n], current).0
-    }
-}
 
 /// IBVS (Malis eq. 46-49) with a constant depth estimate, saturated like the 2.5D pipeline.
 pub struct IbvsServo {
     pub law: Ibvs,
     pub saturation: Saturation,
-    pub goal: GoalImage,
 }
 
 impl ServoLaw for IbvsServo {
@@ -54,7 +30,7 @@ impl ServoLaw for IbvsServo {
     ) -> Result<(), ControlError> {
         // T = -lambda L^+ (s - s*) (Malis eq. 49), then ViSP's whole-screw saturation.
         let o = self.law.compute(current, None)?;
-        write_image_based(out, &self.saturation, &o, self.goal.error_px(current));
+        write_image_based(out, &self.saturation, &o);
         Ok(())
     }
 }
@@ -71,7 +47,6 @@ pub struct PbvsServo {
     pub law: Pbvs,
     pub d_hat_star: f64,
     pub saturation: Saturation,
-    pub goal: GoalImage,
 }
 
 impl ServoLaw for PbvsServo {
@@ -87,7 +62,7 @@ impl ServoLaw for PbvsServo {
         let cdmc = Pose::new(r_t, -(r_t * t));
         // v = -lambda c*R_c^T c*t_c, w = -lambda theta-u (Malis Sec. 3.1).
         let o = self.law.compute(&cdmc)?;
-        write_saturated(out, &self.saturation, &o, self.goal.error_px(current));
+        write_saturated(out, &self.saturation, &o);
         let tu = cdmc.theta_u();
         let tc = cdmc.translation;
         out.error = [tc.x, tc.y, tc.z, tu.x, tu.y, tu.z];
@@ -107,7 +82,6 @@ pub struct TrackingServo {
     pub law: Tracking,
     pub plan: Box<dyn Plan>,
     pub saturation: Saturation,
-    pub goal: GoalImage,
     /// CLOCK_MONOTONIC ns of the first cycle (0 = not started).
     pub start_ns: u64,
     /// Reused every cycle (boxed with the task: it is ~10 KB).
@@ -115,17 +89,11 @@ pub struct TrackingServo {
 }
 
 impl TrackingServo {
-    pub fn new(
-        law: Tracking,
-        plan: Box<dyn Plan>,
-        saturation: Saturation,
-        goal: GoalImage,
-    ) -> Self {
+    pub fn new(law: Tracking, plan: Box<dyn Plan>, saturation: Saturation) -> Self {
         Self {
             law,
             plan,
             saturation,
-            goal,
             start_ns: 0,
             sample: PlannedSample::default(),
         }
@@ -146,8 +114,9 @@ impl ServoLaw for TrackingServo {
         self.plan.sample(t, &mut self.sample)?;
         // T = L-hat^+ (-lambda (s - s*(t)) + ds*/dt), L-hat at s*(t), Z*(t) (Mezouar eq. 35).
         let o = self.law.compute(current, &self.sample)?;
-        // Against the final goal: `Converged` only once the plan has been followed to its end.
-        write_image_based(out, &self.saturation, &o, self.goal.error_px(current));
+        // The cycle judges convergence against the final goal (`crate::convergence`):
+        // `Converged` only once the plan has been followed to its end.
+        write_image_based(out, &self.saturation, &o);
         Ok(())
     }
 
@@ -157,18 +126,16 @@ impl ServoLaw for TrackingServo {
 }
 
 /// ViSP's whole-screw saturation of a law's screw, then the fields every law reports:
-/// the screw sent, whether it was scaled, ||e|| and the image error against the goal.
+/// the screw sent, whether it was scaled and ||e||.
 fn write_saturated(
     out: &mut LawOutput,
     saturation: &Saturation,
     law: &viservo_control::law::LawOutput,
-    image_error_px: f64,
 ) {
     let screw = saturation.apply(&law.screw);
     out.screw = screw.into();
     out.saturated = screw != law.screw;
     out.error_norm = law.error_norm;
-    out.image_error_px = image_error_px;
 }
 
 /// [`write_saturated`] for an image-based law: its 2N-dimensional image error is not stored
@@ -177,9 +144,8 @@ fn write_image_based(
     out: &mut LawOutput,
     saturation: &Saturation,
     law: &viservo_control::law::LawOutput,
-    image_error_px: f64,
 ) {
-    write_saturated(out, saturation, law, image_error_px);
+    write_saturated(out, saturation, law);
     out.error_dim = 0;
     out.pose_valid = false;
 }

@@ -9,6 +9,7 @@
 
 pub mod alloc_count;
 pub mod config;
+pub mod convergence;
 pub mod cycle;
 pub mod goals;
 pub mod laws;

@@ -266,6 +266,7 @@ fn servo_thread(
     let mut cycle = ServoCycle::new(CycleSettings {
         frame_timeout_ns: cfg.frame_timeout_ns(),
         camera_id,
+        convergence_filter_s: cfg.control.convergence_filter_s,
     });
     let mut limiter = RateLimiter::new(
         period_ns,

@@ -334,6 +334,7 @@ pub fn build_stereo_task(
     }
     let mut goal_left = Vec::with_capacity(n);
     let mut goal_right = Vec::with_capacity(n);
+    let mut goal_second_px = [[0.0; 2]; MAX_FRAME_POINTS];
     for (i, &(id, u, v)) in goal_px.iter().enumerate() {
         let Some(p) = second.iter().find(|p| p.id == id) else {
             return Err(Rejection::new(
@@ -349,6 +350,7 @@ pub fn build_stereo_task(
         }
         goal_left.push(defaults.camera.pixel_to_normalized(&Vector2::new(u, v)));
         goal_right.push(rig.camera.pixel_to_normalized(&Vector2::new(p.u, p.v)));
+        goal_second_px[i] = [p.u, p.v];
     }
     let o = &spec.stereo;
     let kind = match StereoTaskKind::from_u32(o.task) {
@@ -428,6 +430,7 @@ pub fn build_stereo_task(
         Box::new(law),
     )?;
     task.second = Some((rig.camera_id, rig.camera));
+    task.goal_second_px = goal_second_px;
     task.stereo_planner = Some(StereoPlanner {
         requests: requests_rx,
         replies: replies_tx,

@@ -8,7 +8,6 @@
 use crossbeam::channel::{Receiver, Sender};
 use nalgebra::{Vector2, Vector6};
 use viservo_control::law::saturation::Saturation;
-use viservo_control::pipeline;
 use viservo_control::stereo::{
     camera_twist_from_effector, stereo_ibvs, CameraFeatures, DepthTriangulator, StereoIbvsConfig,
     StereoSetpoints,
@@ -131,14 +130,6 @@ impl StereoServo {
 
     pub fn phase(&self) -> StereoPhase {
         self.phase
-    }
-
-    /// Largest distance (px, through each camera's K-hat) of the current images from the goal.
-    fn goal_error_px(&self, left: &[Vector2<f64>], right: &[Vector2<f64>]) -> f64 {
-        let n = self.n;
-        let l = pipeline::pixel_errors(&self.config.first_camera, &self.goal_left[..n], left).0;
-        let r = pipeline::pixel_errors(&self.config.rig.camera, &self.goal_right[..n], right).0;
-        l.max(r)
     }
 
     /// The translation (rig frame) from the start pose to the pose of view `view`.
@@ -317,7 +308,6 @@ impl StereoServo {
         out.screw = s.into();
         out.saturated = s != v;
         out.error_norm = err;
-        out.image_error_px = self.goal_error_px(left, right);
         // Convergence is judged against the goal only once the path has ended.
         out.status = (!finished).then_some(ScrewStatus::Ok);
         Ok(())
@@ -371,7 +361,6 @@ impl ServoLaw for StereoServo {
         {
             return Err(ControlError::NotFinite { index: i });
         }
-        out.image_error_px = self.goal_error_px(left, right);
         out.error_norm = 0.0;
         match self.phase {
             StereoPhase::Resting { .. } => {

@@ -18,7 +18,7 @@ use viservo_protocol::{
 };
 
 use crate::config::{ArmModel, Config, Estimator};
-use crate::laws::{GoalImage, IbvsServo, PbvsServo, TrackingServo};
+use crate::laws::{IbvsServo, PbvsServo, TrackingServo};
 use crate::plan::{check_planner_flags, plan_from_view, ArmDefaults, JointAngles, PlanRequest};
 
 /// What one law step produced (filled in place by [`ServoLaw::step`]).
@@ -32,15 +32,14 @@ pub struct LawOutput {
     pub error: [f64; 6],
     pub error_dim: u32,
     pub error_norm: f64,
-    /// Largest goal-to-current image distance, pixels (through K-hat).
-    pub image_error_px: f64,
     /// Estimated partial pose: theta-u of cR_c*, t/d*, n* (when `pose_valid`).
     pub theta_u: [f64; 3],
     pub t_over_d: [f64; 3],
     pub normal: [f64; 3],
     pub pose_valid: bool,
     /// The status the law chose (a stereo task's `Calibrating` / `Planning`, or `Ok` while a
-    /// path is still running); `None` = the cycle decides from `image_error_px`.
+    /// path is still running); `None` = the cycle decides from the goal points' image errors
+    /// (`crate::convergence`).
     pub status: Option<ScrewStatus>,
 }
 
@@ -96,7 +95,6 @@ impl ServoLaw for Pipeline25d {
         out.error = s.error.into();
         out.error_dim = 6;
         out.error_norm = s.error_norm;
-        out.image_error_px = s.image_error_max_px;
         out.theta_u = viservo_geometry::so3::log(&s.pose.rotation).into();
         out.t_over_d = s.pose.t_over_d.into();
         out.normal = s.pose.normal.into();
@@ -195,7 +193,10 @@ pub struct Task {
     pub n: usize,
     pub ids: [u32; MAX_FRAME_POINTS],
     pub goal_px: [[f64; 2]; MAX_FRAME_POINTS],
-    /// Image error (px) below which the status is `Converged`.
+    /// A stereo task's goal pixels in its second camera, in the same order (zero otherwise).
+    pub goal_second_px: [[f64; 2]; MAX_FRAME_POINTS],
+    /// Image error (px, each goal point's low-passed by `crate::convergence`, the largest)
+    /// below which the status is `Converged`.
     pub convergence_px: f64,
     /// K-hat, to normalise measured pixels.
     pub camera: CameraIntrinsics,
@@ -235,6 +236,7 @@ impl Task {
             n: goal.len(),
             ids,
             goal_px,
+            goal_second_px: [[0.0; 2]; MAX_FRAME_POINTS],
             convergence_px,
             camera,
             second: None,
@@ -452,7 +454,6 @@ pub fn build_task_with_joints(
         };
         Rejection::new(code, format!("the {what} refused the goal: {e}"))
     };
-    let goal_image = GoalImage::new(defaults.camera, &goal_norm[..n]);
     let law_impl: Box<dyn ServoLaw> = match (law, planner) {
         (LawKind::Law25d, _) => {
             let cfg = pipeline_config(
@@ -489,7 +490,6 @@ pub fn build_task_with_joints(
                 law: Pbvs::new(PbvsConfig { gain }).map_err(|e| refused("PBVS law", e))?,
                 d_hat_star: depth,
                 saturation,
-                goal: goal_image,
             })
         }
         (LawKind::Ibvs, PlannerKind::None) => {
@@ -512,7 +512,6 @@ pub fn build_task_with_joints(
             Box::new(IbvsServo {
                 law: ibvs,
                 saturation,
-                goal: goal_image,
             })
         }
         (LawKind::RufHoraud, _) => {
@@ -556,7 +555,7 @@ pub fn build_task_with_joints(
                 feedforward: true,
             })
             .map_err(|e| refused("tracking law", e))?;
-            Box::new(TrackingServo::new(law, plan, saturation, goal_image))
+            Box::new(TrackingServo::new(law, plan, saturation))
         }
     };
     let mut task = Task::with_law(

@@ -7,11 +7,12 @@ mod common;
 use common::*;
 use proptest::prelude::*;
 use viservo_daemon::config::Config;
-use viservo_daemon::cycle::CycleInput;
+use viservo_daemon::cycle::{CycleInput, CycleSettings, ServoCycle};
+use viservo_geometry::se3::Pose;
 use viservo_protocol::{FeatureFrame, FeaturePoint, ScrewStatus, VelocityScrew, PROTOCOL_VERSION};
 use viservo_telemetry::TelemetryRecord;
 
-fn servoing_cycle() -> (viservo_daemon::cycle::ServoCycle, FeatureFrame) {
+fn servoing_cycle() -> (ServoCycle, FeatureFrame) {
     let cfg = Config::default();
     let cam = camera(&cfg);
     let mut cycle = new_cycle();
@@ -54,7 +55,15 @@ fn closed_loop_converges_below_half_a_pixel() {
     assert!(initial_error > 50.0, "the start is far: {initial_error} px");
     assert!(final_error < 0.5, "final image error {final_error} px");
     assert_eq!(last.status(), Some(ScrewStatus::Converged));
-    assert!((last.image_error_px - final_error).abs() < 1e-6);
+    // The screw reports the low-passed error (`control.convergence_filter_s`): for an error
+    // decaying as exp(-lambda t) it reads 1 / (1 - lambda tau) times the measured one.
+    let lag = 1.0 / (1.0 - cfg.control.gain * cfg.control.convergence_filter_s);
+    let ratio = last.image_error_px / final_error;
+    assert!(
+        (ratio - lag).abs() < 0.01,
+        "{} px reported against {final_error} px measured: {ratio}, not {lag}",
+        last.image_error_px
+    );
 }
 
 /// The daemon's second law: IBVS with a constant depth estimate and the mean interaction
@@ -263,4 +272,67 @@ proptest! {
             prop_assert!(s.is_zero());
         }
     }
+}
+
+/// Pixel noise does not hide convergence (`control.convergence_filter_s`): the camera held
+/// 0.2 mm from the goal (a true largest image error of ~0.3 px), frames at 1 kHz with 1 px of
+/// noise per coordinate. The largest error as measured stays above the 0.5 px threshold, so
+/// without the filter no cycle reads `Converged`; with the default filter every cycle after the
+/// first 0.5 s does, and reports an error under the threshold.
+#[test]
+fn noisy_frames_at_the_goal_read_converged_through_the_filter() {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+    let cfg = Config::default();
+    let cam = camera(&cfg);
+    let near = Pose::from_translation_theta_u(
+        &(desired_pose().translation + nalgebra::Vector3::new(0.0002, 0.0, 0.0)),
+        &nalgebra::Vector3::zeros(),
+    );
+    let goal = render(&cam, &desired_pose(), 0, 0);
+    let true_error = max_px_error(&render(&cam, &near, 0, 0), &goal);
+    assert!(true_error > 0.1 && true_error < 0.4, "{true_error} px");
+    let noise = Normal::new(0.0, 1.0).unwrap();
+    let run = |filter_s: f64| {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut cycle = ServoCycle::new(CycleSettings {
+            frame_timeout_ns: TIMEOUT_NS,
+            camera_id: 0,
+            convergence_filter_s: filter_s,
+        });
+        cycle.set_task(task_for(&cfg, &goal_spec(&cam, &desired_pose())));
+        let mut converged_after_half_a_second = 0;
+        let mut largest_reported = 0.0f64;
+        for k in 0..2000u64 {
+            let now = 1_000_000_000 + k * 1_000_000;
+            let clean = render(&cam, &near, k + 1, now);
+            let mut frame = FeatureFrame::new(0, k + 1, now);
+            frame.publish_ns = now;
+            for p in clean.points() {
+                let (du, dv) = (noise.sample(&mut rng), noise.sample(&mut rng));
+                frame
+                    .push(FeaturePoint::new(p.id, p.u + du, p.v + dv))
+                    .unwrap();
+            }
+            let s = step(&mut cycle, now, Some(&frame));
+            assert!(
+                matches!(s.status(), Some(ScrewStatus::Ok | ScrewStatus::Converged)),
+                "{s:?}"
+            );
+            if k >= 500 {
+                converged_after_half_a_second +=
+                    usize::from(s.status() == Some(ScrewStatus::Converged));
+                largest_reported = largest_reported.max(s.image_error_px);
+            }
+        }
+        (converged_after_half_a_second, largest_reported)
+    };
+    let (converged, _) = run(0.0);
+    assert_eq!(
+        converged, 0,
+        "as measured, noise alone exceeds the threshold"
+    );
+    let (converged, largest) = run(cfg.control.convergence_filter_s);
+    assert_eq!(converged, 1500, "largest error reported {largest} px");
+    assert!(largest < cfg.control.convergence_px);
 }

@@ -125,7 +125,10 @@ pub struct VelocityScrew {
     pub screw: [f64; 6],
     /// Norm of the task error vector of the law (NaN never: 0 when not computed).
     pub error_norm: f64,
-    /// Image error in pixels (max over the goal points; 0 when not computed).
+    /// Image error in pixels: the largest over the goal points of each point's error
+    /// (measured - goal) low-passed over the frames (the daemon's
+    /// `control.convergence_filter_s`), which is what `Converged` is judged on; 0 when not
+    /// computed.
     pub image_error_px: f64,
     /// Bit set of `SCREW_FLAG_*`.
     pub flags: u32,

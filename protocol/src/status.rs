@@ -152,7 +152,7 @@ pub struct DaemonStatus {
     pub budget_ns: u64,
     /// Task error norm of the latest cycle.
     pub error_norm: f64,
-    /// Image error of the latest cycle, pixels.
+    /// Image error of the latest cycle, pixels (as in `VelocityScrew::image_error_px`).
     pub image_error_px: f64,
     pub stats: CycleStats,
 }

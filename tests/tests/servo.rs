@@ -16,6 +16,14 @@ fn demo_converges_with_the_camera_on_the_arm() {
     run_demo("demoarm", &["--eye-in-hand"]);
 }
 
+/// With 1 px of noise per coordinate on every frame: the largest measured error over the 12
+/// points stays ~2.4 px at the goal, and the daemon judges convergence on the low-passed
+/// errors (`control.convergence_filter_s`; before it, this demo ran into its 40 s timeout).
+#[test]
+fn demo_converges_with_pixel_noise() {
+    run_demo("demonoise", &["--noise", "1"]);
+}
+
 fn run_demo(name: &str, extra: &[&str]) {
     let world = World::new(name);
     let s = world.demo_json(extra);

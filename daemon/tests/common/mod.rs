@@ -77,6 +77,7 @@ pub fn new_cycle() -> ServoCycle {
     ServoCycle::new(CycleSettings {
         frame_timeout_ns: TIMEOUT_NS,
         camera_id: 0,
+        convergence_filter_s: Config::default().control.convergence_filter_s,
     })
 }
 
