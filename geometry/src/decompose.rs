@@ -266,7 +266,10 @@ pub fn decompose(
 /// The decomposition of `h_e` before its candidates (H normalised: middle singular value 1,
 /// det > 0) and the SVD of that H. One SVD serves both the normalisation (as in
 /// `normalize_euclidean`) and the decomposition: scaling H by k = sign(det H) / s2 scales the
-/// singular values by 1/s2 and, when the sign flips, U by -1.
+/// singular values by 1/s2 and, when the sign flips, U by -1. (Inlined: out of line, its
+/// answer returned by value cost `decompose` 53 more instructions per HL + decomposition at
+/// N = 12, `hl_count`; inlined, 75 fewer than before this function was split out.)
+#[inline(always)]
 fn normalized(h_e: &Matrix3<f64>) -> Result<(Decomposition, Svd3)> {
     let raw = svd3(h_e)?;
     let sigma = raw.singular_values;
