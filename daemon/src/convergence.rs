@@ -91,17 +91,19 @@ impl ImageErrorFilter {
     /// The largest filtered distance (pixels) over the points of cameras `0..cameras`, 0 when
     /// none has been fed since the last reset; NaN when an error fed was not finite.
     pub fn max_px(&self, cameras: usize) -> f64 {
-        let mut max = 0.0f64;
+        // Squared distances, one square root at the end (pixel errors cannot overflow, so
+        // `hypot`'s care is not needed on the servo thread).
+        let mut max_sq = 0.0f64;
         for cam in &self.cameras[..cameras.min(2)] {
             for e in &cam.error[..cam.n] {
-                let d = e[0].hypot(e[1]);
-                if d.is_nan() {
+                let d_sq = e[0] * e[0] + e[1] * e[1];
+                if d_sq.is_nan() {
                     return f64::NAN;
                 }
-                max = max.max(d);
+                max_sq = max_sq.max(d_sq);
             }
         }
-        max
+        max_sq.sqrt()
     }
 }
 
