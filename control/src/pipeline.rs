@@ -303,7 +303,8 @@ impl Pipeline25d {
 }
 
 /// Max and RMS of |K-hat (m - m*)|: the pixel distances as measured (K-hat is linear).
-pub fn pixel_errors(
+/// (The daemon measures its own from the matched pixels, `daemon/src/convergence.rs`.)
+fn pixel_errors(
     camera: &CameraIntrinsics,
     goal: &[Vector2<f64>],
     current: &[Vector2<f64>],

@@ -2,15 +2,17 @@
 //! of the decomposition, and of `Auto` + decomposition (what the daemon runs by default), for
 //! N = 8, 12, 28, 100 points.
 //!
-//! Scenes (seeded, in normalised coordinates, noise-free unless `--noise`): the non-planar target is N points in
-//! a 20 cm cube 0.8 m in front of the desired camera, seen after a generic displacement
-//! (rotation up to ~30 deg, translation 5-30 cm); DLT is timed on a planar target of N points.
+//! Scenes (seeded, in normalised coordinates, noise-free unless `--noise`): the non-planar
+//! target is N points in a 20 cm cube 0.8 m in front of the desired camera, seen after a
+//! generic displacement (rotation up to ~30 deg, translation 5-30 cm); DLT is timed on a
+//! planar target of N points.
 //! The row `hl+decompose-near` times HL + decomposition on the same target after that
 //! displacement divided by 100 (0.5-3 mm, 0.06-0.3 deg: the servo's last cycles).
 //! The row `servo-step` times what the daemon's 2.5D task computes each cycle
-//! (`viservo_control::pipeline::Pipeline25d::step`): the estimator locked by the first cycle's `Auto` (HL
-//! on these scenes), the reference points chosen once per goal (so not per call, unlike
-//! `hl+decompose`), the decomposition with the tracked normal as prior, and the 2.5D law.
+//! (`viservo_control::pipeline::Pipeline25d::step`): the estimator locked by the first cycle's
+//! `Auto` (HL on these scenes), the reference points chosen once per goal (so not per call,
+//! unlike `hl+decompose`), the decomposition with the tracked normal as prior, and the 2.5D
+//! law.
 //! `--noise P` adds Gaussian noise of P pixels (f = 800 px) to both images: what a servo loop
 //! on real features sees, and where HL's Sampson refinement (`hl/refine.rs`) runs; on
 //! noise-free images it stops at its first check, so the default times the linear path.
