@@ -9,7 +9,7 @@ use viservo_control::law::tracking::{Tracking, TrackingConfig};
 use viservo_control::pipeline::{self, Pipeline25d, PipelineConfig};
 use viservo_control::planner::PoseSpec;
 use viservo_control::ControlError;
-use viservo_geometry::homography::Method;
+use viservo_geometry::homography::{hl, Method};
 use viservo_geometry::CameraIntrinsics;
 use viservo_protocol::goal::INDEX_DEFAULT;
 use viservo_protocol::{
@@ -290,24 +290,6 @@ pub(crate) fn option_or(value: f64, default: f64, field: &str) -> Result<f64, Re
         ));
     }
     Ok(if value > 0.0 { value } else { default })
-}
-
-/// The three goal points spanning the triangle of largest area (Malis Sec. 6.1 picks the
-/// reference plane this way when none is given). O(n^3) with n <= 64, at goal time only.
-fn largest_triangle(points: &[Vector2<f64>]) -> Option<[usize; 3]> {
-    let mut best = (0.0, None);
-    for a in 0..points.len() {
-        for b in a + 1..points.len() {
-            for c in b + 1..points.len() {
-                let (u, v) = (points[b] - points[a], points[c] - points[a]);
-                let area = (u.x * v.y - u.y * v.x).abs();
-                if area > best.0 {
-                    best = (area, Some([a, b, c]));
-                }
-            }
-        }
-    }
-    best.1
 }
 
 /// [`build_task_from_view`] without a current image: goals with a planner are then refused
@@ -604,8 +586,9 @@ fn pipeline_config(
         ));
     }
     let reference_points = if o.reference_points == [INDEX_DEFAULT; 3] {
-        largest_triangle(goal_norm)
-            .ok_or_else(|| Rejection::new(R::InvalidValue, "the goal points are all collinear"))?
+        // The triangle of largest area (Malis Sec. 6.1), as HL itself would choose it.
+        hl::choose_reference_points(goal_norm)
+            .map_err(|e| Rejection::new(R::InvalidValue, format!("goal points: {e}")))?
     } else if o.reference_points.iter().all(|&r| (r as usize) < n) {
         o.reference_points.map(|r| r as usize)
     } else {

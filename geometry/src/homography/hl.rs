@@ -26,6 +26,12 @@
 //!    the normal equations and a trig-free 3x3 eigen-solve when their gap is certified large
 //!    enough for that to be exact to ~1e-12 (`linalg::NormalEquations`), the QR otherwise;
 //!    `tests.rs` checks that both paths give the same H.
+//!    When that restored answer is exact (unit-line epipolar residuals at 1e-10 RMS, away
+//!    from the trivial roots), it is returned as it is: the zero-parallax test of step 4
+//!    (a certified gap is far from zero parallax) and the refinement of step 5 (whose first
+//!    check finds nothing to refine) are skipped, with the same answer (since 2026-12-25;
+//!    `hl_count`, noise-free, HL + decomposition at N = 12 / 28 / 100: 25.9k / 44.1k /
+//!    103.1k -> 22.3k / 35.9k / 82.3k instructions).
 //! 3. Small parallax (t -> 0, e.g. |t| < 1 mm). The linear system combines O(1) monomial
 //!    coefficients into a value O(parallax^2), so rounding alone costs ~1e-16 / parallax^2
 //!    (1e-7 at |t| = 0.7 mm). When the gap of the system says so (sigma_6 / sigma_1 not
@@ -501,12 +507,6 @@ fn estimate_framed<const CAP: usize>(
     let pts = FramedPoints::<CAP>::new(frame, desired, current, &refs);
     let n = pts.len;
 
-    // Zero-parallax model (without the noise): its residual decides below whether one
-    // homography explains the data. (Fitted with the noise too: skipping it there cost the
-    // path without the noise 0.3k instructions at N = 12 and 1.2k at N = 100, `hl_count`.)
-    let (h_flat, _) = null_vector3(solver, |sink| flat_rows(&pts, sink))?;
-    let homography_flat = noise.is_none().then(|| frame.homography(&h_flat));
-
     // HL: eq. 30 over the chosen triples, then eq. 32.
     // Every triple through the normal matrix when its gap is certified (sigma_6 / sigma_1 is
     // 1e-4..1e-2 on generic scenes, `viservo bench geometry`, so it loses up to 1e-8, which
@@ -525,19 +525,38 @@ fn estimate_framed<const CAP: usize>(
         } else {
             (None, None)
         };
-    let (hl, separated) = match exact {
+    let (hl, separated, rounding_exact) = match exact {
         // As the polish's answer would be: not separated, so no Sampson refinement below.
         Some((h, e)) => (
             epipole_from_frame(frame, &e).map(|e| (frame.homography(&h), e)),
             false,
+            false,
         ),
-        None => linear_hl(&pts, frame, by_gram, set, solver)?,
+        None => {
+            let linear = linear_hl(&pts, frame, by_gram, set, solver)?;
+            (linear.hl, linear.separated, linear.exact)
+        }
     };
 
     // The all-points DLT of the zero-parallax answer, formed at most once.
     let mut flat_dlt = told_dlt.or(given_dlt);
     let hl_choice = match hl {
+        // Exact data with a certified gap (`linear::LinearHl::exact`): the zero-parallax test
+        // would find a clear parallax and the refinement nothing to refine (its first check),
+        // so both are skipped, with the same answer. Measured (`hl_count N hl+decompose`,
+        // noise-free, instructions per call): 25.9k -> 22.3k at N = 12, 44.1k -> 35.9k at 28,
+        // 103.1k -> 82.3k at 100.
+        Ok(linear) if rounding_exact => Some(linear),
         Ok((homography, epipole)) => {
+            // Zero-parallax model (without the noise): its residual decides whether one
+            // homography explains the data.
+            let homography_flat = match noise {
+                None => {
+                    let (h_flat, _) = null_vector3(solver, |sink| flat_rows(&pts, sink))?;
+                    Some(frame.homography(&h_flat))
+                }
+                Some(_) => None,
+            };
             let floor = RESIDUAL_FLOOR * RESIDUAL_FLOOR;
             let (explained, clear) = match &homography_flat {
                 // The stated noise found a parallax above.

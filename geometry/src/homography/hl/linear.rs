@@ -34,11 +34,25 @@ const EXACT_SYSTEM_RESIDUAL: f64 = 1e-12;
 /// current image (unit norm), or why the lines determine none.
 pub(super) type PlaneAndEpipole = Result<(Matrix3<f64>, Vector3<f64>)>;
 
+/// What [`linear_hl`] found.
+pub(super) struct LinearHl {
+    /// The plane's homography and the epipole, or why the lines determine none.
+    pub hl: PlaneAndEpipole,
+    /// The gap of eq. 30 was certified (the Sampson refinement of `hl/refine.rs` runs only
+    /// then).
+    pub separated: bool,
+    /// The certified all-triples answer, its rounding restored, has its epipolar residuals at
+    /// rounding level (`polish::Restored::exact`): the data are exact and their parallax
+    /// resolved (a certified gap, sigma_6 / sigma_1 > 1e-4, is far from zero parallax, where
+    /// it vanishes as parallax^2), so neither the zero-parallax test nor the refinement can
+    /// change the answer.
+    pub exact: bool,
+}
+
 /// Eq. 30-32 by the bounded rows' QR (or the certified all-triples null vector `by_gram`,
 /// whose rounding `polish::restore_rounding` removes on exact data), the polish where the gap
-/// is small or the rows few; with whether the gap was certified (the Sampson refinement of
-/// `hl/refine.rs` runs only then). The outer error is the QR's (non-finite rows), the inner
-/// one the lines' (no h, no common point).
+/// is small or the rows few. The outer error is the QR's (non-finite rows), the inner one the
+/// lines' (no h, no common point).
 #[inline(always)]
 pub(super) fn linear_hl<const CAP: usize>(
     pts: &FramedPoints<CAP>,
@@ -46,7 +60,7 @@ pub(super) fn linear_hl<const CAP: usize>(
     by_gram: Option<nalgebra::SVector<f64, MONOMIALS>>,
     set: TripleSet,
     solver: Solver,
-) -> Result<(PlaneAndEpipole, bool)> {
+) -> Result<LinearHl> {
     let n = pts.len;
     // The triples' schedule, formed when the rows are (no Gram) or the polish needs it.
     let mut schedule = None;
@@ -75,6 +89,7 @@ pub(super) fn linear_hl<const CAP: usize>(
     // Polish when rounding can matter (small gap: near zero parallax) or when few rows leave
     // the relaxed x far from any x(h) (N <= 9); otherwise the linear solution is the paper's.
     let polish = rows < POLISH_BELOW_ROWS || !separated;
+    let mut restored_exact = false;
     let hl = diagonal_from_monomials(&x, solver).and_then(|h| {
         if polish && exact {
             // Exact data need no pass over the triples: their epipolar residuals have a common
@@ -91,17 +106,43 @@ pub(super) fn linear_hl<const CAP: usize>(
         } else {
             h
         };
-        let e = frame_epipole(pts, &h, solver)?;
         // The normal equations of `gram.rs` leave up to ~1e-8 of rounding in h, which matters
-        // only on consistent (noise-free) data: restored there.
-        let (h, e) = if squared {
-            polish::restore_rounding(pts, &h, &e)
-        } else {
-            (h, e)
+        // only on consistent (noise-free) data: restored there. Started first from the
+        // epipole of two lines, kept when that reaches rounding level, which saves exact data
+        // the least-squares epipole; otherwise (noise) the restoration is redone from that
+        // epipole, as before, each attempt refused after its first point. Measured
+        // (`hl_count N hl+decompose`, instructions per call, with the early refusal):
+        // noise-free 21.3k -> 20.9k at N = 12, 35.9k -> 35.4k at 28, 82.2k -> 81.4k at 100;
+        // 1 px noise 124.6k -> 124.1k, 171.5k -> 170.7k, 453.3k -> 448.0k.
+        let from_two_lines = match squared {
+            true => polish::two_line_epipole(pts, &h)
+                .map(|e| polish::restore_rounding(pts, &h, &e))
+                .filter(|restored| restored.exact),
+            false => None,
+        };
+        let (h, e) = match from_two_lines {
+            Some(restored) => {
+                restored_exact = true;
+                (restored.h, restored.e)
+            }
+            None => {
+                let e = frame_epipole(pts, &h, solver)?;
+                if squared {
+                    let restored = polish::restore_rounding(pts, &h, &e);
+                    restored_exact = restored.exact;
+                    (restored.h, restored.e)
+                } else {
+                    (h, e)
+                }
+            }
         };
         Ok((frame.homography(&h), epipole_from_frame(frame, &e)?))
     });
-    Ok((hl, separated))
+    Ok(LinearHl {
+        hl,
+        separated,
+        exact: restored_exact,
+    })
 }
 
 /// (h, e) in the frame from the all-triples null vector x whose gap the normal matrix did not

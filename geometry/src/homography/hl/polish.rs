@@ -101,17 +101,21 @@ type Basis = [Vector3<f64>; 2];
 
 /// Over the points, with r_j = e . l_j, l_j = m~_j x D m~*_j (the epipolar constraint of
 /// Malis eq. 16-17 in the reference frame, bilinear in (h, e)): the sum of r_j^2, and of
-/// r_j^2 / |l_j|^2 (the residuals of unit lines) when `bases` are given, with the 4 x 4
-/// Gauss-Newton normal equations in the tangent planes of h and e (d r / d h = p o (e x m),
-/// d r / d e = l). Inlined: each caller's copy drops the Jacobian it does not ask for (out of
-/// line it cost HL + decomposition 0.1k instructions at N = 12, `hl_count`).
+/// r_j^2 / |l_j|^2 (the residuals of unit lines), with the 4 x 4 Gauss-Newton normal
+/// equations in the tangent planes `bases` of h and e (d r / d h = p o (e x m),
+/// d r / d e = l). None when the sum over unit lines exceeds `bound` (which every caller
+/// refuses), known after the first point on noisy data (1 px is ~1e-3 in these coordinates,
+/// the bounds ~1e-5 RMS): the pass is then left there. (Checked at every point, it cost the
+/// exact path 0.1k instructions at N = 12 and 0.9k at N = 100, `hl_count`.)
+/// [`unit_residuals`] is its copy without the Jacobian.
 #[inline(always)]
 fn epipolar_cost<const CAP: usize>(
     pts: &FramedPoints<CAP>,
     h: &Vector3<f64>,
     e: &Vector3<f64>,
-    bases: Option<(&Basis, &Basis)>,
-) -> EpipolarCost {
+    (bh, be): (&Basis, &Basis),
+    bound: f64,
+) -> Option<EpipolarCost> {
     let mut out = EpipolarCost {
         cost: 0.0,
         unit_cost: 0.0,
@@ -123,18 +127,19 @@ fn epipolar_cost<const CAP: usize>(
         let l = m.cross(&p.component_mul(h));
         let r = e.dot(&l);
         out.cost += r * r;
-        if let Some((bh, be)) = bases {
-            let norm_sq = l.norm_squared();
-            if norm_sq > 0.0 {
-                out.unit_cost += r * r / norm_sq;
-            }
-            let dh = p.component_mul(&e.cross(m));
-            let jt = Vector4::new(dh.dot(&bh[0]), dh.dot(&bh[1]), l.dot(&be[0]), l.dot(&be[1]));
-            out.jtj += jt * jt.transpose();
-            out.jtr += jt * r;
+        let norm_sq = l.norm_squared();
+        if norm_sq > 0.0 {
+            out.unit_cost += r * r / norm_sq;
         }
+        if j == 0 && !(out.unit_cost <= bound) {
+            return None;
+        }
+        let dh = p.component_mul(&e.cross(m));
+        let jt = Vector4::new(dh.dot(&bh[0]), dh.dot(&bh[1]), l.dot(&be[0]), l.dot(&be[1]));
+        out.jtj += jt * jt.transpose();
+        out.jtr += jt * r;
     }
-    out
+    (out.unit_cost <= bound).then_some(out)
 }
 
 /// What [`epipolar_cost`] sums.
@@ -147,7 +152,9 @@ struct EpipolarCost {
 
 /// HL's linear h and the epipole e of its lines (reference frame, unit norm) with the
 /// rounding of the squared normal equations removed, when the data are consistent
-/// (noise-free up to [`CONSISTENT_RMS`]); unchanged otherwise.
+/// (noise-free up to [`CONSISTENT_RMS`]); unchanged otherwise. With whether the answer is
+/// exact: its unit-line epipolar residuals at rounding level ([`EXACT_RMS`]), away from the
+/// trivial roots of [`restore_exact`].
 ///
 /// Why: the all-triples system is solved from its normal matrix (`hl/gram.rs`), whose null
 /// vector carries ~eps sigma_1^2 / sigma_6^2 (up to 1e-8 at the certified gap sigma_6 /
@@ -162,23 +169,90 @@ pub(super) fn restore_rounding<const CAP: usize>(
     pts: &FramedPoints<CAP>,
     h: &Vector3<f64>,
     e: &Vector3<f64>,
-) -> (Vector3<f64>, Vector3<f64>) {
+) -> Restored {
     let h = h.normalize();
+    let unchanged = Restored {
+        h,
+        e: *e,
+        exact: false,
+    };
     let bases = (tangent_basis(&h), tangent_basis(e));
-    let at = epipolar_cost(pts, &h, e, Some((&bases.0, &bases.1)));
-    if !(at.unit_cost <= CONSISTENT_RMS * CONSISTENT_RMS * pts.len as f64) {
-        return (h, *e);
-    }
+    let bound = CONSISTENT_RMS * CONSISTENT_RMS * pts.len as f64;
+    let Some(at) = epipolar_cost(pts, &h, e, (&bases.0, &bases.1), bound) else {
+        return unchanged;
+    };
     let Some(step) = at.jtj.cholesky().map(|c| -c.solve(&at.jtr)) else {
-        return (h, *e);
+        return unchanged;
     };
     let h_next = (h + bases.0[0] * step[0] + bases.0[1] * step[1]).normalize();
     let e_next = (e + bases.1[0] * step[2] + bases.1[1] * step[3]).normalize();
-    if epipolar_cost(pts, &h_next, &e_next, None).cost < at.cost {
-        (h_next, e_next)
-    } else {
-        (h, *e)
+    let (cost, unit_cost) = unit_residuals(pts, &h_next, &e_next);
+    if !(cost < at.cost) {
+        return unchanged;
     }
+    Restored {
+        h: h_next,
+        e: e_next,
+        exact: unit_cost <= EXACT_RMS * EXACT_RMS * pts.len as f64
+            && (h_next.x * h_next.y * h_next.z).abs() > TRIVIAL_ROOT_DET,
+    }
+}
+
+/// A start for [`restore_rounding`] cheaper than the least-squares epipole of
+/// `linear::frame_epipole` (1.35k instructions at N = 12, `hl_count`): the meet of the
+/// longest line l_a and the line at the largest angle to it; None when every line is zero or
+/// parallel to l_a to within a sine of 1e-6. On exact data the lines meet at the epipole,
+/// so this is as exact as h is (the Gauss-Newton step then corrects h and e together); on
+/// noisy data its residuals fail [`CONSISTENT_RMS`] and the caller falls back.
+pub(super) fn two_line_epipole<const CAP: usize>(
+    pts: &FramedPoints<CAP>,
+    h: &Vector3<f64>,
+) -> Option<Vector3<f64>> {
+    let lines = (0..pts.len).map(|j| frame_line(&pts.cur[j], &pts.des[j], h));
+    let (mut longest, mut longest_sq) = (Vector3::zeros(), 0.0);
+    for l in lines.clone() {
+        let sq = l.norm_squared();
+        if sq > longest_sq {
+            (longest, longest_sq) = (l, sq);
+        }
+    }
+    // The largest sin^2 = |l_a x l|^2 / (|l_a|^2 |l|^2), compared without a division.
+    let (mut meet, mut meet_sq, mut other_sq) = (Vector3::zeros(), 0.0, 1.0);
+    for l in lines {
+        let (c, sq) = (longest.cross(&l), l.norm_squared());
+        let c_sq = c.norm_squared();
+        if c_sq * other_sq > meet_sq * sq {
+            (meet, meet_sq, other_sq) = (c, c_sq, sq);
+        }
+    }
+    (meet_sq > 1e-12 * longest_sq * other_sq).then(|| meet / meet_sq.sqrt())
+}
+
+/// What [`restore_rounding`] gives: (h, e) and whether they are exact to rounding.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Restored {
+    pub h: Vector3<f64>,
+    pub e: Vector3<f64>,
+    pub exact: bool,
+}
+
+/// The sums of r_j^2 and of r_j^2 / |l_j|^2 of [`epipolar_cost`], without its Jacobian.
+fn unit_residuals<const CAP: usize>(
+    pts: &FramedPoints<CAP>,
+    h: &Vector3<f64>,
+    e: &Vector3<f64>,
+) -> (f64, f64) {
+    let (mut cost, mut unit_cost) = (0.0, 0.0);
+    for j in 0..pts.len {
+        let l = pts.cur[j].cross(&pts.des[j].component_mul(h));
+        let r = e.dot(&l);
+        cost += r * r;
+        let norm_sq = l.norm_squared();
+        if norm_sq > 0.0 {
+            unit_cost += r * r / norm_sq;
+        }
+    }
+    (cost, unit_cost)
 }
 
 /// Below this RMS of the unit-line epipolar residuals the data are exact to rounding for
@@ -225,10 +299,8 @@ pub(super) fn restore_exact<const CAP: usize>(
     let n = pts.len as f64;
     let (mut h, mut e) = (h.normalize(), *e);
     let mut bases = (tangent_basis(&h), tangent_basis(&e));
-    let mut at = epipolar_cost(pts, &h, &e, Some((&bases.0, &bases.1)));
-    if !(at.unit_cost <= EXACT_START_RMS * EXACT_START_RMS * n) {
-        return None;
-    }
+    let start_bound = EXACT_START_RMS * EXACT_START_RMS * n;
+    let mut at = epipolar_cost(pts, &h, &e, (&bases.0, &bases.1), start_bound)?;
     // A root with h = e_a (and e = e_a) is exact for every data set: D m~* is then e_a for
     // every point and all lines meet there (x(h) = 0, which eq. 30 excludes by |x| = 1). A
     // start far off can converge to it (seed 282582 of `hl/tests.rs`, N = 28 from the normal
@@ -248,7 +320,8 @@ pub(super) fn restore_exact<const CAP: usize>(
             return None;
         }
         let next_bases = (tangent_basis(&h_next), tangent_basis(&e_next));
-        let next = epipolar_cost(pts, &h_next, &e_next, Some((&next_bases.0, &next_bases.1)));
+        let next_bases_ref = (&next_bases.0, &next_bases.1);
+        let next = epipolar_cost(pts, &h_next, &e_next, next_bases_ref, f64::INFINITY)?;
         let converging = EXACT_CONVERGENCE * EXACT_CONVERGENCE;
         if !(next.cost < at.cost && next.unit_cost * converging <= at.unit_cost) {
             return None;

@@ -7,7 +7,10 @@
 //! i and j the area is unimodal in k along a convex polygon, and the best k advances with j),
 //! O(h^2) for h hull vertices (up to [`SMALL_HULL`] of them, every hull triangle instead).
 //! Exact, heap-free, and about 65k area evaluations in the worst case (N = 256 points all on
-//! the hull) instead of 2.8M for all triples.
+//! the hull) instead of 2.8M for all triples. Up to 16 points, when at most 10 survive the
+//! Akl-Toussaint filter (the points strictly inside the quadrilateral of the extreme points
+//! are not hull vertices), every triangle of the survivors is formed instead of the sort and
+//! the hull (`hl_count 12 hl+decompose`: 22.3k -> 21.3k instructions per call).
 
 use nalgebra::Vector2;
 
@@ -26,6 +29,10 @@ fn cross(o: &Vector2<f64>, a: &Vector2<f64>, b: &Vector2<f64>) -> f64 {
 /// Up to this many hull vertices all C(h, 3) triangles cost less than the rotating search
 /// (h ~ 7 for 12 random points: 35 areas instead of ~110 with the search's bookkeeping).
 const SMALL_HULL: usize = 10;
+
+/// Up to this many points left by the Akl-Toussaint filter (at N <= 16) all their triangles
+/// are formed, without the sort and the hull.
+const SMALL_SET: usize = 10;
 
 /// A point with its index in the caller's slice: the hull and the rotating search read the
 /// coordinates directly (through indices they were a visible part of HL's cost at N = 12).
@@ -124,6 +131,23 @@ fn largest_triangle<const CAP: usize, const HULL: usize>(
 ) -> Option<[usize; 3]> {
     let desired = &desired[..desired.len().min(CAP)];
     if CAP <= SMALL_SORT {
+        // Akl-Toussaint first: when few points survive it (about 8 of 12 random points), all
+        // their triangles cost less than sorting and chaining every point.
+        let outside = outside_extremes(desired);
+        let mut kept = [NO_VERTEX; CAP];
+        let mut count = 0;
+        for (i, p) in desired.iter().enumerate() {
+            if outside(p) {
+                kept[count] = Vertex {
+                    p: *p,
+                    index: i as u16, // i < MAX_POINTS = 256
+                };
+                count += 1;
+            }
+        }
+        if (3..=SMALL_SET).contains(&count) {
+            return Some(every_triangle(&kept[..count]));
+        }
         let mut sorted = [NO_VERTEX; CAP];
         for (i, (s, p)) in sorted.iter_mut().zip(desired).enumerate() {
             *s = Vertex {
@@ -227,23 +251,11 @@ fn hull_triangle<const K: usize, const HULL: usize>(sorted: &[Vertex]) -> Option
         *v = sorted[c as usize];
     }
     let hull = &hull[..h];
-    let area = |a: usize, b: usize, c: usize| cross(&hull[a].p, &hull[b].p, &hull[c].p).abs();
     if h <= SMALL_HULL {
         // Every triangle of the hull, without the rotating search's branches.
-        let (mut best, mut best_area) = ([0usize, 1, 2], -1.0f64);
-        for i in 0..h {
-            for j in i + 1..h {
-                for k in j + 1..h {
-                    let a = area(i, j, k);
-                    if a > best_area {
-                        best_area = a;
-                        best = [i, j, k];
-                    }
-                }
-            }
-        }
-        return Some(best.map(|v| hull[v].index as usize));
+        return Some(every_triangle(hull));
     }
+    let area = |a: usize, b: usize, c: usize| cross(&hull[a].p, &hull[b].p, &hull[c].p).abs();
     let (mut best, mut best_area) = ([0usize, 1, 2], -1.0f64);
     // Cyclic successor on the hull (no integer division in the inner loops).
     let next = |x: usize| if x + 1 == h { 0 } else { x + 1 };
@@ -273,6 +285,28 @@ fn hull_triangle<const K: usize, const HULL: usize>(sorted: &[Vertex]) -> Option
         }
     }
     Some(best.map(|v| hull[v].index as usize))
+}
+
+/// The largest of all C(n, 3) triangles of `points` (n >= 3; the first in their order among
+/// equal areas), by their caller's indices.
+fn every_triangle(points: &[Vertex]) -> [usize; 3] {
+    let n = points.len();
+    let (mut best, mut best_area) = ([0usize, 1, 2], -1.0f64);
+    for i in 0..n {
+        for j in i + 1..n {
+            // The edge i -> j is shared by the inner loop's areas.
+            let (o, u) = (points[i].p, points[j].p - points[i].p);
+            for (k, q) in points.iter().enumerate().skip(j + 1) {
+                let v = q.p - o;
+                let a = (u.x * v.y - u.y * v.x).abs();
+                if a > best_area {
+                    best_area = a;
+                    best = [i, j, k];
+                }
+            }
+        }
+    }
+    best.map(|v| points[v].index as usize)
 }
 
 #[cfg(test)]
@@ -314,7 +348,18 @@ mod tests {
     fn grids_with_shared_coordinates_match_brute_force() {
         // Columns of equal x (the integer sort keys tie, the insertion pass orders them by y),
         // jittered by a few ulp in some columns, in a shuffled input order.
-        for (cols, rows) in [(5usize, 4usize), (10, 10), (3, 40), (17, 15)] {
+        // Up to 16 points the filter and all triangles of what it keeps answer, by the hull
+        // when more than 10 are kept: 3 x 3 and 2 x 4 keep at most 9 and 8, 4 x 4 its 12 edge
+        // points; the rest go through the hull of the kept points.
+        for (cols, rows) in [
+            (3usize, 3usize),
+            (2, 4),
+            (4, 4),
+            (5, 4),
+            (10, 10),
+            (3, 40),
+            (17, 15),
+        ] {
             let mut p: Vec<Vector2<f64>> = (0..cols * rows)
                 .map(|i| {
                     let (c, r) = (i % cols, i / cols);

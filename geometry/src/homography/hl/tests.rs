@@ -163,6 +163,66 @@ proptest! {
     }
 }
 
+/// The frame's exact diagonal h of the homography `truth`: H(h) = M diag(h) M*^-1 is linear
+/// in h, fitted to the truth.
+fn frame_diagonal(frame: &super::frame::ReferenceFrame, truth: &Matrix3<f64>) -> Vector3<f64> {
+    let basis = [Vector3::x(), Vector3::y(), Vector3::z()].map(|e| frame.homography(&e));
+    let a = nalgebra::SMatrix::<f64, 9, 3>::from_fn(|k, i| basis[i][k]);
+    let b = nalgebra::SVector::<f64, 9>::from_fn(|k, _| truth[k]);
+    (a.transpose() * a).try_inverse().unwrap() * (a.transpose() * b)
+}
+
+/// The exact path of the all-triples answer (`hl/linear.rs`): from an h 1e-8 off (the
+/// rounding the normal matrix leaves), the epipole of two lines and one Gauss-Newton step
+/// (`polish::restore_rounding`) give the true homography to rounding and say it is exact;
+/// with 0.01 px of noise they do not, nor on a planar target (every line zero at the true h
+/// but for rounding, which meets nowhere in particular).
+#[test]
+fn rounding_restored_from_two_lines() {
+    use super::frame::ReferenceFrame;
+    use super::polish::{restore_rounding, two_line_epipole};
+    use super::FramedPoints;
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    for trial in 0..40 {
+        let (r, t, _) = displacement(&mut rng, Kind::Generic);
+        let n = 10 + trial % 30;
+        let (des, mut cur) = scene(&mut rng, n, false, &r, &t);
+        let truth = r + t * Vector3::z().transpose();
+        let refs = [0, 1, 2];
+        let frame = ReferenceFrame::new(&des, &cur, refs).unwrap();
+        let h = frame_diagonal(&frame, &truth).normalize();
+        let h0 = (h + random_unit(&mut rng) * 1e-8).normalize();
+        let pts = FramedPoints::<64>::new(&frame, &des, &cur, &refs);
+        let e0 = two_line_epipole(&pts, &h0).expect("lines that meet");
+        let restored = restore_rounding(&pts, &h0, &e0);
+        assert!(
+            restored.exact,
+            "trial {trial}, n = {n}: not taken for exact"
+        );
+        let d = distance(&frame.homography(&restored.h), &truth);
+        assert!(d < 1e-12, "trial {trial}, n = {n}: H error {d:e}");
+        let planar = scene(&mut rng, n, true, &r, &t);
+        let flat = ReferenceFrame::new(&planar.0, &planar.1, refs).unwrap();
+        let flat_pts = FramedPoints::<64>::new(&flat, &planar.0, &planar.1, &refs);
+        let flat_h = frame_diagonal(&flat, &truth);
+        let flat_exact = two_line_epipole(&flat_pts, &flat_h)
+            .is_some_and(|e| restore_rounding(&flat_pts, &flat_h, &e).exact);
+        assert!(
+            !flat_exact,
+            "trial {trial}: a planar target's lines taken to meet"
+        );
+        for c in cur.iter_mut().skip(3) {
+            *c += Vector2::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)) * 1.25e-5;
+        }
+        let noisy = FramedPoints::<64>::new(&frame, &des, &cur, &refs);
+        let e0 = two_line_epipole(&noisy, &h0).expect("lines that meet");
+        assert!(
+            !restore_rounding(&noisy, &h0, &e0).exact,
+            "trial {trial}: noisy data taken for exact"
+        );
+    }
+}
+
 /// `polish::restore_exact` (the small-gap path of exact data, `hl/linear.rs`) takes a start
 /// 1e-9 off the exact (h, e) of sub-millimetre displacements (the QR's null vector left
 /// 3e-9..1e-6 of unit-line residual on the near-goal scenes of `hl_count`) back to the true
@@ -182,11 +242,7 @@ fn exact_restoration_near_the_goal() {
         let truth = r + t * Vector3::z().transpose();
         let refs = [0, 1, 2];
         let frame = ReferenceFrame::new(&des, &cur, refs).unwrap();
-        // The frame's exact diagonal: H(h) is linear in h, fitted to the truth.
-        let basis = [Vector3::x(), Vector3::y(), Vector3::z()].map(|e| frame.homography(&e));
-        let a = nalgebra::SMatrix::<f64, 9, 3>::from_fn(|k, i| basis[i][k]);
-        let b = nalgebra::SVector::<f64, 9>::from_fn(|k, _| truth[k]);
-        let h = (a.transpose() * a).try_inverse().unwrap() * (a.transpose() * b);
+        let h = frame_diagonal(&frame, &truth);
         let pts = FramedPoints::<64>::new(&frame, &des, &cur, &refs);
         let e = frame_epipole(&pts, &h, Solver::Stable).unwrap();
         let off = |v: &Vector3<f64>, rng: &mut ChaCha8Rng| {
