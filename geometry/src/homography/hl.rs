@@ -513,18 +513,45 @@ fn estimate_framed<const CAP: usize>(
     // `restore_rounding` takes back on exact data). Below that gap (near zero parallax) its
     // null vector still starts the restoration of exact data (`polish::restore_exact`);
     // otherwise the bounded rows' QR answers.
-    let (by_gram, exact) =
+    let gram_null =
         if set == TripleSet::Bounded && solver == Solver::Fast && choose3(n) >= POLISH_BELOW_ROWS {
-            let gram = gram::all_triples_gram(&pts);
-            match certified_null_vector_gram(&gram, POLISH_BELOW_GAP)? {
-                GramNullVector::Certified(x) => (Some(x), None),
-                GramNullVector::Uncertified(x) => {
-                    (None, x.and_then(|x| exact_at_small_gap(&pts, &x, solver)))
-                }
-            }
+            Some(certified_null_vector_gram(
+                &gram::all_triples_gram(&pts),
+                POLISH_BELOW_GAP,
+            )?)
         } else {
-            (None, None)
+            None
         };
+    let by_gram = match gram_null {
+        Some(GramNullVector::Certified(x)) => Some(x),
+        _ => None,
+    };
+
+    // Zero-parallax model (without the noise): its residual decides whether one homography
+    // explains the data. Fitted before HL's linear stage unless the gap was certified (a
+    // parallax far from zero): one that fits to rounding ([`RESIDUAL_FLOOR`], the first test
+    // of `zero_parallax::one_homography_explains`) decides alone, and HL is not run (its
+    // answer would be discarded). Measured (`hl_count N hl+decompose .. rotation`, `planar`,
+    // noise-free, instructions per call) at N = 8 / 12 / 28 / 100: pure rotation 49.0k /
+    // 92.3k / 232.0k / 363.7k -> 18.5k / 34.2k / 52.6k / 118.8k, planar target 51.0k / 97.6k /
+    // 224.0k / 369.3k -> 19.4k / 35.4k / 54.2k / 123.7k; the generic scenes moved by +0.2k /
+    // +0.2k / +0.2k / +0.7k with the code's layout.
+    let floor = RESIDUAL_FLOOR * RESIDUAL_FLOOR;
+    let flat_residual = match (noise, by_gram) {
+        (None, None) => Some(flat_fit_residual(&pts, frame, solver)?),
+        _ => None,
+    };
+    let mut flat_dlt = told_dlt.or(given_dlt);
+    if flat_residual.is_some_and(|r| zero_parallax::fits_to_rounding(r, n, floor)) {
+        return zero_parallax_answer(desired, current, flat_dlt, noise, refs);
+    }
+
+    let exact = match gram_null {
+        Some(GramNullVector::Uncertified(x)) => {
+            x.and_then(|x| exact_at_small_gap(&pts, &x, solver))
+        }
+        _ => None,
+    };
     let (hl, separated, rounding_exact) = match exact {
         // As the polish's answer would be: not separated, so no Sampson refinement below.
         Some((h, e)) => (
@@ -538,8 +565,7 @@ fn estimate_framed<const CAP: usize>(
         }
     };
 
-    // The all-points DLT of the zero-parallax answer, formed at most once.
-    let mut flat_dlt = told_dlt.or(given_dlt);
+    // `flat_dlt`: the all-points DLT of the zero-parallax answer, formed at most once.
     let hl_choice = match hl {
         // Exact data with a certified gap (`linear::LinearHl::exact`): the zero-parallax test
         // would find a clear parallax and the refinement nothing to refine (its first check),
@@ -548,21 +574,17 @@ fn estimate_framed<const CAP: usize>(
         // 103.1k -> 82.3k at 100.
         Ok(linear) if rounding_exact => Some(linear),
         Ok((homography, epipole)) => {
-            // Zero-parallax model (without the noise): its residual decides whether one
-            // homography explains the data.
-            let homography_flat = match noise {
-                None => {
-                    let (h_flat, _) = null_vector3(solver, |sink| flat_rows(&pts, sink))?;
-                    Some(frame.homography(&h_flat))
-                }
-                Some(_) => None,
+            // Without the noise, the zero-parallax model fitted above, or fitted now (after a
+            // certified gap).
+            let flat_residual = match (noise, flat_residual) {
+                (None, Some(r)) => Some(r),
+                (None, None) => Some(flat_fit_residual(&pts, frame, solver)?),
+                (Some(_), _) => None,
             };
-            let floor = RESIDUAL_FLOOR * RESIDUAL_FLOOR;
-            let (explained, clear) = match &homography_flat {
+            let (explained, clear) = match flat_residual {
                 // The stated noise found a parallax above.
                 None => (false, true),
-                Some(homography_flat) => {
-                    let flat_residual = transfer_residual(homography_flat, &pts);
+                Some(flat_residual) => {
                     let epi = epipolar_residual(&homography, &epipole, &pts);
                     let explained =
                         zero_parallax::one_homography_explains(flat_residual, epi, n, floor);
@@ -612,14 +634,35 @@ fn estimate_framed<const CAP: usize>(
             reference_points: Some(refs),
             epipole: Some(epipole),
         }),
-        None => {
-            let flat = match flat_dlt {
-                Some(flat) => flat,
-                None => dlt::estimate(desired, current)?,
-            };
-            zero_parallax_estimate(desired, current, &flat.h, noise, refs)
-        }
+        None => zero_parallax_answer(desired, current, flat_dlt, noise, refs),
     }
+}
+
+/// The transfer residual ([`transfer_residual`]) of the zero-parallax model, the 3-unknown
+/// fit of m~_j x D m~*_j = 0 (step 4 of the module doc).
+fn flat_fit_residual<const CAP: usize>(
+    pts: &FramedPoints<CAP>,
+    frame: &ReferenceFrame,
+    solver: Solver,
+) -> Result<f64> {
+    let (h_flat, _) = null_vector3(solver, |sink| flat_rows(pts, sink))?;
+    Ok(transfer_residual(&frame.homography(&h_flat), pts))
+}
+
+/// The zero-parallax fallback's answer ([`zero_parallax_estimate`]) from the all-points DLT
+/// `flat_dlt`, formed here when the caller has none.
+fn zero_parallax_answer(
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+    flat_dlt: Option<HomographyEstimate>,
+    noise: Option<f64>,
+    refs: [usize; 3],
+) -> Result<HomographyEstimate> {
+    let flat = match flat_dlt {
+        Some(flat) => flat,
+        None => dlt::estimate(desired, current)?,
+    };
+    zero_parallax_estimate(desired, current, &flat.h, noise, refs)
 }
 
 /// What the stated noise's chi-square test found ([`told_zero_parallax`]).

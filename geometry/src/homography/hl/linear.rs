@@ -213,6 +213,7 @@ pub(super) fn frame_epipole<const CAP: usize>(
 
 /// The epipole of the frame's [`frame_epipole`] in the current image (unit norm), mapped
 /// back by M.
+#[inline(always)]
 pub(super) fn epipole_from_frame(frame: &ReferenceFrame, e: &Vector3<f64>) -> Result<Vector3<f64>> {
     let e = frame.current_from_frame(e);
     let norm = e.norm();

@@ -62,13 +62,19 @@ pub(super) fn f_quantile_95(nu1: f64, nu2: f64) -> f64 {
     y * y * y
 }
 
+/// The first test of [`one_homography_explains`], which needs no HL answer: the sum of squared
+/// transfer distances `res_flat` over `n` points is at most `floor` per point.
+pub(crate) fn fits_to_rounding(res_flat: f64, n: usize, floor: f64) -> bool {
+    res_flat <= floor * n as f64
+}
+
 /// Whether the one-homography model (sum of squared transfer distances `res_flat` over the
 /// `n` non-reference points) explains the data as well as the HL epipolar model (sum of
 /// squared distances to the epipolar lines `res_epi`), by the F-test of the module doc.
 /// `floor`: below this mean squared residual both fit to rounding and one homography is
 /// taken (noise-free planar or pure-rotation data).
 pub(crate) fn one_homography_explains(res_flat: f64, res_epi: f64, n: usize, floor: f64) -> bool {
-    if res_flat <= floor * n as f64 {
+    if fits_to_rounding(res_flat, n, floor) {
         return true;
     }
     if n <= 4 || !(res_epi >= 0.0) {
