@@ -63,7 +63,11 @@
 //!    where every plane induces H = R); Torr's GRIC then chooses between that H and the best
 //!    pure rotation (H = R exactly), which under noise is far more accurate than decomposing a
 //!    noisy H ~ R. This is a detect-and-fall-back, not a reformulation; the epipole is then
-//!    reported as undetermined. When the caller gives the image noise, a chi-square test of
+//!    reported as undetermined. Without the noise, and where the all-triples gap of step 2
+//!    is not certified, that fit comes before HL's linear stage, and one that fits to
+//!    rounding (RMS transfer residual below 1e-6) answers alone, as the F-test's own first
+//!    test would after it (since 2026-12-25: noise-free pure rotation at N = 12, 92k -> 34k
+//!    instructions per HL + decomposition, `hl_count`). When the caller gives the image noise, a chi-square test of
 //!    the all-points DLT's residual against it decides instead of the F-tests below, at every
 //!    N (`zero_parallax::one_homography_fits`); without it, at N <= 9 the F-test cannot decide.
 //!    The F-test sees HL's linear residuals, in which the noise of the three reference points
@@ -569,9 +573,7 @@ fn estimate_framed<const CAP: usize>(
     let hl_choice = match hl {
         // Exact data with a certified gap (`linear::LinearHl::exact`): the zero-parallax test
         // would find a clear parallax and the refinement nothing to refine (its first check),
-        // so both are skipped, with the same answer. Measured (`hl_count N hl+decompose`,
-        // noise-free, instructions per call): 25.9k -> 22.3k at N = 12, 44.1k -> 35.9k at 28,
-        // 103.1k -> 82.3k at 100.
+        // so both are skipped, with the same answer (module doc, step 2).
         Ok(linear) if rounding_exact => Some(linear),
         Ok((homography, epipole)) => {
             // Without the noise, the zero-parallax model fitted above, or fitted now (after a

@@ -114,11 +114,12 @@ pub(super) fn linear_hl<const CAP: usize>(
         // (`hl_count N hl+decompose`, instructions per call, with the early refusal):
         // noise-free 21.3k -> 20.9k at N = 12, 35.9k -> 35.4k at 28, 82.2k -> 81.4k at 100;
         // 1 px noise 124.6k -> 124.1k, 171.5k -> 170.7k, 453.3k -> 448.0k.
-        let from_two_lines = match squared {
-            true => polish::two_line_epipole(pts, &h)
+        let from_two_lines = if squared {
+            polish::two_line_epipole(pts, &h)
                 .map(|e| polish::restore_rounding(pts, &h, &e))
-                .filter(|restored| restored.exact),
-            false => None,
+                .filter(|restored| restored.exact)
+        } else {
+            None
         };
         let (h, e) = match from_two_lines {
             Some(restored) => {

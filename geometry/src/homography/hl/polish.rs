@@ -193,8 +193,7 @@ pub(super) fn restore_rounding<const CAP: usize>(
     Restored {
         h: h_next,
         e: e_next,
-        exact: unit_cost <= EXACT_RMS * EXACT_RMS * pts.len as f64
-            && (h_next.x * h_next.y * h_next.z).abs() > TRIVIAL_ROOT_DET,
+        exact: unit_cost <= EXACT_RMS * EXACT_RMS * pts.len as f64 && off_trivial_roots(&h_next),
     }
 }
 
@@ -244,7 +243,7 @@ fn unit_residuals<const CAP: usize>(
 ) -> (f64, f64) {
     let (mut cost, mut unit_cost) = (0.0, 0.0);
     for j in 0..pts.len {
-        let l = pts.cur[j].cross(&pts.des[j].component_mul(h));
+        let l = frame_line(&pts.cur[j], &pts.des[j], h);
         let r = e.dot(&l);
         cost += r * r;
         let norm_sq = l.norm_squared();
@@ -279,6 +278,11 @@ const EXACT_CONVERGENCE: f64 = 10.0;
 /// trivial roots h = e_a of its residuals (see there).
 const TRIVIAL_ROOT_DET: f64 = 1e-6;
 
+/// det D = h_u h_v h_w of a unit h is above [`TRIVIAL_ROOT_DET`] (false for NaN).
+fn off_trivial_roots(h: &Vector3<f64>) -> bool {
+    (h.x * h.y * h.z).abs() > TRIVIAL_ROOT_DET
+}
+
 /// Gauss-Newton steps [`restore_exact`] takes at most (three reached rounding level from
 /// every start of the near-goal scenes that converged).
 const EXACT_STEPS: usize = 5;
@@ -307,7 +311,7 @@ pub(super) fn restore_exact<const CAP: usize>(
     // matrix's start: h -> (1, 4e-16, 4e-16)), so it is refused: the true h is a homography's,
     // det D = h_u h_v h_w well away from 0 (~0.19 near the goal, where H ~ I).
     let accepted = |at: &EpipolarCost, h: &Vector3<f64>| {
-        at.unit_cost <= EXACT_RMS * EXACT_RMS * n && (h.x * h.y * h.z).abs() > TRIVIAL_ROOT_DET
+        at.unit_cost <= EXACT_RMS * EXACT_RMS * n && off_trivial_roots(h)
     };
     for _ in 0..EXACT_STEPS {
         if accepted(&at, &h) {
@@ -316,7 +320,7 @@ pub(super) fn restore_exact<const CAP: usize>(
         let step = at.jtj.cholesky().map(|c| -c.solve(&at.jtr))?;
         let h_next = (h + bases.0[0] * step[0] + bases.0[1] * step[1]).normalize();
         let e_next = (e + bases.1[0] * step[2] + bases.1[1] * step[3]).normalize();
-        if !((h_next.x * h_next.y * h_next.z).abs() > TRIVIAL_ROOT_DET) {
+        if !off_trivial_roots(&h_next) {
             return None;
         }
         let next_bases = (tangent_basis(&h_next), tangent_basis(&e_next));
