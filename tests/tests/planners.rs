@@ -256,6 +256,25 @@ fn goal_at(bus: &Bus, pose: PoseWire, planner: PlannerKind, flags: u32) -> GoalS
     spec
 }
 
+/// The answer to setting `spec`, asked again while the daemon's goal thread has no frame of
+/// the last 100 ms to plan from (frames flow at 1 kHz, but a loaded machine can stall the sim
+/// longer than that): the refusals under test are the planners' own.
+fn set_goal_with_view(bus: &Bus, spec: GoalSpec) -> viservo_protocol::GoalResponse {
+    let no_view = |r: &viservo_protocol::GoalResponse| {
+        !r.is_accepted() && r.reason().contains("no recent frame")
+    };
+    wait_for(Duration::from_secs(20), || {
+        let r = goal_request(bus, GoalRequest::set_goal(spec)).expect("answer");
+        if no_view(&r) {
+            std::thread::sleep(Duration::from_millis(20));
+            None
+        } else {
+            Some(r)
+        }
+    })
+    .expect("the goal thread sees a current frame within 20 s")
+}
+
 fn moved_pose() -> PoseWire {
     let mut p = sim_start_pose();
     p.translation[0] += 0.05;
@@ -266,15 +285,13 @@ fn moved_pose() -> PoseWire {
 #[test]
 fn joint_limits_without_a_joint_state_and_relays_without_a_path_are_typed_refusals() {
     let (_world, _sim, _daemon, bus) = free_flying_world("plannerrefusals");
-    // Give the daemon's goal thread a current image: frames flow at 1 kHz.
-    std::thread::sleep(Duration::from_millis(50));
     let potential = goal_at(
         &bus,
         moved_pose(),
         PlannerKind::Potential,
         planner_flags::JOINT_LIMITS,
     );
-    let r = goal_request(&bus, GoalRequest::set_goal(potential)).expect("answer");
+    let r = set_goal_with_view(&bus, potential);
     assert!(!r.is_accepted());
     assert_eq!(
         r.reject_code(),
@@ -285,7 +302,7 @@ fn joint_limits_without_a_joint_state_and_relays_without_a_path_are_typed_refusa
     // The same goal without the flag is planned as before.
     let mut plain = potential;
     plain.options.planner_flags = 0;
-    let r = goal_request(&bus, GoalRequest::set_goal(plain)).expect("answer");
+    let r = set_goal_with_view(&bus, plain);
     assert!(r.is_accepted(), "{}", r.reason());
     // An empty library has no relay for the goal.
     let relay = goal_at(
@@ -294,7 +311,7 @@ fn joint_limits_without_a_joint_state_and_relays_without_a_path_are_typed_refusa
         PlannerKind::Relay,
         planner_flags::RELAYS_FROM_LIBRARY,
     );
-    let r = goal_request(&bus, GoalRequest::set_goal(relay)).expect("answer");
+    let r = set_goal_with_view(&bus, relay);
     assert!(!r.is_accepted());
     assert_eq!(
         r.reject_code(),
@@ -305,7 +322,7 @@ fn joint_limits_without_a_joint_state_and_relays_without_a_path_are_typed_refusa
     // Joint limits asked of the relay planner: refused as unsupported.
     let mut wrong = relay;
     wrong.options.planner_flags = planner_flags::JOINT_LIMITS;
-    let r = goal_request(&bus, GoalRequest::set_goal(wrong)).expect("answer");
+    let r = set_goal_with_view(&bus, wrong);
     assert_eq!(
         r.reject_code(),
         Some(RejectCode::Unsupported),
