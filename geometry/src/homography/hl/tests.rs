@@ -172,6 +172,47 @@ fn frame_diagonal(frame: &super::frame::ReferenceFrame, truth: &Matrix3<f64>) ->
     (a.transpose() * a).try_inverse().unwrap() * (a.transpose() * b)
 }
 
+/// A noise-free [`scene`] of `n` points after (r, t), with its homography H = R + t n^T (the
+/// reference plane is z = 1 in the desired frame: n = e_z, d = 1), the frame of the reference
+/// points 0, 1, 2 and that homography's diagonal h in the frame ([`frame_diagonal`]).
+struct FramedTruth {
+    des: Vec<Vector2<f64>>,
+    cur: Vec<Vector2<f64>>,
+    truth: Matrix3<f64>,
+    frame: super::frame::ReferenceFrame,
+    h: Vector3<f64>,
+}
+
+const REFS: [usize; 3] = [0, 1, 2];
+
+fn framed_truth(
+    rng: &mut ChaCha8Rng,
+    n: usize,
+    planar: bool,
+    r: &Matrix3<f64>,
+    t: &Vector3<f64>,
+) -> FramedTruth {
+    let (des, cur) = scene(rng, n, planar, r, t);
+    let truth = r + t * Vector3::z().transpose();
+    let frame = super::frame::ReferenceFrame::new(&des, &cur, REFS).unwrap();
+    let h = frame_diagonal(&frame, &truth);
+    FramedTruth {
+        des,
+        cur,
+        truth,
+        frame,
+        h,
+    }
+}
+
+/// Moves the non-reference current points by up to 1.25e-5 (0.01 px at f = 800 px) in each
+/// coordinate.
+fn jitter(cur: &mut [Vector2<f64>], rng: &mut ChaCha8Rng) {
+    for c in cur.iter_mut().skip(3) {
+        *c += Vector2::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)) * 1.25e-5;
+    }
+}
+
 /// The exact path of the all-triples answer (`hl/linear.rs`): from an h 1e-8 off (the
 /// rounding the normal matrix leaves), the epipole of two lines and one Gauss-Newton step
 /// (`polish::restore_rounding`) give the true homography to rounding and say it is exact;
@@ -179,42 +220,33 @@ fn frame_diagonal(frame: &super::frame::ReferenceFrame, truth: &Matrix3<f64>) ->
 /// but for rounding, which meets nowhere in particular).
 #[test]
 fn rounding_restored_from_two_lines() {
-    use super::frame::ReferenceFrame;
     use super::polish::{restore_rounding, two_line_epipole};
     use super::FramedPoints;
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     for trial in 0..40 {
         let (r, t, _) = displacement(&mut rng, Kind::Generic);
         let n = 10 + trial % 30;
-        let (des, mut cur) = scene(&mut rng, n, false, &r, &t);
-        let truth = r + t * Vector3::z().transpose();
-        let refs = [0, 1, 2];
-        let frame = ReferenceFrame::new(&des, &cur, refs).unwrap();
-        let h = frame_diagonal(&frame, &truth).normalize();
-        let h0 = (h + random_unit(&mut rng) * 1e-8).normalize();
-        let pts = FramedPoints::<64>::new(&frame, &des, &cur, &refs);
+        let mut s = framed_truth(&mut rng, n, false, &r, &t);
+        let h0 = (s.h.normalize() + random_unit(&mut rng) * 1e-8).normalize();
+        let pts = FramedPoints::<64>::new(&s.frame, &s.des, &s.cur, &REFS);
         let e0 = two_line_epipole(&pts, &h0).expect("lines that meet");
         let restored = restore_rounding(&pts, &h0, &e0);
         assert!(
             restored.exact,
             "trial {trial}, n = {n}: not taken for exact"
         );
-        let d = distance(&frame.homography(&restored.h), &truth);
+        let d = distance(&s.frame.homography(&restored.h), &s.truth);
         assert!(d < 1e-12, "trial {trial}, n = {n}: H error {d:e}");
-        let planar = scene(&mut rng, n, true, &r, &t);
-        let flat = ReferenceFrame::new(&planar.0, &planar.1, refs).unwrap();
-        let flat_pts = FramedPoints::<64>::new(&flat, &planar.0, &planar.1, &refs);
-        let flat_h = frame_diagonal(&flat, &truth);
-        let flat_exact = two_line_epipole(&flat_pts, &flat_h)
-            .is_some_and(|e| restore_rounding(&flat_pts, &flat_h, &e).exact);
+        let flat = framed_truth(&mut rng, n, true, &r, &t);
+        let flat_pts = FramedPoints::<64>::new(&flat.frame, &flat.des, &flat.cur, &REFS);
+        let flat_exact = two_line_epipole(&flat_pts, &flat.h)
+            .is_some_and(|e| restore_rounding(&flat_pts, &flat.h, &e).exact);
         assert!(
             !flat_exact,
             "trial {trial}: a planar target's lines taken to meet"
         );
-        for c in cur.iter_mut().skip(3) {
-            *c += Vector2::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)) * 1.25e-5;
-        }
-        let noisy = FramedPoints::<64>::new(&frame, &des, &cur, &refs);
+        jitter(&mut s.cur, &mut rng);
+        let noisy = FramedPoints::<64>::new(&s.frame, &s.des, &s.cur, &REFS);
         let e0 = two_line_epipole(&noisy, &h0).expect("lines that meet");
         assert!(
             !restore_rounding(&noisy, &h0, &e0).exact,
@@ -230,7 +262,6 @@ fn rounding_restored_from_two_lines() {
 /// the same data with 0.01 px of noise (which keep the polish).
 #[test]
 fn exact_restoration_near_the_goal() {
-    use super::frame::ReferenceFrame;
     use super::linear::frame_epipole;
     use super::polish::restore_exact;
     use super::FramedPoints;
@@ -238,19 +269,16 @@ fn exact_restoration_near_the_goal() {
     for trial in 0..40 {
         let (r, t, _) = displacement(&mut rng, Kind::SubMillimetre);
         let n = 10 + trial % 30;
-        let (des, mut cur) = scene(&mut rng, n, false, &r, &t);
-        let truth = r + t * Vector3::z().transpose();
-        let refs = [0, 1, 2];
-        let frame = ReferenceFrame::new(&des, &cur, refs).unwrap();
-        let h = frame_diagonal(&frame, &truth);
-        let pts = FramedPoints::<64>::new(&frame, &des, &cur, &refs);
+        let mut s = framed_truth(&mut rng, n, false, &r, &t);
+        let h = s.h;
+        let pts = FramedPoints::<64>::new(&s.frame, &s.des, &s.cur, &REFS);
         let e = frame_epipole(&pts, &h, Solver::Stable).unwrap();
         let off = |v: &Vector3<f64>, rng: &mut ChaCha8Rng| {
             (v.normalize() + random_unit(rng) * 1e-9).normalize()
         };
         let (h0, e0) = (off(&h, &mut rng), off(&e, &mut rng));
         let (h1, _) = restore_exact(&pts, &h0, &e0).expect("exact data are restored");
-        let d = distance(&frame.homography(&h1), &truth);
+        let d = distance(&s.frame.homography(&h1), &s.truth);
         assert!(d < 1e-10, "trial {trial}, n = {n}: H error {d:e}");
         // Near the trivial root h = e = e_1, which every data set has, it refuses to go on.
         let trivial = Vector3::new(1.0, 3e-3, -2e-3).normalize();
@@ -258,10 +286,8 @@ fn exact_restoration_near_the_goal() {
             restore_exact(&pts, &trivial, &Vector3::x()).is_none(),
             "trial {trial}: the trivial root taken"
         );
-        for c in cur.iter_mut().skip(3) {
-            *c += Vector2::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)) * 1.25e-5;
-        }
-        let noisy = FramedPoints::<64>::new(&frame, &des, &cur, &refs);
+        jitter(&mut s.cur, &mut rng);
+        let noisy = FramedPoints::<64>::new(&s.frame, &s.des, &s.cur, &REFS);
         assert!(
             restore_exact(&noisy, &h0, &e0).is_none(),
             "trial {trial}: noisy data taken for exact"
