@@ -30,8 +30,8 @@ use crate::error::{GeometryError, Result};
 use normal_equations::gram_eigenvectors;
 pub use normal_equations::{refine_eigenvalue, symmetric3_eigenvalues, NormalEquations};
 pub use null_space::{
-    certified_null_vector_gram, smallest_eigenvalue_above, solve_separated_gram, GramNullVector,
-    NullSpace, NullVector, BLOCK,
+    certified_null_vector_gram, exact_null_vector_gram, smallest_eigenvalue_above,
+    solve_separated_gram, GramNullVector, NullSpace, NullVector, BLOCK,
 };
 
 /// Where the rows of a homogeneous system go: the same row builder can fill the fast

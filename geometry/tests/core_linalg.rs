@@ -6,9 +6,9 @@ use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use viservo_geometry::linalg::{
-    apply_similarity, certified_null_vector_gram, hartley_normalization, invert_similarity,
-    solve_separated_gram, svd3, symmetric3_eigenvalues, unit_vector, GramNullVector,
-    NormalEquations, NullSpace,
+    apply_similarity, certified_null_vector_gram, exact_null_vector_gram, hartley_normalization,
+    invert_similarity, solve_separated_gram, svd3, symmetric3_eigenvalues, unit_vector,
+    GramNullVector, NormalEquations, NullSpace,
 };
 use viservo_geometry::GeometryError;
 
@@ -596,4 +596,66 @@ fn unit_vector_of_zero_or_non_finite_is_none() {
     // Subnormal entries still have a direction.
     let tiny = unit_vector(&Vector3::new(0.0, 5e-324, 0.0)).unwrap();
     assert_eq!(tiny, Vector3::y());
+}
+
+/// `exact_null_vector_gram` on 6-column normal matrices: rows orthogonal to a unit x (an
+/// exact system) give x; 12 or more rows off it by 1e-5 (a residual far above the floor; with
+/// as many rows as unknowns any system is consistent), rows orthogonal
+/// to two directions (a two-dimensional null space) or a second direction scaled by 1e-5 (a
+/// gap below the ratio) give None.
+#[test]
+fn exact_null_vector_is_given_for_exact_systems_only() {
+    let mut rng = ChaCha8Rng::seed_from_u64(31);
+    let unit = |rng: &mut ChaCha8Rng| {
+        SVector::<f64, 6>::from_fn(|_, _| rng.gen_range(-1.0..1.0)).normalize()
+    };
+    let gram = |rows: &[SVector<f64, 6>]| {
+        let mut g = [[0.0; 6]; 6];
+        for r in rows {
+            for a in 0..6 {
+                for b in 0..6 {
+                    g[a][b] += r[a] * r[b];
+                }
+            }
+        }
+        g
+    };
+    let off = |r: SVector<f64, 6>, x: &SVector<f64, 6>| r - x * x.dot(&r);
+    for _ in 0..100 {
+        let n = rng.gen_range(6..40);
+        let x = unit(&mut rng);
+        let y = off(unit(&mut rng), &x).normalize();
+        let raw: Vec<_> = (0..n).map(|_| unit(&mut rng)).collect();
+        let exact: Vec<_> = raw.iter().map(|r| off(*r, &x)).collect();
+        let got = exact_null_vector_gram(&gram(&exact), 1e-4, 1e-13)
+            .unwrap_or_else(|| panic!("exact system, n {n}"));
+        assert!(1.0 - got.dot(&x).abs() < 1e-12, "n {n}: {got} vs {x}");
+        let noisy: Vec<_> = exact
+            .iter()
+            .map(|r| r + x * (1e-5 * rng.gen_range(-1.0..1.0)))
+            .collect();
+        if n >= 12 {
+            assert_eq!(
+                exact_null_vector_gram(&gram(&noisy), 1e-4, 1e-13),
+                None,
+                "noisy, n {n}"
+            );
+        }
+        let two: Vec<_> = exact.iter().map(|r| off(*r, &y)).collect();
+        assert_eq!(
+            exact_null_vector_gram(&gram(&two), 1e-4, 1e-13),
+            None,
+            "two, n {n}"
+        );
+        let graded: Vec<_> = two
+            .iter()
+            .zip(&exact)
+            .map(|(t, r)| t + y * (1e-5 * y.dot(r)))
+            .collect();
+        assert_eq!(
+            exact_null_vector_gram(&gram(&graded), 1e-4, 1e-13),
+            None,
+            "gap, n {n}"
+        );
+    }
 }

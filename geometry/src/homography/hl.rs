@@ -17,11 +17,9 @@
 //!    above 1e-4, and on consistent (noise-free) data one Gauss-Newton step on the epipolar
 //!    constraints restores rounding level (`polish::restore_rounding`). Otherwise, and at
 //!    N = 8-9, the rows of a bounded set of triples (`hl/triples.rs`, O(N)) are folded into a
-//!    7-column QR (`linalg::NullSpace`), as until 2026-12-24. Measured (`hl_count`,
-//!    noise-free, HL + decomposition): N = 12 / 28 / 100 35.8k / 96.8k / 164.4k -> 26.1k /
-//!    44.3k / 103.4k instructions; `viservo compare-estimators --seed 1..6` at N = 10..30,
-//!    the refined HL's rotation medians by a geometric mean factor of ~0.999, the linear HL's
-//!    ~0.98 (all triples instead of a bounded set).
+//!    7-column QR (`linalg::NullSpace`), as until 2026-12-24. Measured (`viservo
+//!    compare-estimators --seed 1..6`, N = 10..30): the refined HL's rotation medians by a
+//!    geometric mean factor of ~0.999, the linear HL's ~0.98 (all triples, not a bounded set).
 //!    The 3-column systems (the zero-parallax fit of step 4, eq. 32, the epipole) go through
 //!    the normal equations and a trig-free 3x3 eigen-solve when their gap is certified large
 //!    enough for that to be exact to ~1e-12 (`linalg::NormalEquations`), the QR otherwise;
@@ -29,9 +27,18 @@
 //!    When that restored answer is exact (unit-line epipolar residuals at 1e-10 RMS, away
 //!    from the trivial roots), it is returned as it is: the zero-parallax test of step 4
 //!    (a certified gap is far from zero parallax) and the refinement of step 5 (whose first
-//!    check finds nothing to refine) are skipped, with the same answer (since 2026-12-25;
-//!    `hl_count`, noise-free, HL + decomposition at N = 12 / 28 / 100: 25.9k / 44.1k /
-//!    103.1k -> 22.3k / 35.9k / 82.3k instructions).
+//!    check finds nothing to refine) are skipped, with the same answer.
+//!    Before all this, exact data are answered by the linear form of the same constraints
+//!    (`hl/exact.rs`): e~ . l_j(h) = 0 is linear in the six products e_a h_b of eq. 25,
+//!    whose 6 x 6 normal matrix takes 21 products per point; its null vector, the gap
+//!    certified (above 1e-5: it shrinks as the parallax, eq. 30's as its square) and HL's
+//!    residuals at rounding level, is the exact solution of eq. 30 as well. Noisy data fail
+//!    that test after one inverse-iteration step and go on as above, their answers unchanged
+//!    (`viservo compare-estimators --seed 1..6`, both size sets: byte-identical CSVs).
+//!    Measured (`hl_count`, noise-free, HL + decomposition, since 2026-12-25): N = 8 / 12 /
+//!    28 / 100 21.5k / 21.1k / 35.8k / 82.8k -> 11.9k / 14.7k / 25.4k / 64.7k instructions,
+//!    near the goal at N = 12 / 28 / 100 38.5k / 60.5k / 142.6k -> 16.9k / 30.9k / 75.3k;
+//!    the price, where it fails: 1 px of noise 124.5k -> 126.9k, zero parallax +1.5k.
 //! 3. Small parallax (t -> 0, e.g. |t| < 1 mm). The linear system combines O(1) monomial
 //!    coefficients into a value O(parallax^2), so rounding alone costs ~1e-16 / parallax^2
 //!    (1e-7 at |t| = 0.7 mm). When the gap of the system says so (sigma_6 / sigma_1 not
@@ -142,6 +149,7 @@
 //! instead of 4.2).
 
 mod cubic;
+mod exact;
 pub(crate) mod frame;
 mod framed;
 mod gram;
@@ -510,6 +518,11 @@ fn estimate_framed<const CAP: usize>(
     };
     let pts = FramedPoints::<CAP>::new(frame, desired, current, &refs);
     let n = pts.len;
+    // Exact data: eq. 25's linear form gives HL's exact answer (`hl/exact.rs`, step 2).
+    let fast = set == TripleSet::Bounded && solver == Solver::Fast;
+    if let Some((h, e)) = fast.then(|| exact::exact_from_products(&pts)).flatten() {
+        return hl_answer(&frame.homography(&h), epipole_from_frame(frame, &e)?, refs);
+    }
 
     // HL: eq. 30 over the chosen triples, then eq. 32.
     // Every triple through the normal matrix when its gap is certified (sigma_6 / sigma_1 is
@@ -630,14 +643,23 @@ fn estimate_framed<const CAP: usize>(
         Err(e) => return Err(e),
     };
     match hl_choice {
-        Some((homography, epipole)) => Ok(HomographyEstimate {
-            h: normalize_euclidean(&homography)?,
-            method: Method::Hl,
-            reference_points: Some(refs),
-            epipole: Some(epipole),
-        }),
+        Some((homography, epipole)) => hl_answer(&homography, epipole, refs),
         None => zero_parallax_answer(desired, current, flat_dlt, noise, refs),
     }
+}
+
+/// HL's answer with a parallax: the plane's homography, normalised, and the epipole.
+fn hl_answer(
+    homography: &Matrix3<f64>,
+    epipole: Vector3<f64>,
+    refs: [usize; 3],
+) -> Result<HomographyEstimate> {
+    Ok(HomographyEstimate {
+        h: normalize_euclidean(homography)?,
+        method: Method::Hl,
+        reference_points: Some(refs),
+        epipole: Some(epipole),
+    })
 }
 
 /// The transfer residual ([`transfer_residual`]) of the zero-parallax model, the 3-unknown

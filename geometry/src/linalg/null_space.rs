@@ -288,19 +288,51 @@ fn certify<const C: usize>(
     ratio: f64,
     gram: Option<&[[f64; C]; C]>,
 ) -> Certificate<C> {
+    let Some((x, converged, frobenius_sq)) = iterate(r, MAX_STEPS) else {
+        return Certificate::NoIteration;
+    };
+    if !converged {
+        return Certificate::Uncertified(x, false);
+    }
+    if gap_certified(r, &x, frobenius_sq, ratio, gram) {
+        Certificate::Certified(x)
+    } else {
+        Certificate::Uncertified(x, true)
+    }
+}
+
+/// Inverse iteration on R^T R from the fixed start, at most `max_steps` steps: the iterate,
+/// whether it stopped moving, and ||R||_F^2; None when R is zero or not finite.
+fn iterate<const C: usize>(r: &[[f64; C]; C], max_steps: usize) -> Option<([f64; C], bool, f64)> {
+    let (d, frobenius_sq) = iteration_pivots(r)?;
+    let (x, converged) = inverse_iteration(r, &d, start(0.0), max_steps, STEP_TOL);
+    Some((x, converged, frobenius_sq))
+}
+
+/// The pivots' reciprocals of [`pivots`] and ||R||_F^2, for [`inverse_iteration`]; None when
+/// R is zero or not finite.
+fn iteration_pivots<const C: usize>(r: &[[f64; C]; C]) -> Option<([f64; C], f64)> {
     let frobenius_sq: f64 = r.iter().flat_map(|row| row.iter()).map(|v| v * v).sum();
     if !(frobenius_sq > 0.0 && frobenius_sq.is_finite()) {
-        return Certificate::NoIteration;
+        return None;
     }
     let scale = r
         .iter()
         .flat_map(|row| row.iter())
         .fold(0.0f64, |a, v| a.max(v.abs()));
-    let d = pivots(r, scale);
-    let (x, converged) = inverse_iteration(r, &d, start(0.0), MAX_STEPS, STEP_TOL);
-    if !converged {
-        return Certificate::Uncertified(x, false);
-    }
+    Some((pivots(r, scale), frobenius_sq))
+}
+
+/// Whether G + ||R||_F^2 x x^T - mu I, mu = ratio^2 ||R||_F^2, is positive definite (one
+/// Cholesky; G = R^T R, `gram` when the caller has it): then, x being the null vector, the
+/// second smallest singular value of R is above `ratio` ||R||_F.
+fn gap_certified<const C: usize>(
+    r: &[[f64; C]; C],
+    x: &[f64; C],
+    frobenius_sq: f64,
+    ratio: f64,
+    gram: Option<&[[f64; C]; C]>,
+) -> bool {
     let mu = ratio * ratio * frobenius_sq;
     let plus = |i: usize, j: usize| frobenius_sq * x[i] * x[j];
     let mut g = match gram {
@@ -310,11 +342,48 @@ fn certify<const C: usize>(
     for (i, row) in g.iter_mut().enumerate() {
         row[i] -= mu;
     }
-    if positive_definite(&mut g) {
-        Certificate::Certified(x)
-    } else {
-        Certificate::Uncertified(x, true)
+    positive_definite(&mut g)
+}
+
+/// Inverse-iteration steps of [`exact_null_vector_gram`] after its first (exact data's null
+/// vector stops moving within 2 steps in all, see [`MAX_STEPS`]).
+const EXACT_STEPS: usize = 1;
+
+/// The null vector of the normal matrix G = A^T A (full symmetric C x C) when the system is
+/// consistent to `floor` (x^T G x = ||A x||^2 at most `floor` trace G) and its gap certified
+/// above `ratio` (as [`certified_null_vector_gram`]); None otherwise, and soon: after the
+/// Cholesky factor when it closed two rows or more (a null space of two or more dimensions),
+/// after one inverse-iteration step when its residual is above the floor (noise). The
+/// iterate, [`EXACT_STEPS`] steps further, need not have stopped moving: callers test what
+/// they make of it (HL's `hl/exact.rs`, which has another solver for the rest).
+/// (Not the Cholesky's pivots as the test of consistency: on exact data whose null vector
+/// has a small last component the zero pivot comes out amplified, 1.6e-6 after pivots of
+/// 0.027, `exact_null_vector_is_given_for_exact_systems_only`.)
+pub fn exact_null_vector_gram<const C: usize>(
+    g: &[[f64; C]; C],
+    ratio: f64,
+    floor: f64,
+) -> Option<SVector<f64, C>> {
+    let r = cholesky_factor(g).ok()?;
+    // Two pivots at rounding level (rows the factor closed): all but surely a null space of
+    // two or more dimensions, which the certificate would refuse after the steps below (a
+    // caller's exact data refused here by mistake go to its other solver all the same).
+    if (0..C).filter(|&i| r[i][i] == 0.0).count() > 1 {
+        return None;
     }
+    let (d, frobenius_sq) = iteration_pivots(&r)?;
+    // One step from a generic start leaves exact data's iterate within ~eps / gap^2 of the
+    // null vector, so its residual already tells noise (above the floor) apart.
+    let (x, _) = inverse_iteration(&r, &d, start(0.0), 1, STEP_TOL);
+    let residual_sq: f64 = mul_r(&r, &x).iter().map(|v| v * v).sum();
+    if !(residual_sq <= floor * frobenius_sq) {
+        return None;
+    }
+    // The certificate holds for any x (adding ||R||_F^2 x x^T raises one eigenvalue only), so
+    // the iterate need not have stopped moving: its steps only sharpen the answer, which the
+    // caller tests.
+    let (x, _) = inverse_iteration(&r, &d, x, EXACT_STEPS, STEP_TOL);
+    gap_certified(&r, &x, frobenius_sq, ratio, Some(g)).then(|| canonical_sign(x))
 }
 
 /// What [`certified_null_vector_gram`] found.

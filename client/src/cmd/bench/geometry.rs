@@ -254,10 +254,7 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
             "--only must be one of {ESTIMATORS:?}"
         );
     }
-    for &n in POINT_COUNTS
-        .iter()
-        .filter(|&&n| args.n.is_none_or(|m| m == n))
-    {
+    for &n in &POINT_COUNTS {
         let cube: Vec<Scene> = (0..SCENES)
             .map(|_| scene(&mut rng, n, false, Displacement::Generic, &noise))
             .collect();
@@ -268,6 +265,10 @@ pub fn run(args: Args) -> anyhow::Result<i32> {
         let near: Vec<Scene> = (0..SCENES)
             .map(|_| scene(&mut rng, n, false, Displacement::NearGoal, &noise))
             .collect();
+        // Every N's scenes are drawn, so that `--n` times those of the full run.
+        if args.n.is_some_and(|m| m != n) {
+            continue;
+        }
         let wanted = |name: &str| args.only.as_deref().is_none_or(|o| o == name);
         let mut push = |name: &'static str, r: Option<(f64, f64)>| match r {
             Some((median_us, p99_us)) => rows.push(Row {

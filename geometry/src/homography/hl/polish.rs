@@ -254,6 +254,19 @@ fn unit_residuals<const CAP: usize>(
     (cost, unit_cost)
 }
 
+/// Whether (h, e) (unit norm, reference frame) has its unit-line epipolar residuals at or
+/// below `rms` and keeps away from the trivial roots ([`Restored::exact`] with `rms` for
+/// [`EXACT_RMS`]).
+pub(super) fn residuals_within<const CAP: usize>(
+    pts: &FramedPoints<CAP>,
+    h: &Vector3<f64>,
+    e: &Vector3<f64>,
+    rms: f64,
+) -> bool {
+    let (_, unit_cost) = unit_residuals(pts, h, e);
+    unit_cost <= rms * rms * pts.len as f64 && off_trivial_roots(h)
+}
+
 /// Below this RMS of the unit-line epipolar residuals the data are exact to rounding for
 /// [`restore_exact`] (~1e-7 px at f = 800 px: far below any image noise, and above the
 /// rounding of the residuals, ~1e-16 / parallax, for a parallax above `RESIDUAL_FLOOR` of

@@ -294,3 +294,60 @@ fn exact_restoration_near_the_goal() {
         );
     }
 }
+
+/// The exact-data path of eq. 25 (`hl/exact.rs`): on noise-free generic displacements it
+/// gives the true homography and epipole from 5 to 37 points off the plane, and on
+/// sub-millimetre ones (the servo's last cycles, where its gap shrinks as the parallax) in at
+/// least 25 of 30 trials, as exactly; it gives nothing for a pure rotation or a planar target
+/// (zero parallax: any epipole fits), nor with 0.01 px of noise (HL's eq. 30 answers those).
+#[test]
+fn exact_data_answered_by_the_products_of_eq_25() {
+    use super::exact::exact_from_products;
+    use super::FramedPoints;
+    let mut rng = ChaCha8Rng::seed_from_u64(13);
+    let mut near_answered = 0;
+    for trial in 0..60 {
+        let n = 8 + trial % 33;
+        let near = trial % 2 == 1;
+        let kind = if near {
+            Kind::SubMillimetre
+        } else {
+            Kind::Generic
+        };
+        let (r, t, _) = displacement(&mut rng, kind);
+        let mut s = framed_truth(&mut rng, n, false, &r, &t);
+        let pts = FramedPoints::<64>::new(&s.frame, &s.des, &s.cur, &REFS);
+        match exact_from_products(&pts) {
+            Some((h, e)) => {
+                let d = distance(&s.frame.homography(&h), &s.truth);
+                assert!(d < 1e-10, "trial {trial}, n = {n}: H error {d:e}");
+                let epipole = s.frame.current_from_frame(&e).normalize();
+                let sine = epipole.cross(&t.normalize()).norm();
+                assert!(
+                    sine < 1e-8,
+                    "trial {trial}, n = {n}: epipole off by {sine:e}"
+                );
+                near_answered += usize::from(near);
+            }
+            None => assert!(near, "trial {trial}, n = {n}: exact data not answered"),
+        }
+        for zero_parallax in [
+            framed_truth(&mut rng, n, true, &r, &t),
+            framed_truth(&mut rng, n, false, &r, &Vector3::zeros()),
+        ] {
+            let z = &zero_parallax;
+            let flat = FramedPoints::<64>::new(&z.frame, &z.des, &z.cur, &REFS);
+            assert!(
+                exact_from_products(&flat).is_none(),
+                "trial {trial}, n = {n}: zero parallax answered"
+            );
+        }
+        jitter(&mut s.cur, &mut rng);
+        let noisy = FramedPoints::<64>::new(&s.frame, &s.des, &s.cur, &REFS);
+        assert!(
+            exact_from_products(&noisy).is_none(),
+            "trial {trial}, n = {n}: noisy data answered"
+        );
+    }
+    assert!(near_answered >= 25, "{near_answered} of 30 near the goal");
+}
