@@ -599,10 +599,10 @@ fn unit_vector_of_zero_or_non_finite_is_none() {
 }
 
 /// `exact_null_vector_gram` on 6-column normal matrices: rows orthogonal to a unit x (an
-/// exact system) give x; 12 or more rows off it by 1e-5 (a residual far above the floor; with
-/// as many rows as unknowns any system is consistent), rows orthogonal
-/// to two directions (a two-dimensional null space) or a second direction scaled by 1e-5 (a
-/// gap below the ratio) give None.
+/// exact system) give x; rows off it by up to 1e-5 at random (a residual far above the floor;
+/// with fewer rows than unknowns any system is consistent, hence n >= 6), rows orthogonal to
+/// two directions (a two-dimensional null space) or a second direction scaled by 1e-5 (a gap
+/// below the ratio), a zero or a non-finite matrix give None.
 #[test]
 fn exact_null_vector_is_given_for_exact_systems_only() {
     let mut rng = ChaCha8Rng::seed_from_u64(31);
@@ -629,18 +629,17 @@ fn exact_null_vector_is_given_for_exact_systems_only() {
         let exact: Vec<_> = raw.iter().map(|r| off(*r, &x)).collect();
         let got = exact_null_vector_gram(&gram(&exact), 1e-4, 1e-13)
             .unwrap_or_else(|| panic!("exact system, n {n}"));
-        assert!(1.0 - got.dot(&x).abs() < 1e-12, "n {n}: {got} vs {x}");
+        let sign = got.dot(&x).signum();
+        assert!((got * sign - x).norm() < 1e-12, "n {n}: {got} vs {x}");
         let noisy: Vec<_> = exact
             .iter()
             .map(|r| r + x * (1e-5 * rng.gen_range(-1.0..1.0)))
             .collect();
-        if n >= 12 {
-            assert_eq!(
-                exact_null_vector_gram(&gram(&noisy), 1e-4, 1e-13),
-                None,
-                "noisy, n {n}"
-            );
-        }
+        assert_eq!(
+            exact_null_vector_gram(&gram(&noisy), 1e-4, 1e-13),
+            None,
+            "noisy, n {n}"
+        );
         let two: Vec<_> = exact.iter().map(|r| off(*r, &y)).collect();
         assert_eq!(
             exact_null_vector_gram(&gram(&two), 1e-4, 1e-13),
@@ -658,4 +657,8 @@ fn exact_null_vector_is_given_for_exact_systems_only() {
             "gap, n {n}"
         );
     }
+    assert_eq!(exact_null_vector_gram(&[[0.0; 6]; 6], 1e-4, 1e-13), None);
+    let mut bad = [[0.0; 6]; 6];
+    bad[2][2] = f64::NAN;
+    assert_eq!(exact_null_vector_gram(&bad, 1e-4, 1e-13), None);
 }

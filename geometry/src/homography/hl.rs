@@ -33,12 +33,13 @@
 //!    whose 6 x 6 normal matrix takes 21 products per point; its null vector, the gap
 //!    certified (above 1e-5: it shrinks as the parallax, eq. 30's as its square) and HL's
 //!    residuals at rounding level, is the exact solution of eq. 30 as well. Noisy data fail
-//!    that test after one inverse-iteration step and go on as above, their answers unchanged
-//!    (`viservo compare-estimators --seed 1..6`, both size sets: byte-identical CSVs).
+//!    those tests (most of them a residual screen after one inverse-iteration step) and go
+//!    on as above, their answers unchanged (`viservo compare-estimators --seed 1..6`, both
+//!    size sets: byte-identical CSVs).
 //!    Measured (`hl_count`, noise-free, HL + decomposition, since 2026-12-25): N = 8 / 12 /
-//!    28 / 100 21.5k / 21.1k / 35.8k / 82.8k -> 11.9k / 14.7k / 25.4k / 64.7k instructions,
-//!    near the goal at N = 12 / 28 / 100 38.5k / 60.5k / 142.6k -> 16.9k / 30.9k / 75.3k;
-//!    the price, where it fails: 1 px of noise 124.5k -> 126.9k, zero parallax +1.5k.
+//!    28 / 100 21.5k / 21.1k / 35.8k / 82.8k -> 11.9k / 14.7k / 25.5k / 64.7k instructions,
+//!    near the goal at N = 12 / 28 / 100 38.5k / 60.5k / 142.6k -> 17.5k / 32.2k / 81.8k;
+//!    the price, where it fails: 1 px of noise 124.5k -> 126.8k, zero parallax +1.5k.
 //! 3. Small parallax (t -> 0, e.g. |t| < 1 mm). The linear system combines O(1) monomial
 //!    coefficients into a value O(parallax^2), so rounding alone costs ~1e-16 / parallax^2
 //!    (1e-7 at |t| = 0.7 mm). When the gap of the system says so (sigma_6 / sigma_1 not
@@ -70,9 +71,10 @@
 //!    where every plane induces H = R); Torr's GRIC then chooses between that H and the best
 //!    pure rotation (H = R exactly), which under noise is far more accurate than decomposing a
 //!    noisy H ~ R. This is a detect-and-fall-back, not a reformulation; the epipole is then
-//!    reported as undetermined. Without the noise, and where the all-triples gap of step 2
-//!    is not certified, that fit comes before HL's linear stage, and one that fits to
-//!    rounding (RMS transfer residual below 1e-6) answers alone, as the F-test's own first
+//!    reported as undetermined. Without the noise, and where neither `hl/exact.rs` answered
+//!    nor the all-triples gap of step 2 is certified, that fit comes before HL's linear
+//!    stage, and one that fits to rounding (RMS transfer residual below 1e-6) answers alone,
+//!    as the F-test's own first
 //!    test would after it (since 2026-12-25: noise-free pure rotation at N = 12, 92k -> 34k
 //!    instructions per HL + decomposition, `hl_count`). When the caller gives the image noise, a chi-square test of
 //!    the all-points DLT's residual against it decides instead of the F-tests below, at every
@@ -530,15 +532,14 @@ fn estimate_framed<const CAP: usize>(
     // `restore_rounding` takes back on exact data). Below that gap (near zero parallax) its
     // null vector still starts the restoration of exact data (`polish::restore_exact`);
     // otherwise the bounded rows' QR answers.
-    let gram_null =
-        if set == TripleSet::Bounded && solver == Solver::Fast && choose3(n) >= POLISH_BELOW_ROWS {
-            Some(certified_null_vector_gram(
-                &gram::all_triples_gram(&pts),
-                POLISH_BELOW_GAP,
-            )?)
-        } else {
-            None
-        };
+    let gram_null = if fast && choose3(n) >= POLISH_BELOW_ROWS {
+        Some(certified_null_vector_gram(
+            &gram::all_triples_gram(&pts),
+            POLISH_BELOW_GAP,
+        )?)
+    } else {
+        None
+    };
     let by_gram = match gram_null {
         Some(GramNullVector::Certified(x)) => Some(x),
         _ => None,
@@ -563,13 +564,13 @@ fn estimate_framed<const CAP: usize>(
         return zero_parallax_answer(desired, current, flat_dlt, noise, refs);
     }
 
-    let exact = match gram_null {
+    let small_gap_exact = match gram_null {
         Some(GramNullVector::Uncertified(x)) => {
             x.and_then(|x| exact_at_small_gap(&pts, &x, solver))
         }
         _ => None,
     };
-    let (hl, separated, rounding_exact) = match exact {
+    let (hl, separated, rounding_exact) = match small_gap_exact {
         // As the polish's answer would be: not separated, so no Sampson refinement below.
         Some((h, e)) => (
             epipole_from_frame(frame, &e).map(|e| (frame.homography(&h), e)),

@@ -324,8 +324,10 @@ fn iteration_pivots<const C: usize>(r: &[[f64; C]; C]) -> Option<([f64; C], f64)
 }
 
 /// Whether G + ||R||_F^2 x x^T - mu I, mu = ratio^2 ||R||_F^2, is positive definite (one
-/// Cholesky; G = R^T R, `gram` when the caller has it): then, x being the null vector, the
-/// second smallest singular value of R is above `ratio` ||R||_F.
+/// Cholesky; G = `gram` when the caller has it, R^T R otherwise): then the second smallest
+/// eigenvalue of G is above mu, whatever the unit x (by interlacing, lambda_min(G + c x x^T)
+/// <= lambda_2(G)), i.e. the second smallest singular value of the system above `ratio`
+/// ||R||_F; x near the null vector is what lets it pass.
 fn gap_certified<const C: usize>(
     r: &[[f64; C]; C],
     x: &[f64; C],
@@ -347,18 +349,19 @@ fn gap_certified<const C: usize>(
 
 /// Inverse-iteration steps of [`exact_null_vector_gram`] after its first (exact data's null
 /// vector stops moving within 2 steps in all, see [`MAX_STEPS`]).
-const EXACT_STEPS: usize = 1;
+const SHARPENING_STEPS: usize = 1;
 
 /// The null vector of the normal matrix G = A^T A (full symmetric C x C) when the system is
 /// consistent to `floor` (x^T G x = ||A x||^2 at most `floor` trace G) and its gap certified
 /// above `ratio` (as [`certified_null_vector_gram`]); None otherwise, and soon: after the
 /// Cholesky factor when it closed two rows or more (a null space of two or more dimensions),
 /// after one inverse-iteration step when its residual is above the floor (noise). The
-/// iterate, [`EXACT_STEPS`] steps further, need not have stopped moving: callers test what
-/// they make of it (HL's `hl/exact.rs`, which has another solver for the rest).
+/// iterate, [`SHARPENING_STEPS`] steps further, need not have stopped moving: callers test
+/// what they make of it (HL's `hl/exact.rs`, which has another solver for the rest).
 /// (Not the Cholesky's pivots as the test of consistency: on exact data whose null vector
 /// has a small last component the zero pivot comes out amplified, 1.6e-6 after pivots of
-/// 0.027, `exact_null_vector_is_given_for_exact_systems_only`.)
+/// 0.027 in one random system of the kind `exact_null_vector_is_given_for_exact_systems_only`
+/// draws, found while writing it.)
 pub fn exact_null_vector_gram<const C: usize>(
     g: &[[f64; C]; C],
     ratio: f64,
@@ -379,10 +382,10 @@ pub fn exact_null_vector_gram<const C: usize>(
     if !(residual_sq <= floor * frobenius_sq) {
         return None;
     }
-    // The certificate holds for any x (adding ||R||_F^2 x x^T raises one eigenvalue only), so
-    // the iterate need not have stopped moving: its steps only sharpen the answer, which the
+    // The certificate holds for any x (lambda_min(G + c x x^T) <= lambda_2(G)), so the
+    // iterate need not have stopped moving: its steps only sharpen the answer, which the
     // caller tests.
-    let (x, _) = inverse_iteration(&r, &d, x, EXACT_STEPS, STEP_TOL);
+    let (x, _) = inverse_iteration(&r, &d, x, SHARPENING_STEPS, STEP_TOL);
     gap_certified(&r, &x, frobenius_sq, ratio, Some(g)).then(|| canonical_sign(x))
 }
 

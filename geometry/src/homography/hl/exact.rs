@@ -7,16 +7,17 @@
 //! HL's three-point frame: only D's diagonality is used). On exact data its null vector is
 //! that of the true (h, e), which is also the exact solution of HL's concurrency system
 //! (eq. 30 eliminates e from the same constraints): one answer, so HL returns it without
-//! forming eq. 30. Noisy data have no exact solution: they fail the residual screen after one
-//! inverse-iteration step ([`CONSISTENT_FLOOR`]), or with about as many points as products
-//! (N = 8, 9) HL's own residual test at the end, and go on to eq. 30 as before, their answers
+//! forming eq. 30. Noisy data have no exact solution: most fail the residual screen after one
+//! inverse-iteration step ([`CONSISTENT_FLOOR`]); the rest (N = 8, where 5 rows for 6
+//! products are always consistent, or a small parallax under little noise) fail HL's own
+//! residual test at the end, which decides; all go on to eq. 30 as before, their answers
 //! unchanged.
 //!
 //! Why: eq. 30 has 7 cubic monomials whose system is graded as parallax^2 (its normal matrix
 //! cost 3.6k instructions at N = 12, its certified null vector 3.3k and the restoration 2.2k,
 //! `hl_count`), eq. 25 has 6 linear ones graded as the parallax: a 6 x 6 normal matrix of 21
 //! products per point (0.9k), its null vector (2.3k), mostly no restoration. Where it fails,
-//! that is the price: 2.4k at N = 12 with 1 px of noise (of 127k), 1.5k at zero parallax.
+//! that is the price: 2.3k at N = 12 with 1 px of noise (of 127k), 1.5k at zero parallax.
 //! Uniqueness is certified as for eq. 30, by the gap of the 6-column system
 //! ([`PRODUCTS_GAP`]). At zero parallax (t = 0, or every point on the reference plane) any e
 //! fits, the null space is 3-dimensional and nothing is certified; near it the gap shrinks as
@@ -31,12 +32,17 @@ use super::{polish, FramedPoints};
 /// Unknowns of eq. 25.
 const PRODUCTS: usize = 6;
 
-/// The gap of eq. 25 (second smallest over largest singular value) certified before its null
-/// vector is used: that vector then carries at most ~eps / gap^2 = 1e-6, from which the
-/// Gauss-Newton step of `polish::restore_rounding` reaches rounding level (the answer is
-/// taken only there). Lower than eq. 30's 1e-4 (`linear::POLISH_BELOW_GAP`) because this gap
-/// shrinks as the parallax, not its square: with 1e-4, 13 of 30 sub-millimetre
-/// displacements of `hl/tests.rs` were left to eq. 30, with 1e-5 two.
+/// The gap of eq. 25 certified before its null vector is used (the second smallest singular
+/// value above this times the Frobenius norm, which is stronger than over the largest): that
+/// vector then carries at most ~eps / gap^2 = 1e-6, from which the Gauss-Newton step of
+/// `polish::restore_rounding` reaches rounding level (the answer is taken only there).
+/// Lower than eq. 30's 1e-4 (`linear::POLISH_BELOW_GAP`) because this gap shrinks as the
+/// parallax, not its square: with 1e-4, 13 of 30 sub-millimetre displacements of
+/// `hl/tests.rs` were left to eq. 30, with 1e-5 two. Near zero parallax this path answers
+/// before the zero-parallax fit of `hl.rs` (step 4), which on exact data answered from an RMS
+/// transfer residual of 1e-6 down; on near-goal scenes shaped like `tests/hl_near_goal.rs`
+/// the gap came out at 0.3-4 times that residual (a review's simulation), so the certified
+/// gap starts 2.5-30 times above where the fit answers and the two do not overlap.
 const PRODUCTS_GAP: f64 = 1e-5;
 
 /// At or below this RMS of the unit-line epipolar residuals eq. 25's (h, e) is returned
@@ -45,6 +51,11 @@ const PRODUCTS_GAP: f64 = 1e-5;
 /// `decompose_choice.rs`'s grazing reference plane an answer at 1e-10 RMS was 1e-6 deg off
 /// (the tolerance of the exact tests), at 1e-12 within it.
 const SETTLED_RMS: f64 = 1e-13;
+
+/// After one Gauss-Newton step, at or below this RMS the answer is taken; above it (but
+/// within `polish::Restored::exact`'s 1e-10) a second step is taken: on `decompose_choice.rs`'s
+/// grazing plane 1e-10 RMS was 1e-6 deg off, 1e-12 within that tolerance.
+const STEPPED_RMS: f64 = 1e-12;
 
 /// Eq. 25's residual ||A f||^2 over the trace of its normal matrix above which the data are
 /// taken as noisy without the certificate (`linalg::exact_null_vector_gram`): the normal
@@ -56,8 +67,10 @@ const CONSISTENT_FLOOR: f64 = 1e-13;
 
 /// (h, e) in the reference frame (unit norm) when the data are exact: the gap of eq. 25
 /// certified, and HL's unit-line epipolar residuals at [`SETTLED_RMS`] as they come, or at
-/// rounding level after `polish::restore_rounding` (`polish::Restored::exact`), away from the
-/// trivial roots h = e_a either way; None otherwise.
+/// rounding level (`polish::Restored::exact`) after the Gauss-Newton steps of
+/// `polish::restore_rounding`, two where the first leaves anything to take (this path starts
+/// up to ~100x farther than eq. 30's, and one step could stop at 1e-10, not exact enough on a
+/// grazing plane), away from the trivial roots h = e_a either way; None otherwise.
 #[inline(always)]
 pub(super) fn exact_from_products<const CAP: usize>(
     pts: &FramedPoints<CAP>,
@@ -70,8 +83,19 @@ pub(super) fn exact_from_products<const CAP: usize>(
     if polish::residuals_within(pts, &h, &e, SETTLED_RMS) {
         return Some((h, e));
     }
-    let restored = polish::restore_rounding(pts, &h, &e);
-    restored.exact.then_some((restored.h, restored.e))
+    let once = polish::restore_rounding(pts, &h, &e);
+    if !once.exact {
+        return None;
+    }
+    // From up to ~1e-6 one step can stop short of rounding (above STEPPED_RMS, exact to its
+    // own test but not on a grazing plane): a second step goes on, unless the first is
+    // already there (it then lowers nothing, is refused and returns its start, not exact).
+    if once.unit_cost <= STEPPED_RMS * STEPPED_RMS * pts.len as f64 {
+        return Some((once.h, once.e));
+    }
+    let twice = polish::restore_rounding(pts, &once.h, &once.e);
+    let best = if twice.exact { twice } else { once };
+    Some((best.h, best.e))
 }
 
 /// The normal matrix of eq. 25 over the framed non-reference points: the row of point j is
@@ -101,8 +125,9 @@ fn products_gram<const CAP: usize>(pts: &FramedPoints<CAP>) -> [[f64; PRODUCTS];
 /// (h, e) from the products f of eq. 25 (unit norm each): h is orthogonal to the rows
 /// (0, f_0, -f_1), (-f_3, 0, f_2), (f_4, -f_5, 0) (f_0 h_y = f_1 h_z = e_x h_y h_z, ..), taken
 /// as the longest cross product of two of them; then e_x = (f_0 h_z + f_1 h_y) / (h_z^2 + h_y^2)
-/// and cyclically (as `vp.rs`). None when h has two zero components or e vanishes (an epipole
-/// at a reference point, or no epipole).
+/// and cyclically (as `vp.rs`). None when h is not recovered (every cross product zero, as
+/// with an epipole at a reference point: e = e_x leaves only f_0 and f_1) or h has two zero
+/// components, or e comes out zero.
 fn split_products(f: &[f64; PRODUCTS]) -> Option<(Vector3<f64>, Vector3<f64>)> {
     let rows = [
         Vector3::new(0.0, f[0], -f[1]),

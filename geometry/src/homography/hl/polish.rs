@@ -175,6 +175,7 @@ pub(super) fn restore_rounding<const CAP: usize>(
         h,
         e: *e,
         exact: false,
+        unit_cost: f64::INFINITY,
     };
     let bases = (tangent_basis(&h), tangent_basis(e));
     let bound = CONSISTENT_RMS * CONSISTENT_RMS * pts.len as f64;
@@ -194,6 +195,7 @@ pub(super) fn restore_rounding<const CAP: usize>(
         h: h_next,
         e: e_next,
         exact: unit_cost <= EXACT_RMS * EXACT_RMS * pts.len as f64 && off_trivial_roots(&h_next),
+        unit_cost,
     }
 }
 
@@ -233,6 +235,9 @@ pub(super) struct Restored {
     pub h: Vector3<f64>,
     pub e: Vector3<f64>,
     pub exact: bool,
+    /// The sum over the points of the squared unit-line residuals after the step (infinite
+    /// when no step was taken).
+    pub unit_cost: f64,
 }
 
 /// The sums of r_j^2 and of r_j^2 / |l_j|^2 of [`epipolar_cost`], without its Jacobian.
@@ -268,7 +273,7 @@ pub(super) fn residuals_within<const CAP: usize>(
 }
 
 /// Below this RMS of the unit-line epipolar residuals the data are exact to rounding for
-/// [`restore_exact`] (~1e-7 px at f = 800 px: far below any image noise, and above the
+/// [`restore_exact`] and [`restore_rounding`] (~1e-7 px at f = 800 px: far below any image noise, and above the
 /// rounding of the residuals, ~1e-16 / parallax, for a parallax above `RESIDUAL_FLOOR` of
 /// `hl.rs`, where one homography is taken anyway).
 const EXACT_RMS: f64 = 1e-10;

@@ -298,7 +298,7 @@ fn exact_restoration_near_the_goal() {
 /// The exact-data path of eq. 25 (`hl/exact.rs`): on noise-free generic displacements it
 /// gives the true homography and epipole from 5 to 37 points off the plane, and on
 /// sub-millimetre ones (the servo's last cycles, where its gap shrinks as the parallax) in at
-/// least 25 of 30 trials, as exactly; it gives nothing for a pure rotation or a planar target
+/// least 28 of 30 trials, as exactly; it gives nothing for a pure rotation or a planar target
 /// (zero parallax: any epipole fits), nor with 0.01 px of noise (HL's eq. 30 answers those).
 #[test]
 fn exact_data_answered_by_the_products_of_eq_25() {
@@ -349,5 +349,5 @@ fn exact_data_answered_by_the_products_of_eq_25() {
             "trial {trial}, n = {n}: noisy data answered"
         );
     }
-    assert!(near_answered >= 25, "{near_answered} of 30 near the goal");
+    assert!(near_answered >= 28, "{near_answered} of 30 near the goal");
 }
