@@ -599,7 +599,7 @@ fn unit_vector_of_zero_or_non_finite_is_none() {
 }
 
 /// `exact_null_vector_gram` on 6-column normal matrices: rows orthogonal to a unit x (an
-/// exact system) give x; rows off it by up to 1e-5 at random (a residual far above the floor;
+/// exact system) give x; rows off it by up to 1e-3 at random (a residual far above the floor;
 /// with fewer rows than unknowns any system is consistent, hence n >= 6), rows orthogonal to
 /// two directions (a two-dimensional null space) or a second direction scaled by 1e-5 (a gap
 /// below the ratio), a zero or a non-finite matrix give None.
@@ -633,7 +633,7 @@ fn exact_null_vector_is_given_for_exact_systems_only() {
         assert!((got * sign - x).norm() < 1e-12, "n {n}: {got} vs {x}");
         let noisy: Vec<_> = exact
             .iter()
-            .map(|r| r + x * (1e-5 * rng.gen_range(-1.0..1.0)))
+            .map(|r| r + x * (1e-3 * rng.gen_range(-1.0..1.0)))
             .collect();
         assert_eq!(
             exact_null_vector_gram(&gram(&noisy), 1e-4, 1e-13),

@@ -34,8 +34,8 @@ const PRODUCTS: usize = 6;
 
 /// The gap of eq. 25 certified before its null vector is used (the second smallest singular
 /// value above this times the Frobenius norm, which is stronger than over the largest): that
-/// vector then carries at most ~eps / gap^2 = 1e-6, from which the Gauss-Newton step of
-/// `polish::restore_rounding` reaches rounding level (the answer is taken only there).
+/// vector then carries at most ~eps / gap^2 = 1e-6, from which the Gauss-Newton steps of
+/// `polish::restore_rounding` reach HL's exactness test (the answer is taken only there).
 /// Lower than eq. 30's 1e-4 (`linear::POLISH_BELOW_GAP`) because this gap shrinks as the
 /// parallax, not its square: with 1e-4, 13 of 30 sub-millimetre displacements of
 /// `hl/tests.rs` were left to eq. 30, with 1e-5 two. Near zero parallax this path answers
@@ -46,31 +46,32 @@ const PRODUCTS: usize = 6;
 const PRODUCTS_GAP: f64 = 1e-5;
 
 /// At or below this RMS of the unit-line epipolar residuals eq. 25's (h, e) is returned
-/// without the Gauss-Newton step of `polish::restore_rounding` (1.9k instructions at N = 12,
-/// `hl_count`), 1000 times below that step's own exactness test: on
-/// `decompose_choice.rs`'s grazing reference plane an answer at 1e-10 RMS was 1e-6 deg off
-/// (the tolerance of the exact tests), at 1e-12 within it.
+/// without a Gauss-Newton step of `polish::restore_rounding` (1.9k instructions at N = 12,
+/// `hl_count`), 1000 times below that step's exactness test: on `decompose_choice.rs`'s
+/// grazing reference plane such an answer taken at 1e-10 RMS was 1e-6 deg off (the
+/// tolerance of the exact tests), at 1e-12 within it; 1e-13 leaves a margin of 10.
 const SETTLED_RMS: f64 = 1e-13;
 
-/// After one Gauss-Newton step, at or below this RMS the answer is taken; above it (but
-/// within `polish::Restored::exact`'s 1e-10) a second step is taken: on `decompose_choice.rs`'s
-/// grazing plane 1e-10 RMS was 1e-6 deg off, 1e-12 within that tolerance.
+/// After one Gauss-Newton step, at or below this RMS the answer is taken; above it a second
+/// step is taken and kept when it lowers the unit-line residuals, the first being kept
+/// otherwise (at HL's exactness test, `polish::Restored::exact`'s 1e-10, as eq. 30's answers
+/// are: a step refused there is mostly at the residuals' rounding floor, ~1e-16 / parallax,
+/// which near the goal is above this). A saving of one step where the first reached it.
 const STEPPED_RMS: f64 = 1e-12;
 
 /// Eq. 25's residual ||A f||^2 over the trace of its normal matrix above which the data are
 /// taken as noisy without the certificate (`linalg::exact_null_vector_gram`): the normal
 /// matrix's own rounding leaves ~6 eps = 1.3e-15 on exact data; 0.01 px of noise at f = 800 px
-/// leaves ~1e-12 times the parallax (in the frame) squared. A screen only: with few more points
-/// than unknowns (N = 8, 9: 5 or 6 rows for 6 products) noise can leave less, and the test
-/// of `polish::restore_rounding` (HL's own residuals, 4 unknowns) decides.
+/// leaves ~1e-12 times the parallax (in the frame) squared. A screen only: at N = 8 (5 rows
+/// for 6 products) every system passes it, at N = 9 or under a small parallax noise can, and
+/// HL's own residual test (4 unknowns) decides.
 const CONSISTENT_FLOOR: f64 = 1e-13;
 
 /// (h, e) in the reference frame (unit norm) when the data are exact: the gap of eq. 25
 /// certified, and HL's unit-line epipolar residuals at [`SETTLED_RMS`] as they come, or at
-/// rounding level (`polish::Restored::exact`) after the Gauss-Newton steps of
-/// `polish::restore_rounding`, two where the first leaves anything to take (this path starts
-/// up to ~100x farther than eq. 30's, and one step could stop at 1e-10, not exact enough on a
-/// grazing plane), away from the trivial roots h = e_a either way; None otherwise.
+/// HL's exactness test (`polish::Restored::exact`) after one or two Gauss-Newton steps of
+/// `polish::restore_rounding` ([`STEPPED_RMS`]: this path starts up to ~100x farther than
+/// eq. 30's), away from the trivial roots h = e_a either way; None otherwise.
 #[inline(always)]
 pub(super) fn exact_from_products<const CAP: usize>(
     pts: &FramedPoints<CAP>,
@@ -78,8 +79,8 @@ pub(super) fn exact_from_products<const CAP: usize>(
     let gram = products_gram(pts);
     let f = exact_null_vector_gram(&gram, PRODUCTS_GAP, CONSISTENT_FLOOR)?;
     let (h, e) = split_products(&f.data.0[0])?;
-    // The normal matrix leaves ~eps / gap^2 in f, mostly below SETTLED_RMS; above it, one
-    // Gauss-Newton step takes it back.
+    // The normal matrix leaves ~eps / gap^2 in f, mostly below SETTLED_RMS; above it,
+    // Gauss-Newton steps take it back.
     if polish::residuals_within(pts, &h, &e, SETTLED_RMS) {
         return Some((h, e));
     }
@@ -87,14 +88,17 @@ pub(super) fn exact_from_products<const CAP: usize>(
     if !once.exact {
         return None;
     }
-    // From up to ~1e-6 one step can stop short of rounding (above STEPPED_RMS, exact to its
-    // own test but not on a grazing plane): a second step goes on, unless the first is
-    // already there (it then lowers nothing, is refused and returns its start, not exact).
+    // From up to ~1e-6 one step can stop above STEPPED_RMS: a second one goes on, kept only
+    // when it lowers the unit-line residuals (refused, it returns its start, not exact).
     if once.unit_cost <= STEPPED_RMS * STEPPED_RMS * pts.len as f64 {
         return Some((once.h, once.e));
     }
     let twice = polish::restore_rounding(pts, &once.h, &once.e);
-    let best = if twice.exact { twice } else { once };
+    let best = if twice.exact && twice.unit_cost < once.unit_cost {
+        twice
+    } else {
+        once
+    };
     Some((best.h, best.e))
 }
 

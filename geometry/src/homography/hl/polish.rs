@@ -236,7 +236,7 @@ pub(super) struct Restored {
     pub e: Vector3<f64>,
     pub exact: bool,
     /// The sum over the points of the squared unit-line residuals after the step (infinite
-    /// when no step was taken).
+    /// when no step was taken or the step was refused).
     pub unit_cost: f64,
 }
 
@@ -273,9 +273,9 @@ pub(super) fn residuals_within<const CAP: usize>(
 }
 
 /// Below this RMS of the unit-line epipolar residuals the data are exact to rounding for
-/// [`restore_exact`] and [`restore_rounding`] (~1e-7 px at f = 800 px: far below any image noise, and above the
-/// rounding of the residuals, ~1e-16 / parallax, for a parallax above `RESIDUAL_FLOOR` of
-/// `hl.rs`, where one homography is taken anyway).
+/// [`restore_exact`] and [`restore_rounding`] (~1e-7 px at f = 800 px: far below any image
+/// noise, and above the rounding of the residuals, ~1e-16 / parallax, for a parallax above
+/// `RESIDUAL_FLOOR` of `hl.rs`, where one homography is taken anyway).
 const EXACT_RMS: f64 = 1e-10;
 
 /// [`restore_exact`] starts only from a unit-line RMS below this: the residuals of unit lines
