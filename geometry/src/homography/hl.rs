@@ -151,7 +151,7 @@
 //! instead of 4.2).
 
 mod cubic;
-mod exact;
+pub(crate) mod exact;
 pub(crate) mod frame;
 mod framed;
 mod gram;

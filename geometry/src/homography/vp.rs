@@ -16,6 +16,7 @@
 use nalgebra::{Vector2, Vector3};
 
 use crate::error::{GeometryError, Result, MAX_POINTS};
+use crate::homography::hl::exact::{epipole_from_products, products_row};
 use crate::homography::hl::frame::{triangle_shape, ReferenceFrame};
 use crate::homography::hl::{
     resolve_reference_points, FramedPoints, MEDIUM_CAPACITY, SMALL_CAPACITY,
@@ -71,12 +72,7 @@ pub fn estimate(
         });
     }
     let h = Vector3::new(hn[0], hn[1], hn[2]);
-    let (hu, hv, hw) = (h.x, h.y, h.z);
-    let e_frame = Vector3::new(
-        (f[0] * hw + f[1] * hv) / (hw * hw + hv * hv),
-        (f[2] * hu + f[3] * hw) / (hu * hu + hw * hw),
-        (f[4] * hv + f[5] * hu) / (hv * hv + hu * hu),
-    );
+    let e_frame = epipole_from_products(&f.data.0[0], &h);
     let e = frame.current_from_frame(&e_frame);
     let norm = e.norm();
     let epipole = if norm > 0.0 && norm.is_finite() {
@@ -102,10 +98,7 @@ fn epipolar_system<const CAP: usize>(
     let pts = FramedPoints::<CAP>::new(frame, desired, current, refs);
     let mut system = NullSpace::<6>::new();
     for j in 0..pts.len {
-        let (m, p) = (&pts.cur[j], &pts.des[j]);
-        let (u, v, w) = (m.x, m.y, m.z);
-        let (us, vs, ws) = (p.x, p.y, p.z);
-        system.push([v * ws, -w * vs, w * us, -u * ws, u * vs, -v * us]);
+        system.push(products_row(&pts.cur[j], &pts.des[j]));
     }
     system
 }

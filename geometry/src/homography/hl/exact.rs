@@ -102,20 +102,40 @@ pub(super) fn exact_from_products<const CAP: usize>(
     Some((best.h, best.e))
 }
 
-/// The normal matrix of eq. 25 over the framed non-reference points: the row of point j is
-/// (m_y p_z, -m_z p_y, m_z p_x, -m_x p_z, m_x p_y, -m_y p_x) with m = m~_j, p = m~*_j
-/// (e~ . (m x D p) written out in the products f).
+/// The row of eq. 25 of one point in the frame (m = m~_j current, p = m~*_j desired):
+/// e~ . (m x D p) written out in the products f, (m_y p_z, -m_z p_y, m_z p_x, -m_x p_z,
+/// m_x p_y, -m_y p_x). Shared with `vp.rs`, whose system it is.
+#[inline(always)]
+pub(crate) fn products_row(m: &Vector3<f64>, p: &Vector3<f64>) -> [f64; PRODUCTS] {
+    [
+        m.y * p.z,
+        -m.z * p.y,
+        m.z * p.x,
+        -m.x * p.z,
+        m.x * p.y,
+        -m.y * p.x,
+    ]
+}
+
+/// The epipole e~ of the products f given h (f_0 h_z + f_1 h_y = e_x (h_z^2 + h_y^2) and
+/// cyclically), not normalised; the caller checks that no denominator is zero. Shared with
+/// `vp.rs`.
+#[inline(always)]
+pub(crate) fn epipole_from_products(f: &[f64; PRODUCTS], h: &Vector3<f64>) -> Vector3<f64> {
+    let (x, y, z) = (h.x, h.y, h.z);
+    Vector3::new(
+        (f[0] * z + f[1] * y) / (z * z + y * y),
+        (f[2] * x + f[3] * z) / (x * x + z * z),
+        (f[4] * y + f[5] * x) / (y * y + x * x),
+    )
+}
+
+/// The normal matrix of eq. 25 over the framed non-reference points (rows of
+/// [`products_row`]).
 fn products_gram<const CAP: usize>(pts: &FramedPoints<CAP>) -> [[f64; PRODUCTS]; PRODUCTS] {
     let mut g = [[0.0; PRODUCTS]; PRODUCTS];
     for (m, p) in pts.cur.iter().zip(&pts.des).take(pts.len) {
-        let row = [
-            m.y * p.z,
-            -m.z * p.y,
-            m.z * p.x,
-            -m.x * p.z,
-            m.x * p.y,
-            -m.y * p.x,
-        ];
+        let row = products_row(m, p);
         for (a, ga) in g.iter_mut().enumerate() {
             for b in a..PRODUCTS {
                 ga[b] += row[a] * row[b];
@@ -128,8 +148,7 @@ fn products_gram<const CAP: usize>(pts: &FramedPoints<CAP>) -> [[f64; PRODUCTS];
 
 /// (h, e) from the products f of eq. 25 (unit norm each): h is orthogonal to the rows
 /// (0, f_0, -f_1), (-f_3, 0, f_2), (f_4, -f_5, 0) (f_0 h_y = f_1 h_z = e_x h_y h_z, ..), taken
-/// as the longest cross product of two of them; then e_x = (f_0 h_z + f_1 h_y) / (h_z^2 + h_y^2)
-/// and cyclically (as `vp.rs`). None when h is not recovered (every cross product zero, as
+/// as the longest cross product of two of them; then e by [`epipole_from_products`]. None when h is not recovered (every cross product zero, as
 /// with an epipole at a reference point: e = e_x leaves only f_0 and f_1) or h has two zero
 /// components, or e comes out zero.
 fn split_products(f: &[f64; PRODUCTS]) -> Option<(Vector3<f64>, Vector3<f64>)> {
@@ -148,16 +167,13 @@ fn split_products(f: &[f64; PRODUCTS]) -> Option<(Vector3<f64>, Vector3<f64>)> {
         .max_by(|a, b| a.norm_squared().total_cmp(&b.norm_squared()))?;
     let h = h.try_normalize(0.0)?;
     let (x, y, z) = (h.x, h.y, h.z);
-    let denominators = [y * y + z * z, z * z + x * x, x * x + y * y];
-    if denominators.iter().any(|&d| !(d > 0.0)) {
+    if [y * y + z * z, z * z + x * x, x * x + y * y]
+        .iter()
+        .any(|&d| !(d > 0.0))
+    {
         return None;
     }
-    let e = Vector3::new(
-        (f[0] * z + f[1] * y) / denominators[0],
-        (f[2] * x + f[3] * z) / denominators[1],
-        (f[4] * y + f[5] * x) / denominators[2],
-    );
-    Some((h, e.try_normalize(0.0)?))
+    Some((h, epipole_from_products(f, &h).try_normalize(0.0)?))
 }
 
 #[cfg(test)]
