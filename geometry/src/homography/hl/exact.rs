@@ -148,9 +148,10 @@ fn products_gram<const CAP: usize>(pts: &FramedPoints<CAP>) -> [[f64; PRODUCTS];
 
 /// (h, e) from the products f of eq. 25 (unit norm each): h is orthogonal to the rows
 /// (0, f_0, -f_1), (-f_3, 0, f_2), (f_4, -f_5, 0) (f_0 h_y = f_1 h_z = e_x h_y h_z, ..), taken
-/// as the longest cross product of two of them; then e by [`epipole_from_products`]. None when h is not recovered (every cross product zero, as
-/// with an epipole at a reference point: e = e_x leaves only f_0 and f_1) or h has two zero
-/// components, or e comes out zero.
+/// as the longest cross product of two of them; then e by [`epipole_from_products`]. None
+/// when h is not recovered (every cross product zero, as with an epipole at a reference
+/// point: e = e_x leaves only f_0 and f_1), when h has two zero components, or when e comes
+/// out zero.
 fn split_products(f: &[f64; PRODUCTS]) -> Option<(Vector3<f64>, Vector3<f64>)> {
     let rows = [
         Vector3::new(0.0, f[0], -f[1]),
