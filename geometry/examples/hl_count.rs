@@ -16,6 +16,9 @@
 //! z = 0.8, `rotation` makes the displacement a pure rotation (both zero parallax: HL answers
 //! with its fallback, the all-points DLT or the best rotation). `refs` chooses the reference
 //! points once per scene and gives them to every call, as the daemon does once per goal.
+//! `prior=X,Y,Z` gives HL that normal prior (`HomographyOptions::normal_prior`): one far from
+//! every scene's reference plane, e.g. `prior=1,0,0`, measures step 4 of `hl/refine.rs` (every
+//! start and the rotation grid run to the end) wherever the refinement runs, its worst case.
 
 use std::hint::black_box;
 
@@ -122,6 +125,14 @@ fn main() {
         },
         calibrated: !what.starts_with("hl-linear"),
         image_noise: told.then_some(noise / 800.0),
+        normal_prior: rest.iter().find_map(|a| a.strip_prefix("prior=")).map(|p| {
+            let v: Vec<f64> = p
+                .split(',')
+                .map(|x| x.parse().expect("prior=X,Y,Z"))
+                .collect();
+            assert_eq!(v.len(), 3, "prior=X,Y,Z");
+            Vector3::new(v[0], v[1], v[2])
+        }),
         ..Default::default()
     };
     // `refs`: the reference points are chosen once per scene, before the calls, as the daemon

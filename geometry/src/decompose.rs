@@ -37,7 +37,7 @@ use nalgebra::{Matrix3, Vector2, Vector3};
 
 use crate::error::{GeometryError, Result, MAX_POINTS};
 use crate::fundamental::sampson_error;
-use crate::homography::HomographyEstimate;
+use crate::homography::{valid_normal_prior, HomographyEstimate};
 use crate::linalg::{svd3, unit_vector, Svd3};
 
 /// Below this gap d1 - d3 between the extreme singular values of the normalised H, the
@@ -188,8 +188,9 @@ pub fn depth_ratio(h_e: &Matrix3<f64>, m_des: &Vector2<f64>, m_cur: &Vector2<f64
 /// miss it, and would reject the true candidate).
 ///
 /// Errors: mismatched lengths, no point, more than [`MAX_POINTS`], a non-finite value
-/// (`NotFinite`; index = point, or 0 for H or the prior), a singular H (`Degenerate`), a zero
-/// prior (`Degenerate`), or no candidate with all points in front (`NoValidDecomposition`).
+/// (`NotFinite`; index = point, or 0 for H), a singular H (`Degenerate`), a zero or
+/// non-finite prior (`InvalidNormalPrior`, as `homography::estimate` gives for the same prior),
+/// or no candidate with all points in front (`NoValidDecomposition`).
 pub fn decompose(
     h_e: &Matrix3<f64>,
     desired: &[Vector2<f64>],
@@ -197,21 +198,8 @@ pub fn decompose(
     normal_prior: Option<&Vector3<f64>>,
 ) -> Result<Decomposition> {
     check_points(desired, current)?;
-    let prior = match normal_prior {
-        None => None,
-        Some(p) => {
-            if !p.iter().all(|v| v.is_finite()) {
-                return Err(GeometryError::NotFinite { index: 0 });
-            }
-            // Any finite non-zero scale, 1e-300 or 1e300 alike (`unit_vector`).
-            let Some(unit) = unit_vector(p) else {
-                return Err(GeometryError::Degenerate {
-                    reason: "normal prior is zero",
-                });
-            };
-            Some(unit)
-        }
-    };
+    // Any finite non-zero scale, 1e-300 or 1e300 alike (`unit_vector`).
+    let prior = normal_prior.map(valid_normal_prior).transpose()?;
     let (mut out, svd) = normalized(h_e)?;
     let (d1, d2, d3) = (
         svd.singular_values[0],

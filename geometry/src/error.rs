@@ -30,6 +30,9 @@ pub enum GeometryError {
     /// The stated image noise is not a finite positive standard deviation.
     #[error("invalid image noise: {reason}")]
     InvalidNoise { reason: &'static str },
+    /// The stated normal of the reference plane is zero or not finite.
+    #[error("invalid normal prior: {reason}")]
+    InvalidNormalPrior { reason: &'static str },
     /// The three reference points are (nearly) collinear, or an index is out of range or repeated.
     #[error("invalid reference points: {reason}")]
     InvalidReferencePoints { reason: &'static str },

@@ -18,19 +18,11 @@ fn scene(n: usize) -> PlanarScene {
     planar_scene(&mut rng, n, 0.5, 0.3)
 }
 
-const METHODS: [Method; 5] = [
-    Method::Dlt,
-    Method::Hl,
-    Method::Vp,
-    Method::El,
-    Method::Auto,
-];
-
 fn all_estimates(
     d: &[Vector2<f64>],
     c: &[Vector2<f64>],
 ) -> Vec<Result<homography::HomographyEstimate, GeometryError>> {
-    METHODS
+    Method::ALL
         .iter()
         .map(|&method| {
             homography::estimate(
@@ -85,7 +77,10 @@ fn non_finite_coordinates_are_reported_with_their_index() {
         ));
         assert!(homography::normalize_euclidean(&h).is_err());
         let prior = Vector3::new(0.0, bad, 1.0);
-        assert!(decompose(&s.homography(), &s.desired, &s.current, Some(&prior)).is_err());
+        assert!(matches!(
+            decompose(&s.homography(), &s.desired, &s.current, Some(&prior)),
+            Err(GeometryError::InvalidNormalPrior { .. })
+        ));
     }
 }
 
@@ -207,7 +202,7 @@ fn points_near_infinity_and_behind_the_cameras_are_typed_errors() {
         let mut c = s.current.clone();
         c[7] = Vector2::new(0.5, -far);
         for (d, c, index) in [(&d, &s.current, 4), (&s.desired, &c, 7)] {
-            for (method, r) in METHODS.iter().zip(all_estimates(d, c)) {
+            for (method, r) in Method::ALL.iter().zip(all_estimates(d, c)) {
                 assert_eq!(
                     r.unwrap_err(),
                     GeometryError::PointAtInfinity { index },
@@ -247,7 +242,7 @@ fn points_near_infinity_and_behind_the_cameras_are_typed_errors() {
     ));
     assert!(matches!(
         decompose(&h, &s.desired, &s.current, Some(&Vector3::zeros())),
-        Err(GeometryError::Degenerate { .. })
+        Err(GeometryError::InvalidNormalPrior { .. })
     ));
 }
 

@@ -6,17 +6,25 @@
 
 mod estimators_support;
 
-use estimators_support::{noisy, random_rotation, scene, Shape, SIGMA};
+use estimators_support::{
+    homography_distance, noisy, random_rotation, random_translation, scene, Shape, SIGMA,
+};
 use nalgebra::{Matrix3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use viservo_geometry::decompose::decompose_estimate;
-use viservo_geometry::homography::{el, hl};
-use viservo_geometry::so3;
+use viservo_geometry::homography::{self, el, hl, HomographyEstimate, HomographyOptions, Method};
+use viservo_geometry::{so3, GeometryError};
 
-fn median(mut v: Vec<f64>) -> f64 {
+fn median(v: Vec<f64>) -> f64 {
+    quantile(&v, 0.5)
+}
+
+/// The `p` quantile of `v` (the sample of rank p * len).
+fn quantile(v: &[f64], p: f64) -> f64 {
+    let mut v = v.to_vec();
     v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
+    v[((p * v.len() as f64) as usize).min(v.len() - 1)]
 }
 
 #[test]
@@ -158,4 +166,121 @@ fn refined_hl_gains_from_every_point_beyond_forty() {
     assert!(m60 < 0.9 * m30, "N = 60: {m60} deg, N = 30: {m30}");
     assert!(m100 < 0.8 * m30, "N = 100: {m100} deg, N = 30: {m30}");
     assert!(m100 <= 1.1 * el100, "N = 100: HL {m100} deg, EL {el100}");
+}
+
+/// Malis Sec. 5.2.2's pure translation (6, 6, 6) cm, 1 px of noise, N = 8 and 9, targets as
+/// `viservo compare-estimators` draws them: HL's answer is 20 deg or more off in 38 and 24 of
+/// 300 samples at N = 8 and 9, mostly minima of the Sampson cost below the true motion's whose
+/// reference plane is tilted far from the target's. Told that plane's normal (z), HL keeps
+/// the minimum whose plane agrees (`hl/refine.rs`, step 4): fewer samples that far off, a
+/// lower median and a lower 90% quantile.
+#[test]
+fn the_known_normal_keeps_hl_out_of_the_other_basins_under_pure_translation() {
+    let translation = Vector3::new(0.06, 0.06, 0.06);
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    for n in [8, 9] {
+        let (mut told, mut untold) = (Vec::new(), Vec::new());
+        for _target in 0..10 {
+            let points = malis_target(&mut rng, n);
+            let des: Vec<_> = points.iter().map(project).collect();
+            let cur: Vec<_> = points.iter().map(|p| project(&(p + translation))).collect();
+            for _ in 0..30 {
+                let (des, cur) = (noisy(&mut rng, &des), noisy(&mut rng, &cur));
+                let refs = Some([0, 1, 2]);
+                let error = |est: HomographyEstimate| {
+                    decompose_estimate(&est, &des, &cur, Some(&Vector3::z()))
+                        .ok()
+                        .and_then(|dec| dec.chosen_pose().copied())
+                        .map_or(180.0, |pose| {
+                            so3::distance(&pose.rotation, &Matrix3::identity()).to_degrees()
+                        })
+                };
+                let prior =
+                    hl::estimate_with_normal_prior(&des, &cur, refs, Some(SIGMA), &Vector3::z());
+                told.push(error(prior.unwrap()));
+                untold.push(error(
+                    hl::estimate_with_noise(&des, &cur, refs, Some(SIGMA)).unwrap(),
+                ));
+            }
+        }
+        let far = |v: &[f64]| v.iter().filter(|&&e| e > 20.0).count();
+        let (far_told, far_untold) = (far(&told), far(&untold));
+        let [m_told, m_untold] = [&told, &untold].map(|v| quantile(v, 0.5));
+        let [q_told, q_untold] = [&told, &untold].map(|v| quantile(v, 0.9));
+        // Measured: N = 8 far 25 / 38, median 4.9 / 7.6 deg, 90% 18.9 / 22.5; N = 9 20 / 24,
+        // 4.8 / 5.5, 15.6 / 18.3.
+        let summary = format!("N = {n}: far {far_told} / {far_untold}, median {m_told} / ")
+            + &format!("{m_untold}, 90% {q_told} / {q_untold}");
+        assert!(
+            far_untold >= 20,
+            "{summary}: the scenes should show the other basins"
+        );
+        assert!(far_told < far_untold, "{summary}");
+        assert!(m_told < 0.95 * m_untold, "{summary}");
+        assert!(q_told < 0.9 * q_untold, "{summary}");
+    }
+}
+
+/// The normal prior changes nothing on noise-free images, even a wrong one (the refinement,
+/// where the prior acts, does not run: the linear answer is exact); under noise a wrong prior
+/// still gives an answer; a zero or non-finite prior is a typed error for every method.
+#[test]
+fn a_normal_prior_leaves_exact_data_exact_and_a_bad_one_is_refused() {
+    let mut rng = ChaCha8Rng::seed_from_u64(41);
+    let refs = [0, 1, 2];
+    for n in [8, 12, 40] {
+        for _ in 0..10 {
+            let r = random_rotation(&mut rng, 0.6);
+            let t = random_translation(&mut rng, 0.2);
+            let s = scene(&mut rng, n, Shape::Volume, r, t);
+            let (normal, _) = s.reference_plane(refs);
+            let truth = s.homography(refs);
+            // Perpendicular to the plane's normal: far from every plane of a minimum.
+            let wrong = normal.cross(&Vector3::x()).normalize();
+            for prior in [normal, wrong] {
+                let est = hl::estimate_with_normal_prior(
+                    &s.desired,
+                    &s.current,
+                    Some(refs),
+                    None,
+                    &prior,
+                )
+                .unwrap();
+                let d = homography_distance(&est.h, &truth);
+                assert!(d < 1e-9, "N = {n}: H off by {d} with prior {prior:?}");
+            }
+            let (des, cur) = (noisy(&mut rng, &s.desired), noisy(&mut rng, &s.current));
+            let est = hl::estimate_with_normal_prior(&des, &cur, Some(refs), Some(SIGMA), &wrong)
+                .unwrap();
+            assert!(est.h.iter().all(|v| v.is_finite()));
+        }
+    }
+    let r = random_rotation(&mut rng, 0.3);
+    let s = scene(&mut rng, 12, Shape::Volume, r, Vector3::x() * 0.1);
+    for bad in [
+        Vector3::zeros(),
+        Vector3::new(f64::NAN, 0.0, 1.0),
+        Vector3::new(0.0, f64::INFINITY, 1.0),
+    ] {
+        let refused = |r: Result<HomographyEstimate, GeometryError>| {
+            matches!(r, Err(GeometryError::InvalidNormalPrior { .. }))
+        };
+        let direct = hl::estimate_with_normal_prior(&s.desired, &s.current, None, None, &bad);
+        assert!(refused(direct), "{bad:?}");
+        for method in Method::ALL {
+            let options = HomographyOptions {
+                method,
+                normal_prior: Some(bad),
+                ..Default::default()
+            };
+            let r = homography::estimate(&s.desired, &s.current, &options);
+            assert!(refused(r), "{method:?} with {bad:?}");
+        }
+    }
+    // Any finite non-zero scale is a direction.
+    let options = HomographyOptions {
+        normal_prior: Some(Vector3::new(0.0, 0.0, 1e-300)),
+        ..Default::default()
+    };
+    assert!(homography::estimate(&s.desired, &s.current, &options).is_ok());
 }

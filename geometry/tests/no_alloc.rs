@@ -59,13 +59,7 @@ fn estimators_and_decomposition_allocate_nothing() {
     for n in [8usize, 100, 256] {
         let planar = planar_scene(&mut rng, n, 0.8, 0.3);
         let (cube_d, cube_c, _, _) = cube_scene(&mut rng, n);
-        for method in [
-            Method::Dlt,
-            Method::Hl,
-            Method::Vp,
-            Method::El,
-            Method::Auto,
-        ] {
+        for method in Method::ALL {
             // Without and with the image noise (HL's chi-square path at N <= 9).
             for image_noise in [None, Some(1.0 / 800.0)] {
                 let opts = HomographyOptions {
@@ -117,6 +111,26 @@ fn estimators_and_decomposition_allocate_nothing() {
         let (count, dec) = allocations(|| decompose_estimate(&est, &cube_d, &cube_c, None));
         assert!(dec.is_ok());
         assert_eq!(count, 0, "decompose_estimate N = {n} allocated");
+        // HL told a normal prior on noisy images: where the refined plane disagrees with it,
+        // every start and the rotation grid run to the end (`hl/refine.rs`, step 4); with
+        // four directions some disagree whatever the plane.
+        let jitter = |p: &[nalgebra::Vector2<f64>], rng: &mut ChaCha8Rng| -> Vec<_> {
+            p.iter()
+                .map(|v| v.map(|x| x + rng.gen_range(-2e-3..2e-3)))
+                .collect()
+        };
+        let (noisy_d, noisy_c) = (jitter(&cube_d, &mut rng), jitter(&cube_c, &mut rng));
+        for prior in [Vector3::x(), Vector3::y(), Vector3::z(), -Vector3::z()] {
+            let opts = HomographyOptions {
+                method: Method::Hl,
+                image_noise: Some(1.0 / 800.0),
+                normal_prior: Some(prior),
+                ..Default::default()
+            };
+            let (count, res) = allocations(|| homography::estimate(&noisy_d, &noisy_c, &opts));
+            assert!(res.is_ok(), "{res:?}");
+            assert_eq!(count, 0, "HL with the prior {prior:?}, N = {n}, allocated");
+        }
         // Error paths too.
         let (count, r) = allocations(|| {
             homography::estimate(

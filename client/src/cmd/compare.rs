@@ -3,12 +3,15 @@
 //! null rotation; rotation (6, 6, 6) deg; translation (6, 6, 6) cm; generic t = (-38, 38, 45)
 //! cm, u theta = (64, -16, 138) deg) and each number of points N = 8..30, `samples` noisy image
 //! pairs (1 px by default) are given to EL (R, t from the essential matrix), VP, HL (refined
-//! by the Sampson error over all points, `hl::estimate`), HL-linear (the paper's linear HL),
+//! by the Sampson error over all points and told the true normal of the reference plane,
+//! `hl::estimate_with_normal_prior`), HL-linear (the paper's linear HL),
 //! HL over all triples (as printed, linear, O(N^3)) and the planar DLT (all points for the planar target, the
 //! 4 coplanar points alone otherwise). Homographies are decomposed and the candidate closest
 //! to the true normal kept (the paper's second plane or known normal), unless that prior is
 //! indecisive and the estimate's parallax tells the candidates apart
-//! (`decompose::decompose_estimate`). Errors (Sec. 5): the
+//! (`decompose::decompose_estimate`). HL also uses that normal to choose among the minima of its
+//! refinement (the same knowledge, put to the same use: telling apart motions the images
+//! barely distinguish). Errors (Sec. 5): the
 //! rotation angle of R R-hat^T and the angle between t and t-hat, in degrees.
 //! Prints the medians, writes compare_estimators.csv (median, mean absolute deviation, max,
 //! failures) and one SVG per displacement into --out. `--sizes` replaces N = 8..30 (the paper's
@@ -64,7 +67,8 @@ const ALL_TRIPLES_MAX_N: usize = 30;
 pub enum Estimator {
     El,
     Vp,
-    /// HL refined by the Sampson error over all points (`hl::estimate`, what the daemon runs).
+    /// HL refined by the Sampson error over all points, told the true normal
+    /// (`hl::estimate_with_normal_prior`; the daemon's HL is not told the normal).
     Hl,
     /// The paper's linear HL (`hl::estimate_linear`).
     HlLinear,
@@ -181,7 +185,8 @@ fn run_case(
 ) -> CaseResult {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     // HL is told the noise the simulation adds (normalised units), which it needs at N <= 9
-    // to tell zero parallax from a real one (`hl::estimate_with_noise`).
+    // to tell zero parallax from a real one (`hl::estimate_with_noise`; the same holds for
+    // `hl::estimate_with_normal_prior`).
     let image_noise = Some(noise.std_dev() / scene::camera().fx).filter(|s| *s > 0.0);
     let count = sizes.iter().copied().fold(TARGET_POINTS, usize::max);
     let points = scene::target(&mut rng, case.planar, count);
@@ -254,7 +259,7 @@ fn motion(
             return Some((m.rotation, m.translation));
         }
         Estimator::Vp => vp::estimate(des, cur, refs),
-        Estimator::Hl => hl::estimate_with_noise(des, cur, refs, image_noise),
+        Estimator::Hl => hl::estimate_with_normal_prior(des, cur, refs, image_noise, normal),
         Estimator::HlLinear => hl::estimate_linear(des, cur, refs, image_noise),
         Estimator::HlAll => hl::estimate_all_triples(des, cur, refs),
         Estimator::Dlt if planar => dlt::estimate(des, cur),

@@ -102,7 +102,8 @@ pub(crate) fn triangulate(
 }
 
 /// H_e = R + t n*^T / d* (Malis eq. 36) of the plane through the three reference points,
-/// triangulated with the motion (R, t) (any scale of t: it cancels in t / d*).
+/// triangulated with the motion (R, t) (any scale of t: it cancels in t / d*), and the plane's
+/// unit normal n* (desired frame, d* > 0: oriented away from the camera).
 ///
 /// Errors: `Degenerate` when a reference point has no parallax or the plane passes through
 /// the desired optical centre.
@@ -112,7 +113,7 @@ pub(crate) fn reference_plane_homography(
     desired: &[Vector2<f64>],
     current: &[Vector2<f64>],
     refs: [usize; 3],
-) -> Result<Matrix3<f64>> {
+) -> Result<(Matrix3<f64>, Vector3<f64>)> {
     let mut x = [Vector3::zeros(); 3];
     for (xi, &i) in x.iter_mut().zip(&refs) {
         let (z_des, _) =
@@ -133,7 +134,7 @@ pub(crate) fn reference_plane_homography(
         n = -n;
         d = -d;
     }
-    Ok(r + t * n.transpose() / d)
+    Ok((r + t * n.transpose() / d, n / norm))
 }
 
 /// EL estimate of the Euclidean homography of the plane of `reference_points` (largest
@@ -151,7 +152,7 @@ pub fn estimate(
     let refs = resolve_reference_points(desired, current, reference_points)?;
     let motion = estimate_motion(desired, current)?;
     let (r, t) = (motion.rotation, motion.translation);
-    let h = reference_plane_homography(&r, &t, desired, current, refs)?;
+    let (h, _) = reference_plane_homography(&r, &t, desired, current, refs)?;
     Ok(HomographyEstimate {
         h: normalize_euclidean(&h)?,
         method: Method::El,

@@ -94,7 +94,8 @@
 //!    in front, and from the motion nearest F = [e]x H, Levenberg-Marquardt on (R, t/|t|)
 //!    minimises the Sampson error of E = [t]x R
 //!    (Hartley-Zisserman eq. 11.9) over all points, with t re-solved for each R (variable
-//!    projection); the lowest cost wins, the three reference points are triangulated with it
+//!    projection); the lowest cost wins (told the plane's normal, the lowest whose plane
+//!    agrees with it, `refine.rs` step 4), the three reference points are triangulated with it
 //!    and H_e = R + t n*^T / d* (eq. 36) is rebuilt, the epipole being the refined t. Steps
 //!    are taken only when they lower the cost, none below a floor (noise-free data stay
 //!    exact), and the result is kept unless its cost per degree of freedom is significantly
@@ -106,49 +107,8 @@
 //!    algorithm without this step. Beyond 67 points the linear steps 1-4 of this estimate run
 //!    on 64 evenly spread non-reference points ([`LINEAR_STAGE_POINTS`]), this step on all.
 //!
-//! Why step 5, measured (`viservo compare-estimators`, pure translation (6, 6, 6) cm, 1 px):
-//! the linear HL lost to EL (rotation 5.14 vs 2.30 deg median at N = 28, 7.62 vs 4.56 at
-//! N = 12): the frame M takes the three reference points as exact, so their noise enters H
-//! whatever N (with noise on those three points alone it got 4.3 deg at N = 28, EL 0.8).
-//! Refined: 1.39 deg at N = 28, 3.76 at N = 12 (EL 2.30, 4.56), HL <= min(EL, VP) at 20 of 23
-//! N; generic case 1.92 / 3.07 / 6.25 deg at N = 28 / 12 / 8 (linear 5.15 / 7.27 / 12.27,
-//! EL 2.85 / 5.19 / 53.94); planar, null and pure rotations unchanged (the zero-parallax
-//! fallback answers there). What the refinement needed: starting from the candidate along
-//! HL's epipole alone, 40% of the samples at N = 28 stopped in a local minimum ~15 deg away
-//! (2.66 deg median even with 60 iterations); every candidate as a start fixes that. Without
-//! the variable projection, 10 iterations left it in the rotation / translation valley
-//! (3.9 deg at N = 28; EL as the start got 1.35, the true motion 1.36: the cost was right).
-//! The test against F = [e]x H was first a plain ratio of the costs per degree of freedom,
-//! which at N = 8-9 (F keeps one or two residual degrees of freedom) threw away good
-//! refinements; the F-test took generic N = 8 from 6.10 to 4.14 deg (seed 1, `hl/refine.rs`).
-//!
-//! Starts from F = [e]x H: from the candidates of H alone, some samples ended in a second
-//! basin ~15 deg away whose cost was above the true motion's (seed 1, pure translation,
-//! N = 20: the rotation error's maximum over 100 samples is 7.1 deg from the true motion, 24.4
-//! from the candidates, 16.3 with the starts from F); the motion nearest F adds the
-//! epipole's information. Tried and not kept: EL's motion as a
-//! start (it needs the 8-point solve, and did no better), the Procrustes rotation of the
-//! bearings (no better under translation, worse tails under rotation).
-//!
-//! The claim (HL at least as accurate as EL and VP, median rotation error, `viservo
-//! compare-estimators --seed 1..6`): planar, null and pure rotations 23 of 23 N with every
-//! target; generic 23 of 23 (no failure in 100 samples at N = 8-9 since the global search
-//! of `hl/refine.rs` and its cheirality rules, 33-56 for two targets before); pure translation
-//! 21 / 22 / 18 / 21 / 23 / 20 of 23 (it was 20 / 19 / 5 / 13 / 19 / 17), the candidate chosen
-//! by `decompose::decompose_estimate`; translation-direction median 22-23 of 23. Where it still
-//! loses: N = 8-10 (five to seven points off the plane: at N = 8, 10.6 deg against EL's 9.05
-//! with seed 1, 13.0 before the epipolar overrule of the decomposition; even from the true motion the
-//! minimum of the Sampson cost lies 5.6 deg away), and N = 13-18 with the target of seed 3 (4.5 vs
-//! 3.9 deg at N = 14), where the Sampson minimum is farther from the truth than EL's linear answer
-//! (its cost is lower than the true motion's: no start helps). The paper's own claim for this case
-//! is about the tails (Malis Sec. 5.2.2: "the median error is similar for all algorithms, the
-//! average deviation and the maximal error are divided by factor 2 using the HL and VP
-//! algorithms"): the rotation's tails of the refined HL are not below EL's under pure translation
-//! (mean absolute deviation at 0-14 of 23 N), though its translation direction's are (20-23 of 23).
-//! Tried and not kept: HL on K = 2..4 disjoint reference triangles, each decomposed, the
-//! rotations averaged (pure translation N = 28: 3.02 deg; it hurt the generic case and the
-//! rotations); the refinement from the lowest-cost start alone (generic N = 8: 6.1 deg
-//! instead of 4.2).
+//! Why step 5, what it gains, where HL still loses to EL and what was tried: the module
+//! documentation of `hl/refine.rs`.
 
 mod cubic;
 pub(crate) mod exact;
@@ -168,7 +128,8 @@ use nalgebra::{Matrix3, Vector2, Vector3};
 
 use crate::error::{GeometryError, Result, MAX_POINTS};
 use crate::homography::{
-    dlt, normalize_euclidean, validate_correspondences, HomographyEstimate, Method,
+    dlt, normalize_euclidean, valid_normal_prior, validate_correspondences, HomographyEstimate,
+    Method,
 };
 use crate::linalg::{
     certified_null_vector_gram, GramNullVector, NormalEquations, NullSpace, NullVector, RowSink,
@@ -245,6 +206,33 @@ pub fn estimate_with_noise(
     )
 }
 
+/// [`estimate_with_noise`] told the normal n* of the reference plane (desired frame, any finite
+/// non-zero scale, oriented away from the camera as `decompose`'s candidates are): a refined
+/// motion whose plane is more than 12 deg from it gives way to the lowest minimum of the
+/// Sampson cost whose plane agrees, if the noise explains the difference in cost
+/// (`hl/refine.rs`, step 4, which says why and what it gains). Give the plane's actual normal
+/// (the target's model, or an earlier disambiguated decomposition), not a guess: a prior
+/// more than 12 deg off sends every noisy estimate the refinement runs on through the full
+/// search (3-5x HL's instructions under 1 px, `hl_count`) and may trade the true motion for a
+/// slightly costlier one. Noise-free data are answered exactly whatever the prior (the
+/// refinement does not run).
+///
+/// Errors: those of [`estimate_with_noise`], `InvalidNormalPrior` for a zero or non-finite
+/// prior.
+pub fn estimate_with_normal_prior(
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+    reference_points: Option<[usize; 3]>,
+    noise: Option<f64>,
+    normal_prior: &Vector3<f64>,
+) -> Result<HomographyEstimate> {
+    let prior = Prior {
+        normal: Some(valid_normal_prior(normal_prior)?),
+        ..NOTHING_DONE
+    };
+    estimate_bounded(desired, current, reference_points, noise, true, prior)
+}
+
 /// The paper's linear HL (Malis Sec. 2.2.5, eq. 26-32) without the Sampson refinement of
 /// `hl/refine.rs`: [`estimate_with_noise`] minus step 5 of the module documentation. For
 /// comparisons (`viservo compare-estimators`, column HL-linear).
@@ -278,25 +266,30 @@ pub(crate) fn estimate_after_dlt(
     noise: Option<f64>,
     refine: bool,
     dlt: Option<HomographyEstimate>,
+    normal: Option<Vector3<f64>>,
 ) -> Result<HomographyEstimate> {
     let prior = Prior {
         validated: true,
         dlt,
+        normal,
     };
     estimate_bounded(desired, current, reference_points, noise, refine, prior)
 }
 
 /// What the caller of [`estimate_configured`] has done already: validated the
-/// correspondences, formed their all-points DLT ([`estimate_after_dlt`]).
+/// correspondences, formed their all-points DLT ([`estimate_after_dlt`]); and what it knows:
+/// the unit normal of the reference plane ([`estimate_with_normal_prior`]).
 #[derive(Clone, Copy)]
 struct Prior {
     validated: bool,
     dlt: Option<HomographyEstimate>,
+    normal: Option<Vector3<f64>>,
 }
 
 const NOTHING_DONE: Prior = Prior {
     validated: false,
     dlt: None,
+    normal: None,
 };
 
 /// [`estimate_with_noise`] (`refine`) or [`estimate_linear`]: the noise checked, the bounded
@@ -444,6 +437,7 @@ fn estimate_configured(
         solver,
         refine,
         dlt: prior.dlt,
+        normal: prior.normal,
     };
     match desired.len() {
         n if n <= SMALL_CAPACITY => estimate_framed::<SMALL_CAPACITY>(&frame, &input),
@@ -485,6 +479,8 @@ struct Input<'a> {
     refine: bool,
     /// The all-points DLT, when the caller has formed it ([`estimate_after_dlt`]).
     dlt: Option<HomographyEstimate>,
+    /// The known unit normal of the reference plane ([`estimate_with_normal_prior`]).
+    normal: Option<Vector3<f64>>,
 }
 
 /// HL in the reference frame with the non-reference points in arrays of capacity CAP >= N.
@@ -501,6 +497,7 @@ fn estimate_framed<const CAP: usize>(
         solver,
         refine: refine_motion,
         dlt: given_dlt,
+        normal,
     } = *input;
     // With the noise stated, its chi-square test of the all-points DLT decides zero parallax
     // (`zero_parallax::one_homography_fits`), and it comes first: when one homography explains
@@ -612,7 +609,8 @@ fn estimate_framed<const CAP: usize>(
             };
             // Step 5, only where eq. 30 resolved the parallax (no polish for a small gap).
             let refined = if refine_motion && separated {
-                refine::refine(&homography, &epipole, desired, current, refs, noise)
+                let known = refine::Known { noise, normal };
+                refine::refine(&homography, &epipole, desired, current, refs, known)
             } else {
                 None
             };

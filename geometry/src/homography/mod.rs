@@ -17,7 +17,7 @@ pub mod vp;
 use nalgebra::{Matrix3, Vector2, Vector3};
 
 use crate::error::{GeometryError, Result, MAX_POINTS};
-use crate::linalg::{refine_eigenvalue, svd3, symmetric3_eigenvalues};
+use crate::linalg::{refine_eigenvalue, svd3, symmetric3_eigenvalues, unit_vector};
 
 /// Fewest points for which `Auto` considers the non-planar estimators (HL needs 3 reference
 /// points and 5 off the plane, Malis Sec. 2.2.5).
@@ -36,14 +36,28 @@ pub fn estimate(
     current: &[Vector2<f64>],
     options: &HomographyOptions,
 ) -> Result<HomographyEstimate> {
+    let normal = options
+        .normal_prior
+        .as_ref()
+        .map(valid_normal_prior)
+        .transpose()?;
     match options.method {
         Method::Dlt => dlt::estimate(desired, current),
-        Method::Hl if options.calibrated => hl::estimate_with_noise(
-            desired,
-            current,
-            options.reference_points,
-            options.image_noise,
-        ),
+        Method::Hl if options.calibrated => match normal {
+            Some(normal) => hl::estimate_with_normal_prior(
+                desired,
+                current,
+                options.reference_points,
+                options.image_noise,
+                &normal,
+            ),
+            None => hl::estimate_with_noise(
+                desired,
+                current,
+                options.reference_points,
+                options.image_noise,
+            ),
+        },
         Method::Hl => hl::estimate_linear(
             desired,
             current,
@@ -82,6 +96,7 @@ pub fn estimate(
                         options.image_noise,
                         options.calibrated,
                         dlt,
+                        normal,
                     );
                 }
             }
@@ -95,6 +110,14 @@ pub fn estimate(
             )
         }
     }
+}
+
+/// The unit vector along a caller's normal prior, `InvalidNormalPrior` unless it is finite and
+/// non-zero.
+pub(crate) fn valid_normal_prior(prior: &Vector3<f64>) -> Result<Vector3<f64>> {
+    unit_vector(prior).ok_or(GeometryError::InvalidNormalPrior {
+        reason: "the normal prior must be a finite non-zero vector",
+    })
 }
 
 /// Largest distance between a current point and the transfer H m_des of its desired match
@@ -176,6 +199,15 @@ pub enum Method {
 }
 
 impl Method {
+    /// Every method, in the order of the enum.
+    pub const ALL: [Method; 5] = [
+        Method::Dlt,
+        Method::Hl,
+        Method::Vp,
+        Method::El,
+        Method::Auto,
+    ];
+
     pub fn name(self) -> &'static str {
         match self {
             Method::Dlt => "dlt",
@@ -187,14 +219,7 @@ impl Method {
     }
 
     pub fn parse(s: &str) -> Option<Method> {
-        Some(match s {
-            "dlt" => Method::Dlt,
-            "hl" => Method::Hl,
-            "vp" => Method::Vp,
-            "el" => Method::El,
-            "auto" => Method::Auto,
-            _ => return None,
-        })
+        Method::ALL.into_iter().find(|m| m.name() == s)
     }
 }
 
@@ -224,6 +249,12 @@ pub struct HomographyOptions {
     /// collineation on noise-free images whatever the intrinsics (Mezouar's self-calibration
     /// reads the images with a wrong K-hat to find it).
     pub calibrated: bool,
+    /// The known normal n* of the reference plane (desired frame, oriented away from the
+    /// desired camera, any finite non-zero scale). The calibrated HL (and `Auto` when it runs
+    /// it) keeps, among the minima of its refinement, one whose reference plane agrees with it
+    /// (`hl::estimate_with_normal_prior`, which says what a wrong prior costs); the other
+    /// methods ignore it. A zero or non-finite prior is `InvalidNormalPrior` for every method.
+    pub normal_prior: Option<Vector3<f64>>,
 }
 
 impl Default for HomographyOptions {
@@ -235,6 +266,7 @@ impl Default for HomographyOptions {
             planar_tolerance: 1e-3,
             image_noise: None,
             calibrated: true,
+            normal_prior: None,
         }
     }
 }
@@ -441,4 +473,30 @@ pub(crate) fn total_order_key(v: f64) -> u64 {
     let bits = v.to_bits() as i64;
     // total_cmp's own key (a signed integer), then the sign bit flipped to order unsigned.
     ((bits ^ ((((bits >> 63) as u64) >> 1) as i64)) as u64) ^ (1 << 63)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Method;
+
+    /// `Method::ALL` holds every variant once (`parse` reads names through it): the match
+    /// below stops compiling when a variant is added, and its arms, counted in `VARIANTS`, must
+    /// be as many as `ALL`'s entries, each in its place.
+    #[test]
+    fn every_method_is_in_all_and_parses_back() {
+        const VARIANTS: usize = 5;
+        assert_eq!(Method::ALL.len(), VARIANTS);
+        let position = |m: Method| match m {
+            Method::Dlt => 0,
+            Method::Hl => 1,
+            Method::Vp => 2,
+            Method::El => 3,
+            Method::Auto => 4,
+        };
+        for (i, m) in Method::ALL.into_iter().enumerate() {
+            assert_eq!(position(m), i, "{m:?}");
+            assert_eq!(Method::parse(m.name()), Some(m));
+        }
+        assert_eq!(Method::parse("hl+"), None);
+    }
 }

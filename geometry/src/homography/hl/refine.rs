@@ -2,7 +2,7 @@
 //! homography of the reference plane rebuilt from the refined motion.
 //!
 //! Why: the linear HL (Malis eq. 30-32) works in the frame of the three reference points,
-//! which it takes as exact, so their noise enters H whatever N (`hl.rs`, "Why step 5").
+//! which it takes as exact, so their noise enters H whatever N ("Why the refinement", below).
 //! The epipolar geometry of all points does not single them out: E = [t]x R is fitted to
 //! every point alike, starting from HL's answer, and the reference points only fix the plane
 //! afterwards (n*, d*), which the rotation and the translation direction no longer depend on.
@@ -25,10 +25,67 @@
 //!    (image noise known) has a cost the noise does not explain, the same search from the
 //!    best rotations of a 60-rotation grid of SO(3) ([`grid_starts`]); the answer with the
 //!    reference points in front wins, then the lower cost.
-//! 4. The three reference points triangulated with the refined (R, t), their plane n*, d*, and
+//! 4. With the normal n* of the reference plane known (the caller's prior, Malis Sec. 2.3.1:
+//!    it is what removes the decomposition's ambiguity, and it does not change while the camera
+//!    moves), a winner whose plane is more than [`PRIOR_AGREES_DEG`] from it is replaced by the
+//!    lowest minimum whose plane agrees, every start and the grid's run to the end, if the
+//!    noise can explain its cost ([`PRIOR_COST_MARGIN`], [`agreeing_minimum`]).
+//! 5. The three reference points triangulated with the refined (R, t), their plane n*, d*, and
 //!    H_e = R + t n*^T / d* (Malis eq. 36, `el::reference_plane_homography`); the epipole is
 //!    the refined t. With a reference point behind a camera there is no plane, only the
 //!    refined cost, which `hl.rs` still uses to decide about zero parallax.
+//!
+//! Why the refinement (`hl.rs`, step 5), measured (`viservo compare-estimators`, pure
+//! translation (6, 6, 6) cm, 1 px):
+//! the linear HL lost to EL (rotation 5.14 vs 2.30 deg median at N = 28, 7.62 vs 4.56 at
+//! N = 12): the frame M takes the three reference points as exact, so their noise enters H
+//! whatever N (with noise on those three points alone it got 4.3 deg at N = 28, EL 0.8).
+//! Refined: 1.39 deg at N = 28, 3.76 at N = 12 (EL 2.30, 4.56), HL <= min(EL, VP) at 20 of 23
+//! N; generic case 1.92 / 3.07 / 6.25 deg at N = 28 / 12 / 8 (linear 5.15 / 7.27 / 12.27,
+//! EL 2.85 / 5.19 / 53.94); planar, null and pure rotations unchanged (the zero-parallax
+//! fallback answers there). What the refinement needed: starting from the candidate along
+//! HL's epipole alone, 40% of the samples at N = 28 stopped in a local minimum ~15 deg away
+//! (2.66 deg median even with 60 iterations); every candidate as a start fixes that. Without
+//! the variable projection, 10 iterations left it in the rotation / translation valley
+//! (3.9 deg at N = 28; EL as the start got 1.35, the true motion 1.36: the cost was right).
+//! The test against F = [e]x H was first a plain ratio of the costs per degree of freedom,
+//! which at N = 8-9 (F keeps one or two residual degrees of freedom) threw away good
+//! refinements; the F-test took generic N = 8 from 6.10 to 4.14 deg (seed 1).
+//!
+//! Starts from F = [e]x H: from the candidates of H alone, some samples ended in a second
+//! basin ~15 deg away whose cost was above the true motion's (seed 1, pure translation,
+//! N = 20: the rotation error's maximum over 100 samples is 7.1 deg from the true motion, 24.4
+//! from the candidates, 16.3 with the starts from F); the motion nearest F adds the
+//! epipole's information. Tried and not kept: EL's motion as a
+//! start (it needs the 8-point solve, and did no better), the Procrustes rotation of the
+//! bearings (no better under translation, worse tails under rotation).
+//!
+//! The claim (HL at least as accurate as EL and VP, median rotation error, `viservo
+//! compare-estimators --seed 1..6`): planar, null and pure rotations 23 of 23 N with every
+//! target; generic 23 of 23 (no failure in 100 samples at N = 8-9 since the global search
+//! of step 3 and its cheirality rules, 33-56 for two targets before); pure translation
+//! 23 / 23 / 23 / 22 / 23 / 22 of 23 since HL is told the plane's normal (step 4, 2026-12-25;
+//! 21 / 22 / 18 / 21 / 23 / 20 without it, 20 / 19 / 5 / 13 / 19 / 17 before the starts from
+//! F), the candidate chosen by `decompose::decompose_estimate`; translation-direction median
+//! 22-23 of 23. Where it still loses: N = 8 with the targets of seeds 4 and 6 (12.6 and 10.3
+//! deg against EL's 8.1 and 7.1). Seed 1 at N = 8 / 9 / 10 / 12 / 28: 8.50 / 5.77 / 3.01 /
+//! 2.97 / 1.37 deg (without the prior 10.61 / 8.73 / 3.38 / 3.29 / 1.37; EL 9.05 / 6.72 / 4.85
+//! / 4.56 / 2.30). Without the prior a third of the samples at N = 8 had a minimum of the
+//! Sampson cost below the true motion's 20-45 deg away (seed 1: 35 of 100; without them the
+//! median was 5.45 deg), the data's own ambiguity, which EL's worse fit happened to land
+//! nearer; at N = 13-18 with seed 3's target (4.5 vs 3.9 deg at N = 14) the same, fewer. The
+//! paper's own claim for this case is about the tails (Malis Sec. 5.2.2: "the median error is
+//! similar for all algorithms, the average deviation and the maximal error are divided by
+//! factor 2 using the HL and VP algorithms"): the rotation's tails of the refined HL are not
+//! reliably below EL's under pure translation (mean absolute deviation at 1-21 of 23 N per
+//! seed, 73 of 138 in all, 36 without the prior; maximum 3-15 of 23, 38 of 138, 12 without),
+//! though its translation direction's are (20-23 of 23). The maxima are single samples: a
+//! minimum of the true motion whose plane noise tilts beyond step 4's angle, or a wrong one
+//! whose plane agrees.
+//! Tried and not kept: HL on K = 2..4 disjoint reference triangles, each decomposed, the
+//! rotations averaged (pure translation N = 28: 3.02 deg; it hurt the generic case and the
+//! rotations); the refinement from the lowest-cost start alone (generic N = 8: 6.1 deg
+//! instead of 4.2).
 
 use nalgebra::{Matrix3, Vector2, Vector3};
 
@@ -69,27 +126,65 @@ const RESIDUAL_FLOOR: f64 = 1e-10;
 /// Initial damping, relative to the diagonal of J^T J (Marquardt's scaling).
 const DAMPING: f64 = 1e-6;
 
+/// Step 4: a refined plane within this angle of the known normal agrees with it. Under 1 px
+/// the plane of the true motion's minimum is mostly within a few degrees of the true normal
+/// (its three points are ~17 cm apart, 60 cm away in `viservo compare-estimators`), and the
+/// other basins' planes tens of degrees away, but not always: noise on the three points can
+/// tilt the true minimum's plane by 18 deg (seed 2, N = 30), and a wrong minimum's plane can
+/// agree. Measured (`viservo compare-estimators --seed 1..6`, pure translation, 138 cells:
+/// those where HL's rotation median / mean absolute deviation / max is at least as good as
+/// EL's and VP's, with [`PRIOR_COST_MARGIN`] at 6): 8 deg 136 / 61 / 32, 10 deg 136 / 69 / 34,
+/// 12 deg 136 / 73 / 38, 15 deg 136 / 73 / 36, 20 deg 133 / 57 / 21, 30 deg 130 / 36 / 14
+/// (125 / 36 / 12 without the prior). At 12 deg two HL figures of the six seeds' 690 cells
+/// are worse than without the prior by more than 2% (by 5.5% at most), 388 better by more
+/// than 10%; at 15 deg 11 and 354. The maxima are single samples, and swing with the angle.
+/// An earlier form without the grid among the starts (30 deg, and a fixed bound of 5x the
+/// winner's Sampson cost) took seed 1's N = 8 from 10.6 to 13.7 deg.
+const PRIOR_AGREES_DEG: f64 = 12.0;
+
+/// Step 4: a minimum that agrees with the prior replaces the winner only when its Sampson
+/// cost exceeds the winner's by at most this many times s^2 = cost / (N - 5), the winner's
+/// cost per residual degree of freedom (the noise it implies). A heuristic, chosen by the
+/// measurements below: 5.99 is the 95% point of a chi-square with two degrees of freedom, and
+/// the other basins differ from the true motion's mostly along the rotation / translation
+/// ambiguity of a small field of view, about two directions of the five. The bound
+/// is 3x the winner's cost at N = 8 and 1.24x at N = 30. A fixed ratio did worse at large N,
+/// where the noise explains less: with 2x (and 15 deg), the true minimum of a sample of seed 2
+/// at N = 30 (its plane 18.9 deg off) lost to a minimum 15.9 deg from the true rotation, whose
+/// plane agreed, at 1.96x its cost; the rotation's maximum went from 5.9 to 15.9 deg.
+/// Measured (as above; at 15 deg): 3 135 / 69 / 33, 6 136 / 73 / 36, 10 136 / 72 / 37, 20
+/// 136 / 73 / 37, with 20 a maximum of seed 2 from 10.1 to 17.6 deg at N = 22; at 12 deg 3
+/// 135 / 69, 6 136 / 73, 10 136 / 71 (median / deviation).
+/// With 6 and 12 deg one HL figure of `--sizes 30,40,50,70,100` changed by more than 2% (a
+/// maximum, by 2.2%).
+const PRIOR_COST_MARGIN: f64 = 6.0;
+
 /// What the refinement found: the Sampson cost of the refined E over all N points
-/// (normalised units^2, for the zero-parallax decision of `hl.rs`) and, when the three
+/// (normalised units^2, for the zero-parallax decision of `hl.rs`; the lowest the search
+/// found, when step 4 kept a costlier minimum for the prior) and, when the three
 /// reference points are in front of both cameras under the refined motion, the homography of
 /// their plane and the epipole (the unit translation).
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Refined {
     pub cost: f64,
     pub plane: Option<(Matrix3<f64>, Vector3<f64>)>,
+    /// The unit normal n* of that plane (desired frame, oriented away from the camera as
+    /// `decompose`'s candidates are), for the prior of step 4.
+    pub normal: Option<Vector3<f64>>,
 }
 
 /// The refined homography of the plane of `refs` and the epipole (unit t), or None when the
 /// refinement cannot run (no decomposition candidate in front, a reference point without
 /// parallax) or does not explain the images better than the linear answer: the caller then
-/// keeps the linear HL answer.
+/// keeps the linear HL answer. `known`: the image noise (step 3) and the reference plane's
+/// normal (step 4), when the caller knows them.
 pub(super) fn refine(
     h: &Matrix3<f64>,
     epipole: &Vector3<f64>,
     desired: &[Vector2<f64>],
     current: &[Vector2<f64>],
     refs: [usize; 3],
-    noise: Option<f64>,
+    known: Known,
 ) -> Option<Refined> {
     // The linear answer's own epipolar geometry F = [e]x H (Malis eq. 16-17): on noise-free
     // images it fits to rounding and there is nothing to refine (this also skips the
@@ -107,13 +202,21 @@ pub(super) fn refine(
     };
     match desired.len() {
         n if n <= LANES * SMALL_BLOCKS => {
-            refine_with::<SMALL_BLOCKS>(&linear, desired, current, refs, noise)
+            refine_with::<SMALL_BLOCKS>(&linear, desired, current, refs, known)
         }
         n if n <= LANES * MEDIUM_BLOCKS => {
-            refine_with::<MEDIUM_BLOCKS>(&linear, desired, current, refs, noise)
+            refine_with::<MEDIUM_BLOCKS>(&linear, desired, current, refs, known)
         }
-        _ => refine_with::<MAX_BLOCKS>(&linear, desired, current, refs, noise),
+        _ => refine_with::<MAX_BLOCKS>(&linear, desired, current, refs, known),
     }
+}
+
+/// What the caller knows besides the points: the standard deviation of the image noise
+/// (normalised units) and the unit normal n* of the reference plane (desired frame).
+#[derive(Clone, Copy)]
+pub(super) struct Known {
+    pub noise: Option<f64>,
+    pub normal: Option<Vector3<f64>>,
 }
 
 /// The linear answer [`refine`] starts from: H, its F = [e]x H and that F's Sampson cost.
@@ -129,8 +232,9 @@ fn refine_with<const B: usize>(
     desired: &[Vector2<f64>],
     current: &[Vector2<f64>],
     refs: [usize; 3],
-    noise: Option<f64>,
+    known: Known,
 ) -> Option<Refined> {
+    let Known { noise, normal } = known;
     let &Linear {
         h,
         f: f_linear,
@@ -188,8 +292,10 @@ fn refine_with<const B: usize>(
     // of their samples (seeds 1 and 3); with the grid on 0-1%.
     let explained =
         |cost: f64| noise.is_none_or(|sigma| noise_explains_sampson(cost, points.len(), sigma));
+    // Kept for step 4, which needs the grid's starts too.
+    let mut grid = None;
     if !(passes(best.cost) && answer.plane.is_some() && explained(best.cost)) {
-        if let Some(global) = tournament(&points, &mut grid_starts(&points)) {
+        if let Some(global) = tournament(&points, grid.insert(grid_starts(&points))) {
             let found = finish(&points, &global, desired, current, refs);
             // The reference points in front (cheirality, a hard constraint: they are real
             // points seen by both cameras) first, then the lower cost. By the cost alone a
@@ -201,6 +307,26 @@ fn refine_with<const B: usize>(
                 best = global;
                 answer = found;
             }
+        }
+    }
+    // Step 4: the known normal chooses among the minima the Sampson cost cannot tell apart.
+    if let Some(prior) = normal.filter(|p| !agrees(&answer, p)) {
+        let search = Agreeing {
+            starts,
+            grid: grid.as_ref(),
+            prior: &prior,
+            winner_cost: best.cost,
+        };
+        // The replacement meets the test below in the winner's stead: when it fails, HL keeps
+        // its linear answer rather than a winner the prior rejects. Keeping the winner then
+        // instead (`viservo compare-estimators --seed 2`, N = 9 and 10): the rotation's maximum
+        // 25.6 -> 42.2 and 24.6 -> 43.2 deg, no other figure better.
+        if let Some((state, mut found)) = agreeing_minimum(&points, &search, desired, current, refs)
+        {
+            // What the images say about the parallax is the lowest cost, whatever the prior.
+            found.cost = found.cost.min(best.cost);
+            best = state;
+            answer = found;
         }
     }
     // The refined motion must explain the images about as well as the linear HL's own
@@ -254,6 +380,50 @@ fn grid_starts<const B: usize>(points: &Points<B>) -> [Option<State>; GRID_START
     best.map(|s| s.map(|s| State::new(points, s.r, s.t)))
 }
 
+/// Whether the plane of `answer` is within [`PRIOR_AGREES_DEG`] of the unit `prior`.
+fn agrees(answer: &Refined, prior: &Vector3<f64>) -> bool {
+    let cos_bound = PRIOR_AGREES_DEG.to_radians().cos();
+    answer.normal.is_some_and(|n| n.dot(prior) >= cos_bound)
+}
+
+/// What step 4 searches from and for: the starts of the first search, the grid's when step 3
+/// formed them, the unit prior and the cost of the winner it would replace.
+struct Agreeing<'a> {
+    starts: &'a [Option<State>],
+    grid: Option<&'a [Option<State>; GRID_STARTS]>,
+    prior: &'a Vector3<f64>,
+    winner_cost: f64,
+}
+
+/// Step 4: every start of the search (the first search's, then the grid's) run to the end; of
+/// those whose plane agrees with the prior, the lowest, if its cost is within
+/// [`PRIOR_COST_MARGIN`] s^2 of the winner's. Its cost, paid only where the winner disagrees:
+/// up to 10 searches of [`MAX_ITERATIONS`], and the grid's 60 rotations unless step 3 ran.
+fn agreeing_minimum<const B: usize>(
+    points: &Points<B>,
+    search: &Agreeing,
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+    refs: [usize; 3],
+) -> Option<(State, Refined)> {
+    // N > 7 here (HL needs 8 points).
+    let bound = search.winner_cost * (1.0 + PRIOR_COST_MARGIN / (points.len() as f64 - 5.0));
+    let grid = search.grid.copied().unwrap_or_else(|| grid_starts(points));
+    let mut kept: Option<(State, Refined)> = None;
+    for start in search.starts.iter().chain(&grid).flatten() {
+        let state = Search::new(*start).run(points, MAX_ITERATIONS).state;
+        let lower = kept.is_none_or(|(k, _)| state.cost < k.cost);
+        if !(lower && state.cost <= bound) {
+            continue;
+        }
+        let found = finish(points, &state, desired, current, refs);
+        if agrees(&found, search.prior) {
+            kept = Some((state, found));
+        }
+    }
+    kept
+}
+
 /// A tournament: a few iterations from every start, then the lowest goes on alone (running
 /// every start to the end cost ~2x, for the same answer in `viservo compare-estimators`).
 fn tournament<const B: usize>(points: &Points<B>, starts: &mut [Option<State>]) -> Option<State> {
@@ -272,7 +442,7 @@ fn tournament<const B: usize>(points: &Points<B>, starts: &mut [Option<State>]) 
     )
 }
 
-/// Step 4: the winner untwisted, its cost over all points, and the plane of the reference
+/// Step 5: the winner untwisted, its cost over all points, and the plane of the reference
 /// points when they are in front of both cameras.
 fn finish<const B: usize>(
     points: &Points<B>,
@@ -287,13 +457,16 @@ fn finish<const B: usize>(
     // cameras under the refined motion, or the plane (and H) is noise (near the goal, where
     // the parallax is of the size of the noise, `control/tests/sim_scenarios.rs`).
     let in_front = |&i: &usize| matches!(triangulate(&r, &t, &desired[i], &current[i]), Some((zd, zc)) if zd > 0.0 && zc > 0.0);
-    let plane = refs
+    let reference_plane = refs
         .iter()
         .all(in_front)
         .then(|| reference_plane_homography(&r, &t, desired, current, refs).ok())
-        .flatten()
-        .map(|h| (h, t));
-    Refined { cost, plane }
+        .flatten();
+    Refined {
+        cost,
+        plane: reference_plane.map(|(h, _)| (h, t)),
+        normal: reference_plane.map(|(_, n)| n),
+    }
 }
 
 /// Two starts from F taken as an essential matrix (Hartley-Zisserman Result 9.19:
