@@ -207,3 +207,74 @@ fn without_a_prior_the_epipolar_fit_chooses_and_the_noise_is_accepted() {
         assert!((matrix(&sol["R"]) - r).norm() < 1e-8, "{method}: {out}");
     }
 }
+
+/// The normal prior reaches HL, not only the decomposition: on noisy images of a pure
+/// translation of 5 cm at N = 8, where the minima of HL's refinement include motions whose
+/// plane is far from the true normal, the binary's H_e with the prior is that of the library
+/// told it (`HomographyOptions::normal_prior`), which differs from the answer without it in
+/// some draws (5 of 40 here, by 2e-3 to 0.3). Equal to 1e-12: the pixels cross JSON exactly
+/// (serde_json's `float_roundtrip`; without it a 1-ulp change moved H_e by 2e-12).
+#[test]
+fn the_normal_prior_reaches_hl() {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+    use viservo_geometry::homography::{self, HomographyOptions, Method};
+    use viservo_geometry::CameraIntrinsics;
+
+    let (des, cur) = scene(false, &Matrix3::identity(), &Vector3::new(0.03, 0.03, 0.03));
+    let (des, cur) = (&des[..8], &cur[..8]);
+    let camera = CameraIntrinsics::from_matrix(&Matrix3::from_fn(|i, j| K[i][j])).unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let pixel = Normal::new(0.0, 1.0).unwrap();
+    let mut noisy = |pts: &[[f64; 2]]| -> Vec<[f64; 2]> {
+        pts.iter()
+            .map(|p| [p[0] + pixel.sample(&mut rng), p[1] + pixel.sample(&mut rng)])
+            .collect()
+    };
+    let library = |des: &[[f64; 2]], cur: &[[f64; 2]], prior: Option<Vector3<f64>>| {
+        let normalised = |pts: &[[f64; 2]]| -> Vec<_> {
+            pts.iter()
+                .map(|p| camera.pixel_to_normalized(&nalgebra::Vector2::new(p[0], p[1])))
+                .collect()
+        };
+        let options = HomographyOptions {
+            method: Method::Hl,
+            reference_points: Some([0, 1, 2]),
+            image_noise: Some(1.0 / camera.fx),
+            normal_prior: prior,
+            ..HomographyOptions::default()
+        };
+        homography::estimate(&normalised(des), &normalised(cur), &options).map(|e| e.h)
+    };
+    let mut differing = 0;
+    for _ in 0..40 {
+        let (des, cur) = (noisy(des), noisy(cur));
+        let (Ok(told), Ok(untold)) = (
+            library(&des, &cur, Some(Vector3::z())),
+            library(&des, &cur, None),
+        ) else {
+            continue;
+        };
+        if (told - untold).norm() < 1e-9 {
+            continue;
+        }
+        differing += 1;
+        for (prior, expected) in [(Some([0.0, 0.0, 1.0]), told), (None, untold)] {
+            let mut input = json!({
+                "K": K, "points_desired": des, "points_current": cur,
+                "reference_points": [0, 1, 2], "image_noise_px": 1.0,
+            });
+            if let Some(p) = prior {
+                input["normal_prior"] = json!(p);
+            }
+            let (code, out) = run(&["--method", "hl"], &input.to_string());
+            assert_eq!(code, 0, "{out}");
+            let h_e = matrix(&out["H_euclidean"]);
+            assert!(
+                (h_e - expected).norm() < 1e-12,
+                "{prior:?}: {h_e} vs {expected}"
+            );
+        }
+    }
+    assert!(differing > 0, "no draw where the prior changes HL's answer");
+}

@@ -4,8 +4,10 @@
 //! Input: `{"K": [[..],[..],[..]], "points_desired": [[u,v],..], "points_current": [[u,v],..],
 //! "reference_points": [i,j,k] (optional), "planar": bool (optional), "normal_prior": [x,y,z]
 //! (optional), "image_noise_px": standard deviation of the point noise (optional, > 0)}` in
-//! pixels; unknown fields are rejected. Without a normal prior, or with one that does not
-//! tell the candidates apart, HL and VP on data with parallax choose the candidate whose
+//! pixels; unknown fields are rejected. The normal prior n* of the reference plane (desired
+//! frame, any non-zero scale) is given to the estimator (HL keeps, among the minima of its
+//! refinement, one whose plane agrees with it: `hl::estimate_with_normal_prior`) and to the
+//! decomposition. Without a normal prior, or with one that does not tell the candidates apart, HL and VP on data with parallax choose the candidate whose
 //! epipolar geometry fits all points (`decompose::decompose_estimate`). Output: the method that ran, the
 //! reference points, the pixel homography H (H[2][2] = 1), the Euclidean one K^-1 H K (middle
 //! singular value 1, Malis eq. 35-36), every physically valid decomposition (R, t/d*, n*), the
@@ -18,7 +20,6 @@ use nalgebra::{Matrix3, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 use viservo_geometry::decompose::decompose_estimate;
 use viservo_geometry::homography::{self, HomographyOptions, Method};
-use viservo_geometry::linalg::unit_vector;
 use viservo_geometry::CameraIntrinsics;
 
 #[derive(clap::Args)]
@@ -108,17 +109,16 @@ fn compute(args: &Args, text: &str) -> Result<Output, String> {
     };
     let desired = to_points(&input.points_desired);
     let current = to_points(&input.points_current);
-    let prior = match input.normal_prior.map(|p| unit_vector(&Vector3::from(p))) {
-        Some(Some(unit)) => Some(unit),
-        Some(None) => return Err("normal_prior must be a finite non-zero vector".into()),
-        None => None,
-    };
+    let prior = input.normal_prior.map(Vector3::from);
     let options = HomographyOptions {
         method,
         reference_points: input.reference_points,
         planar: input.planar,
         // Pixels to normalised units along x (HL checks that it is positive and finite).
         image_noise: input.image_noise_px.map(|px| px / camera.fx),
+        // The estimator refuses a zero or non-finite prior (`InvalidNormalPrior`), HL chooses
+        // among the minima of its refinement by it, and the decomposition among its candidates.
+        normal_prior: prior,
         ..HomographyOptions::default()
     };
     let est = homography::estimate(&desired, &current, &options).map_err(|e| e.to_string())?;

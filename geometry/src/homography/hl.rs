@@ -196,14 +196,7 @@ pub fn estimate_with_noise(
     reference_points: Option<[usize; 3]>,
     noise: Option<f64>,
 ) -> Result<HomographyEstimate> {
-    estimate_bounded(
-        desired,
-        current,
-        reference_points,
-        noise,
-        true,
-        NOTHING_DONE,
-    )
+    estimate_told(desired, current, reference_points, noise, None)
 }
 
 /// [`estimate_with_noise`] told the normal n* of the reference plane (desired frame, any finite
@@ -215,10 +208,8 @@ pub fn estimate_with_noise(
 /// more than 12 deg off sends every noisy estimate the refinement runs on through the full
 /// search (3-5x HL's instructions under 1 px, `hl_count`) and may trade the true motion for a
 /// slightly costlier one. Noise-free data are answered exactly whatever the prior (the
-/// refinement does not run).
-///
-/// Errors: those of [`estimate_with_noise`], `InvalidNormalPrior` for a zero or non-finite
-/// prior.
+/// refinement does not run). Errors: those of [`estimate_with_noise`], `InvalidNormalPrior`
+/// for a zero or non-finite prior.
 pub fn estimate_with_normal_prior(
     desired: &[Vector2<f64>],
     current: &[Vector2<f64>],
@@ -226,8 +217,21 @@ pub fn estimate_with_normal_prior(
     noise: Option<f64>,
     normal_prior: &Vector3<f64>,
 ) -> Result<HomographyEstimate> {
+    let normal = valid_normal_prior(normal_prior)?;
+    estimate_told(desired, current, reference_points, noise, Some(normal))
+}
+
+/// [`estimate_with_noise`], or [`estimate_with_normal_prior`] with the unit `normal` its
+/// caller has validated (`homography::estimate` validates the prior for every method).
+pub(crate) fn estimate_told(
+    desired: &[Vector2<f64>],
+    current: &[Vector2<f64>],
+    reference_points: Option<[usize; 3]>,
+    noise: Option<f64>,
+    normal: Option<Vector3<f64>>,
+) -> Result<HomographyEstimate> {
     let prior = Prior {
-        normal: Some(valid_normal_prior(normal_prior)?),
+        normal,
         ..NOTHING_DONE
     };
     estimate_bounded(desired, current, reference_points, noise, true, prior)
@@ -256,9 +260,8 @@ pub fn estimate_linear(
 /// the caller has validated (`validate_correspondences`, at least [`MIN_POINTS`] of them),
 /// with `dlt`, the all-points DLT of the same correspondences (`dlt::estimate`), when it has
 /// formed it: HL's zero-parallax test and fallback then take it instead of forming it again,
-/// with the same answer. `homography::estimate`'s `Auto` forms it for its planarity test,
-/// and with the noise stated (the chi-square test) or at zero parallax HL needed it again:
-/// 21k instructions at N = 12 (`hl_count`), and the validation 1.4k.
+/// with the same answer (`Auto` forms it for its planarity test; forming it again cost 21k
+/// instructions at N = 12, `hl_count`, and the validation 1.4k).
 pub(crate) fn estimate_after_dlt(
     desired: &[Vector2<f64>],
     current: &[Vector2<f64>],

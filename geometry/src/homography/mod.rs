@@ -43,21 +43,13 @@ pub fn estimate(
         .transpose()?;
     match options.method {
         Method::Dlt => dlt::estimate(desired, current),
-        Method::Hl if options.calibrated => match normal {
-            Some(normal) => hl::estimate_with_normal_prior(
-                desired,
-                current,
-                options.reference_points,
-                options.image_noise,
-                &normal,
-            ),
-            None => hl::estimate_with_noise(
-                desired,
-                current,
-                options.reference_points,
-                options.image_noise,
-            ),
-        },
+        Method::Hl if options.calibrated => hl::estimate_told(
+            desired,
+            current,
+            options.reference_points,
+            options.image_noise,
+            normal,
+        ),
         Method::Hl => hl::estimate_linear(
             desired,
             current,
