@@ -17,8 +17,10 @@
 //! with its fallback, the all-points DLT or the best rotation). `refs` chooses the reference
 //! points once per scene and gives them to every call, as the daemon does once per goal.
 //! `prior=X,Y,Z` gives HL that normal prior (`HomographyOptions::normal_prior`): one far from
-//! every scene's reference plane, e.g. `prior=1,0,0`, measures step 4 of `hl/refine.rs` (every
-//! start and the rotation grid run to the end) wherever the refinement runs, its worst case.
+//! the scenes' reference planes measures step 4 of `hl/refine.rs` (every start and the
+//! rotation grid run to the end) wherever the refinement runs, its worst case. The planes are
+//! those of three points of the cube, spread across the image, so their normals lean towards
+//! the optical axis and `prior=1,0,0` is usually, not always, far from them.
 
 use std::hint::black_box;
 

@@ -235,7 +235,7 @@ fn a_normal_prior_leaves_exact_data_exact_and_a_bad_one_is_refused() {
             let s = scene(&mut rng, n, Shape::Volume, r, t);
             let (normal, _) = s.reference_plane(refs);
             let truth = s.homography(refs);
-            // Perpendicular to the plane's normal: far from every plane of a minimum.
+            // Perpendicular to the plane's normal, 90 deg from it.
             let wrong = normal.cross(&Vector3::x()).normalize();
             for prior in [normal, wrong] {
                 let est = hl::estimate_with_normal_prior(

@@ -119,18 +119,33 @@ fn estimators_and_decomposition_allocate_nothing() {
                 .map(|v| v.map(|x| x + rng.gen_range(-2e-3..2e-3)))
                 .collect()
         };
-        let (noisy_d, noisy_c) = (jitter(&cube_d, &mut rng), jitter(&cube_c, &mut rng));
-        for prior in [Vector3::x(), Vector3::y(), Vector3::z(), -Vector3::z()] {
-            let opts = HomographyOptions {
-                method: Method::Hl,
-                image_noise: Some(1.0 / 800.0),
-                normal_prior: Some(prior),
-                ..Default::default()
-            };
-            let (count, res) = allocations(|| homography::estimate(&noisy_d, &noisy_c, &opts));
-            assert!(res.is_ok(), "{res:?}");
-            assert_eq!(count, 0, "HL with the prior {prior:?}, N = {n}, allocated");
+        let told = |prior: Option<Vector3<f64>>| HomographyOptions {
+            method: Method::Hl,
+            image_noise: Some(1.0 / 800.0),
+            normal_prior: prior,
+            ..Default::default()
+        };
+        // Step 4's search runs wherever a prior disagrees with the winner's plane; at N = 8,
+        // where its cost bound is widest, draws until it has replaced a winner (the whole
+        // path then ran), at most 40 (at N = 100 none of 40 draws was replaced).
+        let mut replaced = 0;
+        for _ in 0..if n == 8 { 40 } else { 1 } {
+            let (noisy_d, noisy_c) = (jitter(&cube_d, &mut rng), jitter(&cube_c, &mut rng));
+            let untold = homography::estimate(&noisy_d, &noisy_c, &told(None)).unwrap();
+            for prior in [Vector3::x(), Vector3::y(), Vector3::z(), -Vector3::z()] {
+                let opts = told(Some(prior));
+                let (count, res) = allocations(|| homography::estimate(&noisy_d, &noisy_c, &opts));
+                assert_eq!(count, 0, "HL with the prior {prior:?}, N = {n}, allocated");
+                replaced += usize::from((res.unwrap().h - untold.h).norm() > 1e-9);
+            }
+            if replaced > 0 {
+                break;
+            }
         }
+        assert!(
+            n > 8 || replaced > 0,
+            "no prior changed HL's answer at N = 8"
+        );
         // Error paths too.
         let (count, r) = allocations(|| {
             homography::estimate(

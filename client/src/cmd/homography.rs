@@ -5,14 +5,16 @@
 //! "reference_points": [i,j,k] (optional), "planar": bool (optional), "normal_prior": [x,y,z]
 //! (optional), "image_noise_px": standard deviation of the point noise (optional, > 0)}` in
 //! pixels; unknown fields are rejected. The normal prior n* of the reference plane (desired
-//! frame, any non-zero scale) is given to the estimator (HL keeps, among the minima of its
-//! refinement, one whose plane agrees with it: `hl::estimate_with_normal_prior`) and to the
-//! decomposition. Without a normal prior, or with one that does not tell the candidates apart, HL and VP on data with parallax choose the candidate whose
-//! epipolar geometry fits all points (`decompose::decompose_estimate`). Output: the method that ran, the
-//! reference points, the pixel homography H (H[2][2] = 1), the Euclidean one K^-1 H K (middle
-//! singular value 1, Malis eq. 35-36), every physically valid decomposition (R, t/d*, n*), the
-//! chosen one, the pure-rotation flag, r = det H_e (eq. 37) and the RMS transfer error in
-//! pixels. Bad input: exit code 2 and `{"error": "<reason>"}` on stdout.
+//! frame, finite, any non-zero scale, pointing away from the desired camera: a plane in front
+//! has n*^T m* > 0) is given to the estimator (HL keeps, among the minima of its refinement,
+//! one whose plane agrees with it: `hl::estimate_with_normal_prior`) and to the decomposition.
+//! Without a normal prior, or with one that does not tell the candidates apart, HL and VP on
+//! data with parallax choose the candidate whose epipolar geometry fits all points
+//! (`decompose::decompose_estimate`). Output: the method that ran, the reference points, the
+//! pixel homography H (H[2][2] = 1), the Euclidean one K^-1 H K (middle singular value 1,
+//! Malis eq. 35-36), every physically valid decomposition (R, t/d*, n*), the chosen one, the
+//! pure-rotation flag, r = det H_e (eq. 37) and the RMS transfer error in pixels. Bad input:
+//! exit code 2 and `{"error": "<reason>"}` on stdout.
 
 use std::io::Read;
 

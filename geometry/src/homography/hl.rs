@@ -202,8 +202,8 @@ pub fn estimate_with_noise(
 /// [`estimate_with_noise`] told the normal n* of the reference plane (desired frame, any finite
 /// non-zero scale, oriented away from the camera as `decompose`'s candidates are): a refined
 /// motion whose plane is more than 12 deg from it gives way to the lowest minimum of the
-/// Sampson cost whose plane agrees, if the noise explains the difference in cost
-/// (`hl/refine.rs`, step 4, which says why and what it gains). Give the plane's actual normal
+/// Sampson cost whose plane agrees, within a margin of its cost (`hl/refine.rs`, step 4,
+/// which says why and what it gains). Give the plane's actual normal
 /// (the target's model, or an earlier disambiguated decomposition), not a guess: a prior
 /// more than 12 deg off sends every noisy estimate the refinement runs on through the full
 /// search (3-5x HL's instructions under 1 px, `hl_count`) and may trade the true motion for a
@@ -256,11 +256,11 @@ pub fn estimate_linear(
     )
 }
 
-/// [`estimate_with_noise`] (`refine`) or [`estimate_linear`] (not `refine`) on correspondences
-/// the caller has validated (`validate_correspondences`, at least [`MIN_POINTS`] of them),
-/// with `dlt`, the all-points DLT of the same correspondences (`dlt::estimate`), when it has
-/// formed it: HL's zero-parallax test and fallback then take it instead of forming it again,
-/// with the same answer (`Auto` forms it for its planarity test; forming it again cost 21k
+/// [`estimate_told`] (`refine`) or [`estimate_linear`] (not `refine`: no `normal`) on
+/// correspondences the caller has validated (`validate_correspondences`, at least
+/// [`MIN_POINTS`]), with `dlt`, their all-points DLT (`dlt::estimate`), when it has formed
+/// it: HL's zero-parallax test and fallback then take it instead of forming it again, with
+/// the same answer (`Auto` forms it for its planarity test; forming it again cost 21k
 /// instructions at N = 12, `hl_count`, and the validation 1.4k).
 pub(crate) fn estimate_after_dlt(
     desired: &[Vector2<f64>],

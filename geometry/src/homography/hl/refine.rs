@@ -28,8 +28,9 @@
 //! 4. With the normal n* of the reference plane known (the caller's prior, Malis Sec. 2.3.1:
 //!    it is what removes the decomposition's ambiguity, and it does not change while the camera
 //!    moves), a winner whose plane is more than [`PRIOR_AGREES_DEG`] from it is replaced by the
-//!    lowest minimum whose plane agrees, every start and the grid's run to the end, if the
-//!    noise can explain its cost ([`PRIOR_COST_MARGIN`], [`agreeing_minimum`]).
+//!    lowest minimum whose plane agrees, every start and the grid's run to the end, if its
+//!    cost is within [`PRIOR_COST_MARGIN`] s^2 of the winner's (s^2 the winner's cost per
+//!    residual degree of freedom, [`agreeing_minimum`]).
 //! 5. The three reference points triangulated with the refined (R, t), their plane n*, d*, and
 //!    H_e = R + t n*^T / d* (Malis eq. 36, `el::reference_plane_homography`); the epipole is
 //!    the refined t. With a reference point behind a camera there is no plane, only the
@@ -163,7 +164,8 @@ const PRIOR_COST_MARGIN: f64 = 6.0;
 /// (normalised units^2, for the zero-parallax decision of `hl.rs`; the lowest the search
 /// found, when step 4 kept a costlier minimum for the prior) and, when the three
 /// reference points are in front of both cameras under the refined motion, the homography of
-/// their plane and the epipole (the unit translation).
+/// their plane and the epipole (the unit translation); no plane either when step 4's
+/// replacement failed the final test its winner passed (`hl.rs` keeps its linear H).
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Refined {
     pub cost: f64,
@@ -310,6 +312,8 @@ fn refine_with<const B: usize>(
         }
     }
     // Step 4: the known normal chooses among the minima the Sampson cost cannot tell apart.
+    // `lowest`: the cost of the winner a replacement stands in for.
+    let mut lowest = None;
     if let Some(prior) = normal.filter(|p| !agrees(&answer, p)) {
         let search = Agreeing {
             starts,
@@ -325,6 +329,7 @@ fn refine_with<const B: usize>(
         {
             // What the images say about the parallax is the lowest cost, whatever the prior.
             found.cost = found.cost.min(best.cost);
+            lowest = Some(best.cost);
             best = state;
             answer = found;
         }
@@ -349,7 +354,17 @@ fn refine_with<const B: usize>(
     // (seed 1 generic N = 8, sample 48 of `viservo compare-estimators`: 2.4e-10 against the
     // motion's 5.7e-6, which 1 px of noise explains), and HL failed there.
     let linear_in_front = dec.is_some_and(|d| d.in_front[..d.count].contains(&true));
-    (passes(best.cost) || (!linear_in_front && answer.plane.is_some())).then_some(answer)
+    if passes(best.cost) || (!linear_in_front && answer.plane.is_some()) {
+        return Some(answer);
+    }
+    // A replacement that fails where its winner passed: no plane (HL keeps its linear H), and
+    // the lowest cost for `hl.rs`'s zero-parallax decision, which then is the prior's no more
+    // than without it (`None` here would be taken for zero parallax without the noise).
+    lowest.filter(|&cost| passes(cost)).map(|cost| Refined {
+        cost,
+        plane: None,
+        normal: None,
+    })
 }
 
 /// The [`GRID_STARTS`] rotations of the icosahedral grid of lowest Sampson cost, t re-solved
