@@ -75,8 +75,8 @@
 //!    nor the all-triples gap of step 2 is certified, that fit comes before HL's linear
 //!    stage, and one that fits to rounding (RMS transfer residual below 1e-6) answers alone,
 //!    as the F-test's own first test would after it (since 2026-12-25: noise-free pure
-//!    rotation at N = 12, 92k -> 34k
-//!    instructions per HL + decomposition, `hl_count`). When the caller gives the image noise, a chi-square test of
+//!    rotation at N = 12, 92k -> 34k instructions per HL + decomposition, `hl_count`). When
+//!    the caller gives the image noise, a chi-square test of
 //!    the all-points DLT's residual against it decides instead of the F-tests below, at every
 //!    N (`zero_parallax::one_homography_fits`); without it, at N <= 9 the F-test cannot decide.
 //!    The F-test sees HL's linear residuals, in which the noise of the three reference points

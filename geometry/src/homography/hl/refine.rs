@@ -358,8 +358,10 @@ fn refine_with<const B: usize>(
         return Some(answer);
     }
     // A replacement that fails where its winner passed: no plane (HL keeps its linear H), and
-    // the lowest cost for `hl.rs`'s zero-parallax decision, which then is the prior's no more
-    // than without it (`None` here would be taken for zero parallax without the noise).
+    // the winner's cost for `hl.rs`'s zero-parallax decision, which the prior then leaves as
+    // it is without it (`None` here would change it without the noise: taken for zero
+    // parallax where one homography was kept, the second opinion skipped where the parallax
+    // was marginal).
     lowest.filter(|&cost| passes(cost)).map(|cost| Refined {
         cost,
         plane: None,
